@@ -1,0 +1,52 @@
+# The two set-up commands are `make demo` and `make test`; both build .venv first.
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: venv test test-core test-gpu test-blender demo bench addon lint format clean
+
+venv: $(STAMP)
+
+$(STAMP): requirements.txt
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -r requirements.txt
+	touch $(STAMP)
+
+test: venv
+	$(PY) -m pytest tests -q
+
+test-core: venv
+	$(PY) -m pytest tests/core -q
+
+test-gpu: venv
+	$(PY) -m pytest tests/gpu -q
+
+test-blender: venv
+	$(PY) -m pytest tests/blender -q
+
+demo: venv
+	mkdir -p out
+	$(PY) -m blender_viewsel evaluate data/tooth.nrrd --tf 0.3:0,0.5:0.6,1:0.9 --partitions 5 \
+		--json out/result.json --blend out/demo.blend --render out/stills --map out/view_sphere.png \
+		--resolution 128 --samples 8
+
+bench: venv
+	$(PY) bench/bench_pipeline.py
+	$(PY) bench/bench_backends.py
+	$(PY) bench/bench_timevarying.py
+
+addon: venv
+	$(PY) build_addon.py
+
+lint: venv
+	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
+
+format: venv
+	$(PY) -m ruff format .
+	$(PY) -m ruff check --fix .
+
+clean:
+	rm -rf out build dist

@@ -1,0 +1,21 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The one exception the core raises for bad input.
+
+Every user-facing entry point (CLI, operators) catches ``ViewselError`` and
+shows ``str(error)``: one line that names the file (when there is one) and the
+problem. Anything else escaping is a bug.
+"""
+
+from __future__ import annotations
+
+
+class ViewselError(Exception):
+    """Bad input or an impossible request, explained in one line."""
+
+    def __init__(self, message: str, path: str | None = None):
+        super().__init__(message)
+        self.message = message
+        self.path = None if path is None else str(path)
+
+    def __str__(self) -> str:
+        return f"{self.path}: {self.message}" if self.path else self.message

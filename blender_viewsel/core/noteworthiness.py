@@ -1,0 +1,54 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""How much each voxel matters: opacity times the information of its value."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import ViewselError
+
+DEFAULT_BINS = 256
+DEFAULT_OPACITY_THRESHOLD = 1e-3
+IMPORTANCE_MODES = ("multiply", "replace")
+
+
+def value_information(data: np.ndarray, bins: int = DEFAULT_BINS) -> np.ndarray:
+    """I_j = -log2(count(bin of x_j) / J) over a ``bins``-bin histogram of all values."""
+    if bins < 2:
+        raise ViewselError(f"--bins must be at least 2, got {bins}")
+    lo, hi = float(np.min(data)), float(np.max(data))
+    if hi <= lo:
+        return np.zeros(data.shape, dtype=np.float32)
+    index = np.empty(data.shape, dtype=np.float32)
+    np.subtract(data, lo, out=index)
+    index *= bins / (hi - lo)
+    index = np.minimum(index.astype(np.int32), bins - 1)
+    counts = np.bincount(index.ravel(), minlength=bins)
+    with np.errstate(divide="ignore"):
+        information = -np.log2(counts / data.size)
+    return information.astype(np.float32)[index]
+
+
+def noteworthiness(
+    opacity: np.ndarray,
+    information: np.ndarray,
+    importance: np.ndarray | None = None,
+    mode: str = "multiply",
+) -> np.ndarray:
+    """W_j = a_j * I_j, optionally multiplied by or replaced with an importance volume."""
+    if mode not in IMPORTANCE_MODES:
+        raise ViewselError(f"--importance-mode must be one of {', '.join(IMPORTANCE_MODES)}, got {mode!r}")
+    weight = opacity * information
+    if importance is not None:
+        weight = weight * importance if mode == "multiply" else importance.astype(np.float32, copy=True)
+    return weight.astype(np.float32, copy=False)
+
+
+def inverse_noteworthiness(
+    opacity: np.ndarray, weight: np.ndarray, threshold: float = DEFAULT_OPACITY_THRESHOLD
+) -> np.ndarray:
+    """1 / W_j on the voxels that take part in the sums (opacity >= threshold, W > 0); 0 elsewhere."""
+    kept = (opacity >= threshold) & (weight > 0)
+    inverse = np.zeros(weight.shape, dtype=np.float32)
+    np.divide(1.0, weight, out=inverse, where=kept)
+    return inverse

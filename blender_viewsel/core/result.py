@@ -1,0 +1,122 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The outcome of a view evaluation, and its JSON form (schema ``blender_viewsel.result/1``)."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+
+from .errors import ViewselError
+
+SCHEMA = "blender_viewsel.result/1"
+_DIGITS = 6  # decimals kept in the JSON: stable across runs, far below any threshold used
+
+
+@dataclass
+class ViewRecord:
+    direction: list[float]
+    entropy: float
+    likelihood: float
+    instability: float | None
+    partition: int
+
+
+@dataclass
+class Result:
+    """Everything the scene needs to make cameras, maps and reports."""
+
+    source: str
+    shape: list[int]
+    spacing: list[float]
+    settings: dict
+    backend: str
+    views: list[ViewRecord]
+    representatives: list[int]
+    best: int
+    timings: dict = field(default_factory=dict)
+    scored_shape: list[int] | None = None
+    notes: list[str] = field(default_factory=list)
+    center: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    extent: list[float] = field(default_factory=lambda: [1.0, 1.0, 1.0])
+    extra: dict = field(default_factory=dict)  # sections other stages add (time series)
+
+    def region_sizes(self) -> list[int]:
+        sizes = [0] * len(self.representatives)
+        for view in self.views:
+            sizes[view.partition] += 1
+        return sizes
+
+    def to_dict(self, timings: bool = True) -> dict:
+        data = {
+            "schema": SCHEMA,
+            "source": self.source,
+            "shape": list(self.shape),
+            "spacing": _clean(self.spacing),
+            "scored_shape": self.scored_shape,
+            "center": _clean(self.center),
+            "extent": _clean(self.extent),
+            "settings": _clean(self.settings),
+            "backend": self.backend,
+            "notes": list(self.notes),
+            "views": [_clean(asdict(v)) for v in self.views],
+            "representatives": list(self.representatives),
+            "best": self.best,
+        }
+        data.update(_clean(self.extra))
+        data["timings"] = _clean(self.timings) if timings else None
+        return data
+
+    def to_json(self, timings: bool = True) -> str:
+        return json.dumps(self.to_dict(timings), indent=1, allow_nan=False) + "\n"
+
+    def write(self, path: str, timings: bool = True) -> None:
+        try:
+            with open(path, "w", encoding="utf-8") as handle:
+                handle.write(self.to_json(timings))
+        except OSError as error:
+            raise ViewselError(f"cannot write result ({error.strerror})", path) from None
+
+    @classmethod
+    def from_dict(cls, data: dict) -> Result:
+        if data.get("schema") != SCHEMA:
+            raise ViewselError(f"not a {SCHEMA} document (schema {data.get('schema')!r})")
+        known = {"schema", "source", "shape", "spacing", "scored_shape", "center", "extent", "settings", "backend",
+                 "notes", "views", "representatives", "best", "timings"}  # fmt: skip
+        return cls(
+            source=data["source"],
+            shape=data["shape"],
+            spacing=data["spacing"],
+            settings=data["settings"],
+            backend=data["backend"],
+            views=[ViewRecord(**v) for v in data["views"]],
+            representatives=data["representatives"],
+            best=data["best"],
+            timings=data.get("timings") or {},
+            scored_shape=data.get("scored_shape"),
+            notes=data.get("notes", []),
+            center=data.get("center", [0.0, 0.0, 0.0]),
+            extent=data.get("extent", [1.0, 1.0, 1.0]),
+            extra={k: v for k, v in data.items() if k not in known},
+        )
+
+    @classmethod
+    def read(cls, path: str) -> Result:
+        try:
+            with open(path, encoding="utf-8") as handle:
+                return cls.from_dict(json.load(handle))
+        except (OSError, ValueError, KeyError, TypeError) as error:
+            raise ViewselError(f"not a readable result file ({error})", path) from None
+
+
+def _clean(value):
+    """Round floats and turn NaN into null so the JSON is strict and stable."""
+    if isinstance(value, float):
+        return None if not math.isfinite(value) else round(value, _DIGITS)
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    if hasattr(value, "item"):  # numpy scalar
+        return _clean(value.item())
+    return value

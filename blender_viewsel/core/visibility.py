@@ -1,0 +1,60 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Geometry of the front-to-back visibility sweep, shared by every backend.
+
+For a view direction d (unit, from the volume centre toward the camera) the
+sweep runs along the grid axis most parallel to d, starting at the slice
+nearest the camera. Each voxel centre of the next slice looks back along the
+ray toward the camera and takes the bilinear sample, at the point where that
+ray crossed the previous slice, of the previous slice's visibility times its
+transmittance. A sample outside the previous slice counts as visible.
+
+Transmittance is corrected for the length of a step: a voxel of opacity a
+lets through (1 - a) ** (step / reference) where ``reference`` is the
+smallest voxel spacing (the length at which the transfer function's opacity
+is defined), so a constant slab follows Beer-Lambert in its path length.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class SweepGeometry:
+    """How one view walks the grid.
+
+    ``axis`` is the sweep axis; ``reverse`` is True when the camera is on the
+    +axis side (so the sweep starts at the last slice); ``offset`` is where,
+    in index units of the two other axes (in increasing axis order), the ray
+    through a voxel centre crosses the previous slice; ``exponent`` is
+    step / reference for the transmittance correction.
+    """
+
+    axis: int
+    reverse: bool
+    offset: tuple[float, float]
+    exponent: float
+
+    @property
+    def other_axes(self) -> tuple[int, int]:
+        return tuple(a for a in range(3) if a != self.axis)
+
+
+def sweep_geometry(direction, spacing) -> SweepGeometry:
+    d = np.asarray(direction, dtype=np.float64)
+    d = d / np.linalg.norm(d)
+    s = np.asarray(spacing, dtype=np.float64)
+    axis = int(np.argmax(np.abs(d)))
+    along = abs(d[axis])
+    step = s[axis] / along
+    others = [a for a in range(3) if a != axis]
+    # One slice toward the camera moves s[axis] along the axis and so step * d in space.
+    offset = tuple(float(step * d[k] / s[k]) for k in others)
+    return SweepGeometry(axis, bool(d[axis] > 0), offset, float(step / s.min()))
+
+
+def block_shape(shape, block: int) -> tuple[int, int, int]:
+    """Shape of the grid of ``block``-edged cubes that covers ``shape``."""
+    return tuple(-(-int(n) // block) for n in shape)

@@ -1,0 +1,82 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The in-memory volume every reader produces and every later stage reads."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .errors import ViewselError
+
+
+@dataclass(frozen=True)
+class VolumeData:
+    """A scalar field on a regular grid.
+
+    ``data`` is float32 indexed ``data[x, y, z]`` (the order of OpenVDB's
+    copyFromArray and of Blender object space). ``spacing`` is the size of a
+    voxel along x, y, z in object units; ``origin`` is the object-space
+    position of the centre of voxel [0, 0, 0].
+    """
+
+    data: np.ndarray
+    spacing: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    name: str = "volume"
+    source: str = ""
+    step: int | None = None
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    notes: tuple[str, ...] = field(default=())
+
+    def __post_init__(self):
+        if self.data.ndim != 3:
+            raise ViewselError(f"expected a 3D array, got shape {self.data.shape}", self.source or None)
+        if self.data.dtype != np.float32:
+            object.__setattr__(self, "data", np.asarray(self.data, dtype=np.float32))
+        spacing = tuple(float(s) for s in self.spacing)
+        if len(spacing) != 3 or not all(math.isfinite(s) and s > 0 for s in spacing):
+            raise ViewselError(f"voxel spacing must be three positive numbers, got {self.spacing}", self.source or None)
+        object.__setattr__(self, "spacing", spacing)
+        object.__setattr__(self, "origin", tuple(float(o) for o in self.origin))
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return tuple(int(n) for n in self.data.shape)
+
+    @property
+    def extent(self) -> np.ndarray:
+        """Object-space size of the grid (voxel count times spacing)."""
+        return np.asarray(self.shape, dtype=np.float64) * np.asarray(self.spacing)
+
+    @property
+    def center(self) -> np.ndarray:
+        """Object-space centre of the grid (the view sphere's centre)."""
+        return np.asarray(self.origin) + (np.asarray(self.shape) - 1) * 0.5 * np.asarray(self.spacing)
+
+    def with_data(self, data: np.ndarray, **changes) -> VolumeData:
+        return replace(self, data=data, **changes)
+
+
+def downsample(volume: VolumeData, max_resolution: int) -> VolumeData:
+    """Resample so that the longest axis has at most ``max_resolution`` voxels.
+
+    Linear resampling over the same physical extent; spacing grows to match.
+    Returns the volume itself when it is already small enough.
+    """
+    from scipy import ndimage
+
+    if max_resolution < 2:
+        raise ViewselError(f"--max-resolution must be at least 2, got {max_resolution}")
+    longest = max(volume.shape)
+    if longest <= max_resolution:
+        return volume
+    factor = max_resolution / longest
+    new_shape = tuple(max(1, round(n * factor)) for n in volume.shape)
+    zoom = [m / n for m, n in zip(new_shape, volume.shape)]
+    data = ndimage.zoom(volume.data, zoom, order=1, mode="nearest", grid_mode=True, prefilter=False)
+    spacing = tuple(s * n / m for s, n, m in zip(volume.spacing, volume.shape, data.shape))
+    half = 0.5 * np.asarray(volume.spacing)
+    origin = tuple(np.asarray(volume.origin) - half + 0.5 * np.asarray(spacing))
+    note = f"scored a downsampled copy: {'x'.join(map(str, volume.shape))} -> {'x'.join(map(str, data.shape))}"
+    return replace(volume, data=data.astype(np.float32), spacing=spacing, origin=origin, notes=volume.notes + (note,))

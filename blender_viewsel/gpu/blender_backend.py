@@ -1,0 +1,411 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Visibility through Blender's own ``gpu`` module: fragment passes that ping-pong between two float targets.
+
+Works on every GPU backend Blender has (OpenGL, Metal, Vulkan). Views that share a sweep axis and sign run
+as one batch, side by side in the targets: one draw per slice advances all of them. After each layer of
+atom blocks a second pass adds up the layer's tiles into an atom atlas, so one small read-back per batch
+gives every view's summary.
+
+NOTE: no compute-shader path: on the one GL here (llvmpipe) it could not be timed against the fragment path
+on real hardware, and the fragment path is the one that runs everywhere. See DESIGN.md section 5.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Iterable, Iterator
+
+import numpy as np
+
+from ..core.visibility import block_shape
+from . import shaders
+from .base import ViewSummary, VisibilityBackend
+from .common import (
+    DEFAULT_MEMORY_BUDGET,
+    VolumeTooLargeForGPU,
+    is_software_renderer,
+    js_from_partials,
+    largest_cube,
+    log_transmit,
+    summaries_from_atoms,
+    view_parameters,
+)
+
+_PREFIX = "__viewsel_gpu_setup"
+_CHUNK_VIEWS = 128  # directions grouped per pass of `summaries` (results still stream in order)
+
+
+class GPUUnavailable(RuntimeError):
+    """Blender's ``gpu`` module cannot draw here."""
+
+
+def _probe() -> None:
+    import gpu
+
+    offscreen = gpu.types.GPUOffScreen(4, 4, format="RGBA32F")
+    offscreen.free()
+
+
+def ensure_gpu_context() -> str:
+    """Make Blender's ``gpu`` module usable (background mode needs a render first); say how it got there.
+
+    WORKAROUND: in background mode every ``gpu`` call raises until a render has set up the GPU context
+    (DESIGN.md section 5). A tiny Workbench render of a temporary scene does it; the datablocks it made
+    are removed again, the user's scene is left as it was.
+    """
+    import bpy
+
+    try:
+        _probe()
+        return "gpu context ready"
+    except Exception as error:
+        if not bpy.app.background:
+            raise GPUUnavailable(f"Blender's gpu module cannot draw: {error}") from error
+    had_render_result = "Render Result" in bpy.data.images
+    scene = bpy.data.scenes.new(_PREFIX)
+    camera_data = bpy.data.cameras.new(_PREFIX)
+    camera = bpy.data.objects.new(_PREFIX, camera_data)
+    try:
+        scene.collection.objects.link(camera)
+        scene.camera = camera
+        scene.render.engine = "BLENDER_WORKBENCH"
+        scene.render.resolution_x = scene.render.resolution_y = 4
+        scene.render.resolution_percentage = 100
+        scene.render.filepath = os.path.join(tempfile.gettempdir(), _PREFIX)
+        bpy.ops.render.render(write_still=False, scene=scene.name)
+    except Exception as error:
+        raise GPUUnavailable(f"the set-up render for Blender's gpu module failed: {error}") from error
+    finally:
+        bpy.data.objects.remove(camera)
+        bpy.data.cameras.remove(camera_data)
+        bpy.data.scenes.remove(scene)
+        if not had_render_result and "Render Result" in bpy.data.images:
+            bpy.data.images.remove(bpy.data.images["Render Result"])
+    try:
+        _probe()
+    except Exception as error:
+        raise GPUUnavailable(f"Blender's gpu module still cannot draw after the set-up render: {error}") from error
+    return "gpu context set up by a Workbench render (background mode)"
+
+
+def _to_numpy(buffer, shape) -> np.ndarray:
+    # WORKAROUND: np.asarray of a multi-dimensional gpu Buffer has wrong strides (DESIGN.md section 5).
+    return np.asarray(buffer).ravel(order="K").reshape(shape)
+
+
+def _float_buffer(array: np.ndarray):
+    import gpu
+
+    flat = np.ascontiguousarray(array, dtype=np.float32).ravel()  # Buffer('FLOAT') reads float32 only
+    return gpu.types.Buffer("FLOAT", flat.size, flat)
+
+
+class BlenderGPUBackend(VisibilityBackend):
+    """Fragment-pass backend on Blender's ``gpu`` module (import bpy/gpu happen inside methods)."""
+
+    name = "blender"
+
+    def __init__(self, max_batch: int = 64, memory_budget: int = DEFAULT_MEMORY_BUDGET):
+        self.max_batch = int(max_batch)
+        self.memory_budget = int(memory_budget)
+        self._shaders: dict[str, object] = {}
+        self._batch = None
+        self._volume = None
+        self.setup_note = None
+        self.shape = None
+
+    # -- context and limits ---------------------------------------------------------------------------------------
+
+    def _ready(self) -> None:
+        if self.setup_note is None:
+            self.setup_note = ensure_gpu_context()
+
+    @property
+    def renderer(self) -> str:
+        import gpu
+
+        self._ready()
+        return f"{gpu.platform.renderer_get()} ({gpu.platform.backend_type_get()})"
+
+    @property
+    def is_software(self) -> bool:
+        return is_software_renderer(self.renderer)
+
+    @property
+    def max_texture_size(self) -> int:
+        import gpu
+
+        self._ready()
+        return int(gpu.capabilities.max_texture_size_get())
+
+    def _fits(self, shape, block: int | None) -> bool:
+        # NOTE: Blender's Python API has no 3D-texture limit query; GL, Metal and Vulkan all guarantee 2048.
+        limit = min(2048, self.max_texture_size)
+        if max(shape) > limit or 8 * int(np.prod(shape)) > self.memory_budget:
+            return False
+        # Without a block edge, check with blocks as large as a slice (atoms assumed few: an atom budget).
+        edge = max(shape) if block is None else block
+        return all(self._batch_layout(shape, edge, axis, 1) is not None for axis in range(3))
+
+    def max_resolution(self, block: int | None = None) -> int:
+        """The longest cube edge this GPU takes; with ``block`` the atom atlas must fit too."""
+        return largest_cube(lambda n: self._fits((n, n, n), block))
+
+    def _batch_layout(self, shape, block: int, axis: int, views: int):
+        """(slice shape, tiles, strips per column, atlas width, height) for ``views`` views, None when too big."""
+        others = [a for a in range(3) if a != axis]
+        n1, n2 = shape[others[0]], shape[others[1]]
+        layers, b1, b2 = (block_shape(shape, block)[a] for a in (axis, *others))
+        size = self.max_texture_size
+        if views * n2 > size or n1 > size or b1 > size:
+            return None
+        per_column = size // b1
+        columns = -(-layers // per_column)
+        width, height = columns * views * b2, min(layers, per_column) * b1
+        if width > size or 16 * (2 * views * n1 * n2 + width * height) > self.memory_budget:
+            return None
+        return (n1, n2), (b1, b2), per_column, width, height
+
+    def _views_per_batch(self, axis: int) -> int:
+        count = self.max_batch
+        while count > 1 and self._batch_layout(self.shape, self.block, axis, count) is None:
+            count //= 2
+        return count
+
+    # -- shaders --------------------------------------------------------------------------------------------------
+
+    def _shader(self, name: str):
+        # NOTE: built lazily on first use, never at import or register time.
+        if name in self._shaders:
+            return self._shaders[name]
+        import gpu
+
+        info = gpu.types.GPUShaderCreateInfo()
+        info.vertex_in(0, "VEC2", "pos")
+        info.push_constant("VEC4", "rect")
+        info.fragment_out(0, "VEC4", "result")
+        if name == "sweep":
+            info.sampler(0, "FLOAT_3D", "volume")
+            info.sampler(1, "FLOAT_2D", "previous")
+            info.sampler(2, "FLOAT_2D", "params")
+            for kind, constant in (("IVEC2", "slice_shape"), ("INT", "axis"), ("INT", "slice")):
+                info.push_constant(kind, constant)
+            info.push_constant("INT", "first")
+            info.push_constant("INT", "fresh")
+            source = "sweep_fragment.glsl"
+        elif name == "reduce":
+            info.sampler(0, "FLOAT_2D", "state")
+            for kind, constant in (("IVEC2", "slice_shape"), ("IVEC2", "tiles"), ("IVEC2", "origin")):
+                info.push_constant(kind, constant)
+            info.push_constant("INT", "block")
+            source = "reduce_fragment.glsl"
+        else:
+            info.sampler(0, "FLOAT_2D", "probabilities")
+            for constant in ("atoms", "chunks", "chunk", "width", "rows"):
+                info.push_constant("INT", constant)
+            source = "js_fragment.glsl"
+        info.vertex_source(shaders.load("quad_vertex.glsl"))
+        info.fragment_source(shaders.load(source))
+        shader = gpu.shader.create_from_info(info)
+        self._shaders[name] = shader
+        return shader
+
+    def _quad(self, shader):
+        from gpu_extras.batch import batch_for_shader
+
+        return batch_for_shader(shader, "TRI_STRIP", {"pos": [(0, 0), (1, 0), (0, 1), (1, 1)]})
+
+    @staticmethod
+    def _draw(framebuffer, shader, batch, rect=(-1.0, -1.0, 1.0, 1.0)) -> None:
+        shader.uniform_float("rect", rect)
+        # NOTE: binding sets the viewport to the whole target; viewport_set is broken in 5.0 (takes no arguments).
+        with framebuffer.bind():
+            batch.draw(shader)
+
+    # -- the interface --------------------------------------------------------------------------------------------
+
+    def open(self, opacity: np.ndarray, spacing, inverse_weight: np.ndarray | None = None, block: int = 1) -> None:
+        import gpu
+
+        self._ready()
+        self.close_volume()
+        self.shape = tuple(int(n) for n in opacity.shape)
+        self.spacing = tuple(float(s) for s in spacing)
+        self.block = int(block)
+        self.has_weights = inverse_weight is not None
+        if not self._fits(self.shape, self.block):
+            edge = self.max_resolution(self.block)
+            raise VolumeTooLargeForGPU(
+                f"volume {'x'.join(map(str, self.shape))} does not fit the GPU ({self.renderer}); "
+                f"the largest it takes is {edge}^3",
+                edge,
+            )
+        weights = np.zeros(self.shape, np.float32) if inverse_weight is None else inverse_weight
+        fields = np.stack([log_transmit(opacity), np.asarray(weights, dtype=np.float32)], axis=-1)
+        x, y, z = self.shape
+        self._volume = gpu.types.GPUTexture((z, y, x), format="RG32F", data=_float_buffer(fields))
+
+    def close_volume(self) -> None:
+        if self._volume is not None:
+            self._volume = None  # GPUTexture has no free(): dropping the last reference frees it
+
+    def close(self) -> None:
+        self.close_volume()
+        self._shaders = {}
+
+    def visibility(self, direction) -> np.ndarray:
+        axis = view_parameters(direction, self.spacing)[0]
+        n1, n2 = (self.shape[a] for a in range(3) if a != axis)
+        out = np.empty((self.shape[axis], n1, n2), dtype=np.float32)
+
+        def keep(index, state):
+            out[index] = _to_numpy(state.read(), (n1, n2, 4))[:, :, 3]
+
+        self._sweep([direction], on_slice=keep)
+        return np.moveaxis(out, 0, axis)
+
+    def summary(self, direction) -> ViewSummary:
+        return next(iter(self.summaries([direction])))
+
+    def summaries(self, directions: Iterable) -> Iterator[ViewSummary]:
+        if not self.has_weights:
+            raise RuntimeError("open() the backend with inverse_weight to get summaries")
+        directions = list(directions)
+        for start in range(0, len(directions), _CHUNK_VIEWS):
+            chunk = directions[start : start + _CHUNK_VIEWS]
+            groups: dict[tuple[int, bool], list[int]] = {}
+            for index, direction in enumerate(chunk):
+                axis, reverse = view_parameters(direction, self.spacing)[:2]
+                groups.setdefault((axis, reverse), []).append(index)
+            results: list[ViewSummary | None] = [None] * len(chunk)
+            for (axis, _), members in groups.items():
+                size = self._views_per_batch(axis)
+                for first in range(0, len(members), size):
+                    batch = members[first : first + size]
+                    for index, summary in zip(batch, self._sweep([chunk[i] for i in batch])):
+                        results[index] = summary
+            yield from results
+
+    # -- the sweep ------------------------------------------------------------------------------------------------
+
+    def _sweep(self, directions, on_slice=None) -> list[ViewSummary]:
+        """One batch of views sharing axis and sign; summaries, or ``on_slice(index, state)`` per slice."""
+        import gpu
+
+        if self._volume is None:
+            raise RuntimeError("open() the backend first")
+        params = [view_parameters(d, self.spacing) for d in directions]
+        axis, reverse = params[0][:2]
+        count, views = self.shape[axis], len(directions)
+        layout = self._batch_layout(self.shape, self.block, axis, views)
+        if layout is None:
+            raise VolumeTooLargeForGPU("batch does not fit the GPU", self.max_resolution(self.block))
+        (n1, n2), (b1, b2), per_column, atlas_w, atlas_h = layout
+        table = np.zeros((2, views, 4), dtype=np.float32)
+        for v, (_, _, f, w, exponent) in enumerate(params):
+            table[0, v] = (*f, *w)
+            table[1, v, 0] = exponent
+        owned = []
+        try:
+            param_tex = gpu.types.GPUTexture((views, 2), format="RGBA32F", data=_float_buffer(table))
+            states = [gpu.types.GPUTexture((views * n2, n1), format="RGBA32F") for _ in range(2)]
+            atlas = gpu.types.GPUTexture((atlas_w, atlas_h), format="RGBA32F")
+            owned = [param_tex, *states, atlas]
+            targets = [gpu.types.GPUFrameBuffer(color_slots=(t,)) for t in (*states, atlas)]
+            step, reduce = self._shader("sweep"), self._shader("reduce")
+            step_quad, reduce_quad = self._quad(step), self._quad(reduce)
+            gpu.state.blend_set("NONE")
+            gpu.state.depth_test_set("NONE")
+            step.bind()
+            step.uniform_sampler("volume", self._volume)
+            step.uniform_sampler("params", param_tex)
+            step.uniform_int("slice_shape", (n1, n2))
+            step.uniform_int("axis", axis)
+            reduce.bind()
+            reduce.uniform_int("slice_shape", (n1, n2))
+            reduce.uniform_int("tiles", (b1, b2))
+            reduce.uniform_int("block", self.block)
+            order = range(count - 1, -1, -1) if reverse else range(count)
+            previous = None
+            for k, s in enumerate(order):
+                src, dst = (k + 1) & 1, k & 1
+                layer = s // self.block
+                step.bind()
+                step.uniform_sampler("previous", states[src])
+                step.uniform_int("slice", s)
+                step.uniform_int("first", int(k == 0))
+                step.uniform_int("fresh", int(previous is None or previous // self.block != layer))
+                self._draw(targets[dst], step, step_quad)
+                previous = s
+                if on_slice is not None:
+                    on_slice(s, states[dst])
+                    continue
+                following = s - 1 if reverse else s + 1
+                if k == count - 1 or following // self.block != layer:
+                    x0 = (layer // per_column) * views * b2
+                    y0 = (layer % per_column) * b1
+                    rect = (
+                        2.0 * x0 / atlas_w - 1.0,
+                        2.0 * y0 / atlas_h - 1.0,
+                        2.0 * (x0 + views * b2) / atlas_w - 1.0,
+                        2.0 * (y0 + b1) / atlas_h - 1.0,
+                    )
+                    reduce.bind()
+                    reduce.uniform_sampler("state", states[dst])
+                    reduce.uniform_int("origin", (x0, y0))
+                    self._draw(targets[2], reduce, reduce_quad, rect)
+            if on_slice is not None:
+                return []
+            image = _to_numpy(atlas.read(), (atlas_h, atlas_w, 4))
+        finally:
+            gpu.shader.unbind()
+            owned.clear()  # GPUTexture has no free(): dropping the references frees them
+        layers = block_shape(self.shape, self.block)[axis]
+        sums = np.empty((views, layers, b1, b2, 2), dtype=np.float32)
+        for layer in range(layers):
+            x0 = (layer // per_column) * views * b2
+            y0 = (layer % per_column) * b1
+            strip = image[y0 : y0 + b1, x0 : x0 + views * b2, :2]
+            sums[:, layer] = strip.reshape(b1, views, b2, 2).transpose(1, 0, 2, 3)
+        # Block grid in sweep-axis order -> the original [x, y, z] block grid, flattened in C order.
+        sums = np.moveaxis(sums, 1, 1 + axis).reshape(views, -1, 2)
+        return summaries_from_atoms(sums)
+
+    # -- JS matrix ------------------------------------------------------------------------------------------------
+
+    def js_matrix(self, probabilities: np.ndarray) -> np.ndarray:
+        """JS(i, j) in bits between the rows of ``probabilities`` (V, A), as ``core.measures.js_matrix``."""
+        import gpu
+
+        self._ready()
+        p = np.asarray(probabilities, dtype=np.float32)
+        count, atoms = p.shape
+        size = self.max_texture_size
+        width = min(atoms, size)
+        rows = -(-atoms // width)
+        chunks = max(1, min(-(-atoms // 256), size // count))
+        chunk = -(-atoms // chunks)
+        if count * rows > size or count > size:
+            raise VolumeTooLargeForGPU(f"{count} views x {atoms} atoms do not fit a GPU texture", 0)
+        packed = np.zeros((count, rows * width), dtype=np.float32)
+        packed[:, :atoms] = p
+        owned = []
+        try:
+            source = gpu.types.GPUTexture((width, count * rows), format="R32F", data=_float_buffer(packed))
+            target = gpu.types.GPUTexture((count * chunks, count), format="RGBA32F")
+            owned = [source, target]
+            framebuffer = gpu.types.GPUFrameBuffer(color_slots=(target,))
+            shader = self._shader("js")
+            gpu.state.blend_set("NONE")
+            shader.bind()
+            shader.uniform_sampler("probabilities", source)
+            for name, value in (("atoms", atoms), ("chunks", chunks), ("chunk", chunk), ("width", width)):
+                shader.uniform_int(name, value)
+            shader.uniform_int("rows", rows)
+            self._draw(framebuffer, shader, self._quad(shader))
+            image = _to_numpy(target.read(), (count, count * chunks, 4))
+        finally:
+            gpu.shader.unbind()
+            owned.clear()  # GPUTexture has no free(): dropping the references frees them
+        return js_from_partials(image[:, :, 0].reshape(count, count, chunks))

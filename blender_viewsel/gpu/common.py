@@ -1,0 +1,90 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""What the GL backends share on the host side: view parameters, the uploaded fields, limits, read-back sums."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..core.errors import ViewselError
+from ..core.visibility import block_shape, sweep_geometry
+from .base import ViewSummary
+
+# Renderer strings of CPU rasterisers: GL there is slower than numpy (DESIGN.md section 5).
+SOFTWARE_RENDERERS = ("llvmpipe", "softpipe", "swrast", "software", "lavapipe", "swiftshader", "microsoft basic")
+
+# Finite stand-in for log(0) (an opaque voxel): exp(-1e4 * exponent) is exactly 0 in float32, like numpy's exp(-inf).
+LOG_OPAQUE = np.float32(-1.0e4)
+
+# GPU memory this backend allows itself when the driver does not say how much is free.
+DEFAULT_MEMORY_BUDGET = 2 << 30
+
+
+class VolumeTooLargeForGPU(ViewselError):
+    """The volume does not fit this GPU; ``max_resolution`` is the longest axis that does."""
+
+    def __init__(self, message: str, max_resolution: int):
+        super().__init__(message)
+        self.max_resolution = int(max_resolution)
+
+
+def is_software_renderer(renderer: str) -> bool:
+    text = (renderer or "").lower()
+    return any(name in text for name in SOFTWARE_RENDERERS)
+
+
+def log_transmit(opacity: np.ndarray) -> np.ndarray:
+    """log(1 - a) in float32, computed as the numpy reference does, with a finite value for opaque voxels."""
+    with np.errstate(divide="ignore"):
+        out = np.log1p(-np.clip(opacity, 0.0, 1.0, dtype=np.float32))
+    out[~np.isfinite(out)] = LOG_OPAQUE
+    return out
+
+
+def view_parameters(direction, spacing) -> tuple[int, bool, tuple[int, int], tuple[float, float], float]:
+    """(axis, reverse, floor of the look-back offset, its fraction, exponent), rounded as the numpy reference."""
+    g = sweep_geometry(direction, spacing)
+    (o1, o2) = g.offset
+    f1, f2 = math.floor(o1), math.floor(o2)
+    w = (float(np.float32(o1 - f1)), float(np.float32(o2 - f2)))
+    return g.axis, g.reverse, (f1, f2), w, float(np.float32(g.exponent))
+
+
+def summaries_from_atoms(sums: np.ndarray) -> list[ViewSummary]:
+    """ViewSummary per row of ``sums`` (views, atoms, 2) = per-atom (u, u log2 u), added up in float64."""
+    out = []
+    for row in sums:
+        mass = row[:, 0].astype(np.float64)
+        out.append(ViewSummary(float(mass.sum()), float(row[:, 1].sum(dtype=np.float64)), mass))
+    return out
+
+
+def largest_cube(fits) -> int:
+    """The largest n for which ``fits(n)`` holds (``fits`` monotone), by bisection over 2..65536."""
+    lo, hi = 1, 65536
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        if fits(mid):
+            lo = mid
+        else:
+            hi = mid - 1
+    return lo
+
+
+def atom_count(shape, block: int) -> int:
+    return int(np.prod(block_shape(shape, block)))
+
+
+def slice_texels(shape) -> int:
+    """Texels of the largest slice across any axis."""
+    x, y, z = (int(n) for n in shape)
+    return max(y * z, x * z, x * y)
+
+
+def js_from_partials(partials: np.ndarray) -> np.ndarray:
+    """(V, V) float64 JS matrix from upper-triangle partial sums (V, V, chunks)."""
+    upper = np.triu(partials.sum(axis=2, dtype=np.float64))
+    out = upper + np.triu(upper, 1).T
+    np.fill_diagonal(out, 0.0)
+    return np.clip(out, 0.0, 2.0)  # as core.measures.js_matrix: JS lies in [0, 2] bits
