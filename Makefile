@@ -14,8 +14,10 @@ $(STAMP): requirements.txt
 	$(PY) -m pip install --quiet -r requirements.txt
 	touch $(STAMP)
 
+# pytest exits 5 when it collects nothing (e.g. a tier filtered away): say so, do not fail.
 test: venv
-	$(PY) -m pytest tests -q
+	$(PY) -m pytest tests -q; status=$$?; \
+	if [ $$status -eq 5 ]; then echo "pytest: no tests collected"; exit 0; fi; exit $$status
 
 test-core: venv
 	$(PY) -m pytest tests/core -q

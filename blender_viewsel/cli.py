@@ -19,6 +19,7 @@ EXIT_BAD_INPUT = 2
 def build_parser() -> argparse.ArgumentParser:
     from .core.noteworthiness import DEFAULT_BINS, DEFAULT_OPACITY_THRESHOLD, IMPORTANCE_MODES
     from .core.partition import REPRESENTATIVES
+    from .core.pipeline import Settings
     from .core.transfer_function import PRESET_HELP
     from .core.view_sphere import DEFAULT_SPHERE
     from .gpu import BACKENDS
@@ -60,7 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
     regions.add_argument("--likelihood-threshold", type=float, help="JS bits (default: 10th percentile)")
     regions.add_argument("--separation", type=float, help="JS bits between representatives (default: as above)")
     regions.add_argument("--angular-weight", type=float, default=0.0, help="blend of angle into the distance")
-    regions.add_argument("--atom-budget", type=int, default=1 << 20, help="most voxel blocks in the JS matrix")
+    regions.add_argument(
+        "--atom-budget", type=int, default=Settings.atom_budget, help="most voxel blocks in the JS matrix"
+    )
 
     series = ev.add_argument_group("time series")
     series.add_argument("--k", type=float, default=0.9, help="weight of change in noteworthiness (0 < k < 1)")
@@ -163,7 +166,7 @@ def evaluate_command(args, log=print) -> int:
     if len(args.volume) > 1 or _is_series(args):
         return _evaluate_series(args, tf, sphere, settings, log)
     volume = read_volume(args.volume[0], step=args.step, **read_kwargs(args))
-    importance = read_importance(args.importance, volume) if args.importance else None
+    importance = read_importance(args.importance, volume, **read_kwargs(args)) if args.importance else None
     backend, reason = select_backend(args.backend, log=lambda m: log(m, file=sys.stderr))
     log(f"backend: {reason}", file=sys.stderr)
     result = drain(evaluate(volume, tf, sphere, backend, settings, importance), ProgressBar(enabled=not args.quiet))
@@ -212,7 +215,8 @@ def format_table(result) -> str:
     sizes = result.region_sizes()
     lines = [
         f"{result.source}  {'x'.join(map(str, result.shape))}  {len(result.views)} views  backend {result.backend}",
-        f"{'rank':>4} {'view':>5}  {'direction (x, y, z)':<26} {'entropy':>8} {'likely':>7} {'unstable':>8} {'size':>5}",
+        f"{'rank':>4} {'view':>5}  {'direction (x, y, z)':<26} {'entropy':>8} {'likely':>7} "
+        f"{'unstable':>8} {'size':>5}",
     ]
     for rank, index in enumerate(result.representatives, 1):
         view = result.views[index]

@@ -1,10 +1,11 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """View measures of Bordoloi & Shen (2005): entropy, JS distance, likelihood, instability.
 
-The JS matrix is computed over *atoms*: blocks of voxels whose q-masses are
-summed per view. With one-voxel atoms it is exact; larger atoms make it
-coarser (never larger than the exact value) and much faster. Atoms that hold
-no visible mass in any view are dropped first, which changes nothing.
+The JS matrix is computed over *atoms*: voxels, or blocks of voxels whose
+q-masses are summed per view when the voxels are too many. With one-voxel
+atoms it is exact; blocks are much faster, and ``corrected_block_js`` adds
+back, from a lattice of sampled blocks, what merging lost. Atoms that hold no
+visible mass in any view are dropped first, which changes nothing.
 """
 
 from __future__ import annotations
@@ -35,31 +36,33 @@ def atom_probabilities(masses: np.ndarray, drop_below: float = 1e-9) -> np.ndarr
 
 def entropies(probabilities: np.ndarray) -> np.ndarray:
     """H(p) in bits for each row of a (V, A) probability array."""
-    p = np.maximum(probabilities, _FLOOR)
+    p = np.maximum(probabilities, _FLOOR, dtype=np.float64)
     return -np.einsum("va,va->v", p, np.log2(p))
 
 
 def js_matrix(probabilities: np.ndarray, threads: int | None = None) -> np.ndarray:
     """JS(i, j) = 2 H((p_i + p_j) / 2) - H(p_i) - H(p_j) in bits, for all pairs of rows.
 
-    Uses H((p+q)/2) = 1 - sum(s log2 s) / 2 with s = p + q, so each pair costs
-    one log per atom. Chunks of atoms run on a thread pool (numpy releases the
-    GIL); float32 inside, float64 sums.
+    In general the sum over atoms of f(x, y) = x log2(2x / (x + y)) + y log2(2y / (x + y)),
+    which is JS for normalised rows and a partial sum of it for a subset of
+    atoms. Each pair costs one log per atom (the s log2 s of s = x + y);
+    chunks of atoms run on a thread pool (numpy releases the GIL); float32
+    inside, float64 sums.
     """
-    views = probabilities.shape[0]
     p = np.maximum(probabilities, _FLOOR).astype(np.float32)
     starts = range(0, p.shape[1], _CHUNK)
     workers = max(1, min(threads or os.cpu_count() or 1, len(starts)))
     with ThreadPoolExecutor(workers) as pool:
-        s_log_s = sum(pool.map(lambda start: _pair_s_log_s(p[:, start : start + _CHUNK]), starts))
-    h = entropies(probabilities)
-    js = 2.0 * (1.0 - s_log_s / 2.0) - h[:, None] - h[None, :]
+        parts = list(pool.map(lambda start: _pair_terms(p[:, start : start + _CHUNK]), starts))
+    s_log_s = sum(part[0] for part in parts)
+    mass_plus_x_log_x = sum(part[1] for part in parts)
+    js = mass_plus_x_log_x[:, None] + mass_plus_x_log_x[None, :] - s_log_s
     js = np.triu(js, 1)
     return np.clip(js + js.T, 0.0, 2.0)
 
 
-def _pair_s_log_s(block: np.ndarray) -> np.ndarray:
-    """Upper triangle of sum(s log2 s), s = p_i + p_j, over one chunk of atoms."""
+def _pair_terms(block: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Over one chunk of atoms: the upper triangle of sum(s log2 s), s = p_i + p_j, and sum(p + p log2 p) per row."""
     views = block.shape[0]
     out = np.zeros((views, views))
     s = np.empty((views - 1, block.shape[1]), dtype=np.float32)
@@ -70,7 +73,32 @@ def _pair_s_log_s(block: np.ndarray) -> np.ndarray:
         np.log2(rest, out=log_rest)
         log_rest *= rest
         out[i, i + 1 :] = log_rest.sum(axis=1, dtype=np.float64)
-    return out
+    wide = block.astype(np.float64)
+    return out, wide.sum(axis=1) + np.einsum("va,va->v", wide, np.log2(wide))
+
+
+def corrected_block_js(
+    blocks: np.ndarray,
+    sample_voxels: np.ndarray,
+    sample_blocks: np.ndarray,
+    sampled_fraction: float,
+    js=js_matrix,
+) -> np.ndarray:
+    """JS over voxel blocks, plus an estimate of what merging voxels into blocks lost.
+
+    Merging voxels only lowers JS; the loss is a sum over blocks of
+    (sum over the block's voxels of f) - (f of the block). It is measured
+    exactly on a regular lattice of sampled blocks, whose voxels the backend
+    reports one by one, and scaled up by the lattice's share of the blocks.
+    The loss varies smoothly across the volume, so a systematic sample of
+    1/8 to 1/64 of the blocks estimates it well (``make bench`` measures it).
+    All inputs are (V, n) masses already divided by each view's total.
+    """
+    estimate = js(blocks)
+    if sample_voxels.shape[1]:
+        estimate = estimate + (js(sample_voxels) - js(sample_blocks)) / sampled_fraction
+    np.fill_diagonal(estimate, 0.0)
+    return np.clip(estimate, 0.0, 2.0)
 
 
 def likelihood(js: np.ndarray, threshold: float) -> np.ndarray:

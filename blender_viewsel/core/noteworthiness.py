@@ -12,21 +12,30 @@ DEFAULT_OPACITY_THRESHOLD = 1e-3
 IMPORTANCE_MODES = ("multiply", "replace")
 
 
-def value_information(data: np.ndarray, bins: int = DEFAULT_BINS) -> np.ndarray:
-    """I_j = -log2(count(bin of x_j) / J) over a ``bins``-bin histogram of all values."""
+def value_information(data: np.ndarray, bins: int = DEFAULT_BINS, empty: np.ndarray | None = None) -> np.ndarray:
+    """I_j = -log2(count(bin of x_j) / J) over a ``bins``-bin histogram of all values.
+
+    ``empty`` voxels (no value) stay out of the histogram and get I = 0.
+    """
     if bins < 2:
         raise ViewselError(f"--bins must be at least 2, got {bins}")
-    lo, hi = float(np.min(data)), float(np.max(data))
+    valued = data if empty is None else data[~empty]
+    if valued.size == 0:
+        return np.zeros(data.shape, dtype=np.float32)
+    lo, hi = float(np.min(valued)), float(np.max(valued))
     if hi <= lo:
         return np.zeros(data.shape, dtype=np.float32)
     index = np.empty(data.shape, dtype=np.float32)
     np.subtract(data, lo, out=index)
     index *= bins / (hi - lo)
-    index = np.minimum(index.astype(np.int32), bins - 1)
-    counts = np.bincount(index.ravel(), minlength=bins)
+    index = np.clip(index.astype(np.int32), 0, bins - 1)
+    counts = np.bincount(index.ravel() if empty is None else index[~empty], minlength=bins)
     with np.errstate(divide="ignore"):
-        information = -np.log2(counts / data.size)
-    return information.astype(np.float32)[index]
+        information = -np.log2(counts / valued.size)
+    information = information.astype(np.float32)[index]
+    if empty is not None:
+        information[empty] = 0.0
+    return information
 
 
 def noteworthiness(

@@ -36,6 +36,8 @@ from .volume import VolumeData, downsample
 # Bytes of working memory per voxel: the float32 fields (data, opacity,
 # information, weight, 1/W, log transmittance) and the per-axis permuted copies.
 _BYTES_PER_VOXEL = 4 * 14
+# Per atom and view: the float32 masses and the JS matrix's float32 working copy.
+_BYTES_PER_ATOM_AND_VIEW = 4 * 2
 
 
 @dataclass(frozen=True)
@@ -51,7 +53,7 @@ class Settings:
     separation: float | None = None  # None: the likelihood threshold
     angular_weight: float = 0.0
     max_resolution: int | None = None
-    atom_budget: int = 1 << 16  # most atoms (voxel blocks) in the JS matrix; exact when voxels fit
+    atom_budget: int = 1 << 18  # most atoms (voxel blocks) in the JS matrix; exact when the kept voxels fit
 
 
 @dataclass(frozen=True)
@@ -69,35 +71,102 @@ def run(generator: Generator) -> Result:
             return stop.value
 
 
-def atom_block(inverse_weight: np.ndarray, budget: int) -> int:
-    """The smallest block edge whose blocks holding kept voxels number at most ``budget``."""
+@dataclass(frozen=True)
+class AtomPlan:
+    """How the JS matrix sums voxels: blocks of ``block`` voxels, and a lattice of sampled blocks.
+
+    ``kept_blocks`` are the flat indices (block grid, C order) of the blocks
+    holding kept voxels: the columns stored per view. ``samples`` are the
+    flat [x, y, z] indices of the kept voxels inside the sampled blocks
+    (every ``period``-th block along each axis), whose masses the backend
+    reports one by one; ``sample_columns`` the sampled blocks' columns;
+    ``sampled_fraction`` their share of the kept blocks.
+    """
+
+    block: int
+    grid: tuple[int, int, int]
+    kept_blocks: np.ndarray
+    period: int | None = None
+    samples: np.ndarray | None = None
+    sample_columns: np.ndarray | None = None
+    sampled_fraction: float = 1.0
+
+    @property
+    def atoms(self) -> int:
+        return len(self.kept_blocks) + (0 if self.samples is None else len(self.samples))
+
+    @property
+    def method(self) -> str:
+        if self.block == 1:
+            return "exact"
+        if self.period is None:
+            return f"{self.block}^3-voxel blocks"
+        return f"{self.block}^3-voxel blocks, merging loss from 1 in {self.period}^3 blocks"
+
+
+MAX_PERIOD = 6  # sparser lattices than 1 block in 216 estimate the merging loss too coarsely
+
+
+def plan_atoms(inverse_weight: np.ndarray, budget: int, samples: bool = True) -> AtomPlan:
+    """The finest atoms within ``budget``: voxels if they fit, else blocks plus a lattice of voxel samples.
+
+    Blocks take at most three quarters of the budget; the densest lattice
+    whose voxels fit in the rest is sampled.
+    """
+    if budget < 1:
+        raise ViewselError(f"--atom-budget must be at least 1, got {budget}")
     kept = inverse_weight > 0
     block = 1
     while True:
-        bx, by, bz = block_shape(kept.shape, block)
-        padded = np.zeros((bx * block, by * block, bz * block), dtype=bool)
+        grid = block_shape(kept.shape, block)
+        padded = np.zeros(tuple(g * block for g in grid), dtype=np.int32)
         padded[: kept.shape[0], : kept.shape[1], : kept.shape[2]] = kept
-        count = int(padded.reshape(bx, block, by, block, bz, block).any(axis=(1, 3, 5)).sum())
-        if count <= budget or block >= max(kept.shape):
-            return block
+        counts = padded.reshape(grid[0], block, grid[1], block, grid[2], block).sum(axis=(1, 3, 5))
+        kept_blocks = np.flatnonzero(counts)
+        if len(kept_blocks) <= (budget if block == 1 else budget * 3 // 4) or block >= max(kept.shape):
+            break
         block += 1
+    if block == 1 or not samples:
+        return AtomPlan(block, grid, kept_blocks)
+    for period in range(2, MAX_PERIOD + 1):
+        lattice = np.zeros(grid, dtype=bool)
+        lattice[period // 2 :: period, period // 2 :: period, period // 2 :: period] = True
+        lattice &= counts > 0
+        if lattice.any() and len(kept_blocks) + int(counts[lattice].sum()) <= budget:
+            in_lattice = np.repeat(np.repeat(np.repeat(lattice, block, 0), block, 1), block, 2)
+            voxels = np.flatnonzero(in_lattice[: kept.shape[0], : kept.shape[1], : kept.shape[2]] & kept)
+            columns = np.searchsorted(kept_blocks, np.flatnonzero(lattice))
+            fraction = float(lattice.sum()) / len(kept_blocks)
+            return AtomPlan(block, grid, kept_blocks, period, voxels, columns, fraction)
+    return AtomPlan(block, grid, kept_blocks)
 
 
-def check_memory(shape: tuple[int, int, int], views: int, source: str) -> None:
+def check_memory(shape: tuple[int, int, int], views: int, budget: int, source: str) -> None:
     """Refuse a volume that cannot fit, and say what --max-resolution would."""
     available = _available_memory()
     if available is None:
         return
     voxels = int(np.prod(shape))
-    needed = voxels * _BYTES_PER_VOXEL + views * (1 << 16) * 8
+    per_views = views * min(budget, voxels) * _BYTES_PER_ATOM_AND_VIEW
+    needed = voxels * _BYTES_PER_VOXEL + per_views
     if needed <= available:
         return
-    fit = int(max(shape) * (available / needed) ** (1 / 3))
+    # The atoms per view are at most the voxels: solve with atoms = voxels, then with atoms = budget.
+    fitting_voxels = available / (_BYTES_PER_VOXEL + views * _BYTES_PER_ATOM_AND_VIEW)
+    if fitting_voxels > budget:
+        fitting_voxels = (available - views * budget * _BYTES_PER_ATOM_AND_VIEW) / _BYTES_PER_VOXEL
+    if fitting_voxels < 8:
+        advice = f"try a smaller --atom-budget (now {budget}) or fewer views (now {views})"
+    else:
+        advice = f"try --max-resolution {max(2, int(max(shape) * (fitting_voxels / voxels) ** (1 / 3)))}"
     raise ViewselError(
-        f"volume {'x'.join(map(str, shape))} needs about {needed / 2**30:.1f} GiB, "
-        f"{available / 2**30:.1f} GiB is free; try --max-resolution {max(fit, 2)}",
+        f"volume {'x'.join(map(str, shape))} needs about {_size(needed)}, {_size(available)} is free; {advice}",
         source or None,
     )
+
+
+def _size(count: float) -> str:
+    return f"{count / 2**30:.1f} GiB" if count >= 2**30 else f"{count / 2**20:.0f} MiB"
 
 
 def _available_memory() -> int | None:
@@ -123,7 +192,9 @@ def prepare_fields(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Opacity and inverse noteworthiness (1/W on kept voxels, else 0) of a volume."""
     opacity = tf.opacity(volume.data, value_range)
-    information = value_information(volume.data, settings.bins)
+    if volume.empty is not None:
+        opacity[volume.empty] = 0.0
+    information = value_information(volume.data, settings.bins, volume.empty)
     weight = noteworthiness(opacity, information, importance, settings.importance_mode)
     inverse = inverse_noteworthiness(opacity, weight, settings.opacity_threshold)
     return opacity, inverse
@@ -139,6 +210,29 @@ def _nothing_to_score(volume: VolumeData, tf: TransferFunction, threshold: float
         f"over values {lo:g}..{hi:g}: nothing to score",
         volume.source or None,
     )
+
+
+def _stream_views(backend, sphere: ViewSphere, plan: AtomPlan):
+    """Stream the backend's summaries into entropies and per-view normalised masses (a sub-generator)."""
+    entropy = np.empty(sphere.count)
+    masses = np.empty((sphere.count, len(plan.kept_blocks)), dtype=np.float32)
+    sample_masses = None if plan.samples is None else np.empty((sphere.count, len(plan.samples)), np.float32)
+    for i, summary in enumerate(backend.summaries(sphere.directions)):
+        entropy[i] = summary.entropy
+        # NOTE: divided by sigma here so that float32 keeps full relative precision at any scale.
+        scale = 1.0 / summary.sigma if summary.sigma > 0 else 0.0
+        masses[i] = summary.atom_mass[plan.kept_blocks] * scale
+        if sample_masses is not None:
+            sample_masses[i] = summary.sample_mass * scale
+        yield Progress(0.9 * (i + 1) / sphere.count, f"view {i + 1}/{sphere.count}")
+    return entropy, masses, sample_masses
+
+
+def js_for_plan(masses: np.ndarray, sample_masses: np.ndarray | None, plan: AtomPlan, js=measures.js_matrix):
+    """The JS matrix over the plan's atoms; masses are (V, kept blocks), normalised per view."""
+    if sample_masses is None:
+        return js(masses)
+    return measures.corrected_block_js(masses, sample_masses, masses[:, plan.sample_columns], plan.sampled_fraction, js)
 
 
 def evaluate(
@@ -163,7 +257,7 @@ def evaluate(
         volume = downsample(volume, limit)
         if importance is not None:
             importance = downsample(importance, limit)
-    check_memory(volume.shape, sphere.count, volume.source)
+    check_memory(volume.shape, sphere.count, settings.atom_budget, volume.source)
     yield Progress(0.0, "transfer function and noteworthiness")
     value_range = tf.resolved_range(original.data)
     opacity, inverse = prepare_fields(
@@ -171,26 +265,21 @@ def evaluate(
     )
     if not inverse.any():
         raise _nothing_to_score(volume, tf, settings.opacity_threshold)
-    block = atom_block(inverse, settings.atom_budget)
+    plan = plan_atoms(inverse, settings.atom_budget, getattr(backend, "supports_samples", False))
     timings["prepare"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
-    summaries = []
     with backend:
-        backend.open(opacity, volume.spacing, inverse, block)
-        for i, summary in enumerate(backend.summaries(sphere.directions)):
-            summaries.append(summary)
-            yield Progress(0.9 * (i + 1) / sphere.count, f"view {i + 1}/{sphere.count}")
+        extra = {} if plan.samples is None else {"samples": plan.samples}
+        backend.open(opacity, volume.spacing, inverse, plan.block, **extra)
+        entropy, masses, sample_masses = yield from _stream_views(backend, sphere, plan)
         backend_name = backend.name
         js_on_backend = getattr(backend, "js_matrix", None)
         timings["visibility"] = time.perf_counter() - clock
 
         clock = time.perf_counter()
         yield Progress(0.9, "view distances")
-        entropy = np.array([s.entropy for s in summaries])
-        masses = np.stack([s.atom_mass for s in summaries])
-        probabilities = measures.atom_probabilities(masses[:, masses.any(axis=0)])
-        js = js_on_backend(probabilities) if js_on_backend else measures.js_matrix(probabilities)
+        js = js_for_plan(masses, sample_masses, plan, js_on_backend or measures.js_matrix)
     timings["js_matrix"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
@@ -215,8 +304,9 @@ def evaluate(
         "tf_range": list(value_range),
         "likelihood_threshold": threshold,
         "separation": separation,
-        "atom_block": block,
-        "atoms": int(probabilities.shape[1]),
+        "atom_block": plan.block,
+        "atoms": plan.atoms,
+        "js_method": plan.method,
         "importance": importance.source if importance is not None else None,
     }
     views = [

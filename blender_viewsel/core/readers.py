@@ -13,6 +13,7 @@ file had such an orientation.
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import importlib.util
 import math
@@ -111,8 +112,9 @@ def read_volume(
         supported = ", ".join(SUPPORTED_EXTENSIONS)
         raise ViewselError(f"unknown volume format {ext or '(no extension)'!r}; supported: {supported}", path)
 
-    data = _finish(data, path, nan_as_zero, notes)
+    data, empty = finish_volume(data, path, nan_as_zero, notes)
     return VolumeData(
+        empty=empty,
         data=data,
         spacing=spacing,
         name=_stem(path),
@@ -149,7 +151,14 @@ def _pick_step(data: np.ndarray, step: int | None, path: Path, axis: int | None)
 
 
 def _finish(data: np.ndarray, path: Path, nan_as_zero: bool, notes: list[str]) -> np.ndarray:
-    """Check size and finiteness; return C-contiguous float32."""
+    """Check size and finiteness; return C-contiguous float32 (NaN/Inf replaced, see ``finish_volume``)."""
+    return finish_volume(data, path, nan_as_zero, notes)[0]
+
+
+def finish_volume(
+    data: np.ndarray, path: Path, nan_as_zero: bool, notes: list[str]
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Check size and finiteness; return C-contiguous float32 and the mask of empty (NaN/Inf) voxels or None."""
     if data.ndim != 3:
         raise ViewselError(f"expected a 3D volume, got shape {tuple(data.shape)}", path)
     if data.size == 0:
@@ -162,14 +171,15 @@ def _finish(data: np.ndarray, path: Path, nan_as_zero: bool, notes: list[str]) -
             raise ViewselError(f"{bad} voxels are NaN or Inf; pass --nan-as-zero to treat them as empty", path)
         if bad == data.size:
             raise ViewselError("every voxel is NaN or Inf", path)
-        # The lowest finite value keeps the histogram and the transfer function's range intact; 0 could lie
-        # outside the data's range. The pipeline gives these voxels zero opacity.
+        # The lowest finite value keeps the transfer function's range intact; 0 could lie outside the data's
+        # range. The returned mask gives these voxels zero opacity and keeps them out of the histogram.
         low = float(data[finite].min())
         if not data.flags.writeable or not data.flags.owndata:
             data = data.copy()
         data[~finite] = low
-        notes.append(f"{bad} NaN/Inf voxels treated as 0 opacity (set to the lowest finite value, {low:g})")
-    return data
+        notes.append(f"{bad} NaN/Inf voxels treated as 0 opacity")
+        return data, ~finite
+    return data, None
 
 
 def _clean_spacing(values, path: Path, notes: list[str]) -> tuple[float, float, float]:
@@ -215,6 +225,30 @@ def _read_npy(path: Path, step: int | None) -> tuple[np.ndarray, int | None]:
 # ----------------------------------------------------------------------------- .nrrd / .nhdr
 
 
+def _nrrd_axes(header, ndim: int, path: Path):
+    """(kinds, space directions, time axis or None) of an NRRD header; a non-spatial axis in 3D is an error."""
+    kinds = [str(k).lower() for k in header.get("kinds", [])] or ["domain"] * ndim
+    directions = header.get("space directions")
+
+    def non_spatial(axis: int) -> bool:
+        if axis < len(kinds) and kinds[axis] not in _NRRD_SPATIAL_KINDS:
+            return True
+        if directions is not None and axis < len(directions):
+            return bool(np.all(np.isnan(np.asarray(directions[axis], dtype=float))))
+        return False
+
+    flagged = [a for a in range(ndim) if non_spatial(a)]
+    if ndim == 4:
+        # The one non-spatial axis holds the steps ('time', or 'list' first as some tools write); else the last.
+        return kinds, directions, flagged[0] if len(flagged) == 1 else 3
+    if ndim == 3 and flagged:
+        kind = kinds[flagged[0]] if flagged[0] < len(kinds) else "none"
+        raise ViewselError(
+            f"axis {flagged[0]} is a {kind!r} axis, not a spatial one: this is not a 3D scalar volume", path
+        )
+    return kinds, directions, None
+
+
 def _read_nrrd(path: Path, step: int | None, notes: list[str]):
     import nrrd
 
@@ -225,29 +259,8 @@ def _read_nrrd(path: Path, step: int | None, notes: list[str]):
         raise ViewselError(f"cannot read as NRRD ({_describe(e)})", path) from None
     _as_numeric(data, path)
     ndim = data.ndim
-    kinds = [str(k).lower() for k in header.get("kinds", [])] or ["domain"] * ndim
-    directions = header.get("space directions")
+    _kinds, directions, time_axis = _nrrd_axes(header, ndim, path)
     spacings = header.get("spacings")
-
-    def non_spatial(axis: int) -> bool:
-        if axis < len(kinds) and kinds[axis] not in _NRRD_SPATIAL_KINDS:
-            return True
-        if directions is not None and axis < len(directions):
-            row = np.asarray(directions[axis], dtype=float)
-            return bool(np.all(np.isnan(row)))
-        return False
-
-    time_axis = None
-    if ndim == 4:
-        flagged = [a for a in range(4) if non_spatial(a)]
-        time_axis = flagged[0] if len(flagged) == 1 else 3
-    elif ndim == 3:
-        flagged = [a for a in range(3) if non_spatial(a)]
-        if flagged:
-            kind = kinds[flagged[0]] if flagged[0] < len(kinds) else "none"
-            raise ViewselError(
-                f"axis {flagged[0]} is a {kind!r} axis, not a spatial one: this is not a 3D scalar volume", path
-            )
     frame, step_used = _pick_step(data, step, path, axis=time_axis)
     axes = [a for a in range(ndim) if a != time_axis]
 
@@ -292,6 +305,8 @@ def _read_nifti(path: Path, step: int | None, notes: list[str]):
         if len(shape) == 4:
             count = shape[3]
             index = 0 if step is None else int(step)
+            if count == 0:
+                raise ViewselError(f"empty time series (shape {shape})", path)
             if index >= count:
                 raise ViewselError(f"--step {index} is out of range: the file has {count} steps (0..{count - 1})", path)
             # Slicing the proxy reads (and scales) one frame only, not the whole series.
@@ -389,7 +404,7 @@ def _load_bundled_openvdb():
     if spec is None:
         return None
     roots = list(spec.submodule_search_locations or [])
-    if not roots and spec.origin:
+    if not roots and spec.origin and os.path.isabs(spec.origin):  # inside Blender bpy is "built-in": no folder
         roots = [os.path.dirname(spec.origin)]
     this = f"python{sys.version_info.major}.{sys.version_info.minor}"
     for root in roots:
@@ -620,18 +635,57 @@ def write_vdb(volume: VolumeData, path, grid_name: str = "density") -> Path:
         vdb.write(str(tmp), [grid])
         os.replace(tmp, path)
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
-        try:
+        with contextlib.suppress(OSError):
             tmp.unlink()
-        except OSError:
-            pass
         raise ViewselError(f"cannot write VDB ({_describe(e)})", path) from None
     return path
+
+
+# ----------------------------------------------------------------------------- time series
+
+
+def count_steps(path) -> int:
+    """How many steps ``read_volume(path, step=...)`` accepts: the 4th axis of a 4D file, else 1.
+
+    Reads headers only (a memory map for .npy), so it is cheap on big series.
+    """
+    path = Path(os.fspath(path)).expanduser()
+    _check_file(path)
+    ext = _extension(path)
+    shape: tuple[int, ...] = ()
+    try:
+        if ext == ".npy":
+            shape = tuple(np.load(path, allow_pickle=False, mmap_mode="r").shape)
+            return shape[-1] if len(shape) == 4 else 1
+        if ext in (".nrrd", ".nhdr"):
+            import nrrd
+
+            header = nrrd.read_header(str(path))
+            sizes = [int(n) for n in header.get("sizes", [])]
+            _kinds, _dirs, axis = _nrrd_axes(header, len(sizes), path)
+            return sizes[axis] if axis is not None else 1
+        if ext in (".nii", ".nii.gz"):
+            import nibabel
+
+            shape = tuple(int(n) for n in nibabel.load(str(path)).shape)
+            while len(shape) > 4 and shape[-1] == 1:
+                shape = shape[:-1]
+            return shape[3] if len(shape) == 4 else 1
+    except ViewselError:
+        raise
+    except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
+        raise ViewselError(f"cannot read the header ({_describe(e)})", path) from None
+    if ext in SUPPORTED_EXTENSIONS:
+        return 1  # .vdb and .raw hold one volume
+    raise ViewselError(
+        f"unknown volume format {ext or '(no extension)'!r}; supported: {', '.join(SUPPORTED_EXTENSIONS)}", path
+    )
 
 
 # ----------------------------------------------------------------------------- importance
 
 
-def read_importance(path, like: VolumeData, **kw) -> np.ndarray:
+def read_importance(path, like: VolumeData, **kw) -> VolumeData:
     """Read a per-voxel importance volume matching ``like``'s shape; values must be >= 0."""
     volume = read_volume(path, **kw)
     if volume.shape != like.shape:
@@ -639,7 +693,7 @@ def read_importance(path, like: VolumeData, **kw) -> np.ndarray:
     negative = int(np.count_nonzero(volume.data < 0))
     if negative:
         raise ViewselError(f"importance must be >= 0, but {negative} voxels are negative", path)
-    return volume.data
+    return volume
 
 
 def _describe(e: BaseException) -> str:

@@ -20,6 +20,7 @@ class ViewRecord:
     likelihood: float
     instability: float | None
     partition: int
+    extra: dict = field(default_factory=dict)  # per-view fields other stages add (time series), merged into the JSON
 
 
 @dataclass
@@ -59,7 +60,7 @@ class Result:
             "settings": _clean(self.settings),
             "backend": self.backend,
             "notes": list(self.notes),
-            "views": [_clean(asdict(v)) for v in self.views],
+            "views": [_view_dict(v) for v in self.views],
             "representatives": list(self.representatives),
             "best": self.best,
         }
@@ -89,7 +90,7 @@ class Result:
             spacing=data["spacing"],
             settings=data["settings"],
             backend=data["backend"],
-            views=[ViewRecord(**v) for v in data["views"]],
+            views=[_view_record(v) for v in data["views"]],
             representatives=data["representatives"],
             best=data["best"],
             timings=data.get("timings") or {},
@@ -107,6 +108,20 @@ class Result:
                 return cls.from_dict(json.load(handle))
         except (OSError, ValueError, KeyError, TypeError) as error:
             raise ViewselError(f"not a readable result file ({error})", path) from None
+
+
+_VIEW_FIELDS = ("direction", "entropy", "likelihood", "instability", "partition")
+
+
+def _view_dict(view: ViewRecord) -> dict:
+    data = asdict(view)
+    data.update(data.pop("extra"))
+    return _clean(data)
+
+
+def _view_record(data: dict) -> ViewRecord:
+    extra = {k: v for k, v in data.items() if k not in _VIEW_FIELDS}
+    return ViewRecord(**{k: data[k] for k in _VIEW_FIELDS}, extra=extra)
 
 
 def _clean(value):

@@ -62,7 +62,7 @@ class TransferFunction:
 
     def lut(self, size: int = LUT_SIZE) -> np.ndarray:
         """Opacity at ``size`` evenly spaced normalised values in [0, 1]."""
-        positions, alphas = zip(*self.points)
+        positions, alphas = zip(*self.points, strict=True)
         return np.interp(np.linspace(0.0, 1.0, size), positions, alphas).astype(np.float32)
 
     def resolved_range(self, data: np.ndarray) -> tuple[float, float]:

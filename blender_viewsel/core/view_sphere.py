@@ -18,6 +18,9 @@ BASES = ("octahedron", "icosahedron")
 BASE_FACES = {"octahedron": 8, "icosahedron": 20}
 MAX_LEVEL = 5
 DEFAULT_SPHERE = "octahedron:2"
+# A hull facet whose plane passes closer than this to the centre spans a gap, not the sphere: even the
+# coarsest tessellation (8 views) has facets at distance 1/sqrt(3) ~ 0.58.
+_FLAT_FACET = 0.1
 
 
 @dataclass(frozen=True)
@@ -137,9 +140,10 @@ def sphere_for_view_count(views: int) -> ViewSphere:
     counts = sorted(
         (abs(BASE_FACES[b] * 4**n - views), BASES.index(b), b, n) for b in BASES for n in range(MAX_LEVEL + 1)
     )
+    smallest = min(BASE_FACES.values())
     largest = max(BASE_FACES[b] * 4**MAX_LEVEL for b in BASES)
-    if views < 1 or views > 2 * largest:
-        raise ViewselError(f"--views {views}: choose between 8 and {largest} views")
+    if views < smallest or views > largest:
+        raise ViewselError(f"--views {views}: choose between {smallest} and {largest} views")
     _, _, base, level = counts[0]
     return tessellate(base, level)
 
@@ -165,7 +169,10 @@ def from_directions(directions: np.ndarray, source: str = "directions") -> ViewS
     if len(unit) >= 4:
         try:
             hull = ConvexHull(unit)
-            pairs = {(min(a, b), max(a, b)) for s in hull.simplices for a, b in ((s[0], s[1]), (s[1], s[2]), (s[2], s[0]))}
+            # Facets with the centre on their inner side lie on the sphere; one that spans a hole in a partial
+            # set of directions (a cap, a hemisphere) passes the centre closely or on the wrong side.
+            on_sphere = hull.simplices[hull.equations[:, 3] < -_FLAT_FACET]
+            pairs = {(min(a, b), max(a, b)) for s in on_sphere for a, b in zip(s, np.roll(s, 1), strict=True)}
             edges = np.array(sorted(pairs), dtype=np.int64).reshape(-1, 2)
         except QhullError:
             pass  # coplanar directions (e.g. all on one circle): no triangulation, no instability

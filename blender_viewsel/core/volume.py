@@ -28,6 +28,7 @@ class VolumeData:
     step: int | None = None
     origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
     notes: tuple[str, ...] = field(default=())
+    empty: np.ndarray | None = None  # bool [x, y, z]: voxels with no value (NaN/Inf read with --nan-as-zero)
 
     def __post_init__(self):
         if self.data.ndim != 3:
@@ -73,10 +74,15 @@ def downsample(volume: VolumeData, max_resolution: int) -> VolumeData:
         return volume
     factor = max_resolution / longest
     new_shape = tuple(max(1, round(n * factor)) for n in volume.shape)
-    zoom = [m / n for m, n in zip(new_shape, volume.shape)]
+    zoom = [m / n for m, n in zip(new_shape, volume.shape, strict=True)]
     data = ndimage.zoom(volume.data, zoom, order=1, mode="nearest", grid_mode=True, prefilter=False)
-    spacing = tuple(s * n / m for s, n, m in zip(volume.spacing, volume.shape, data.shape))
+    empty = None
+    if volume.empty is not None:
+        empty = ndimage.zoom(volume.empty.astype(np.float32), zoom, order=1, mode="nearest", grid_mode=True) > 0.5
+    spacing = tuple(s * n / m for s, n, m in zip(volume.spacing, volume.shape, data.shape, strict=True))
     half = 0.5 * np.asarray(volume.spacing)
     origin = tuple(np.asarray(volume.origin) - half + 0.5 * np.asarray(spacing))
     note = f"scored a downsampled copy: {'x'.join(map(str, volume.shape))} -> {'x'.join(map(str, data.shape))}"
-    return replace(volume, data=data.astype(np.float32), spacing=spacing, origin=origin, notes=volume.notes + (note,))
+    return replace(
+        volume, data=data.astype(np.float32), spacing=spacing, origin=origin, notes=volume.notes + (note,), empty=empty
+    )

@@ -21,13 +21,15 @@ class ViewSummary:
     """Per-view sums over kept voxels of u_j = v_j / W_j.
 
     ``sigma`` = sum u_j, ``u_log_u`` = sum u_j log2 u_j, ``atom_mass`` the
-    sums of u_j over each atom block (flattened block grid, C order).
+    sums of u_j over each atom block (flattened block grid, C order),
+    ``sample_mass`` u_j itself at chosen voxels (backends with ``supports_samples``).
     The view entropy is log2(sigma) - u_log_u / sigma.
     """
 
     sigma: float
     u_log_u: float
     atom_mass: np.ndarray
+    sample_mass: np.ndarray | None = None  # u at the voxels asked for as ``samples``, when supported
 
     @property
     def entropy(self) -> float:
@@ -64,7 +66,7 @@ class VisibilityBackend(ABC):
     def summary(self, direction) -> ViewSummary:
         """The summary of one view."""
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - optional hook, most backends free things here
         """Free what ``open`` allocated; safe to call twice."""
 
 

@@ -6,8 +6,9 @@ as one batch, side by side in the targets: one draw per slice advances all of th
 atom blocks a second pass adds up the layer's tiles into an atom atlas, so one small read-back per batch
 gives every view's summary.
 
-NOTE: no compute-shader path: on the one GL here (llvmpipe) it could not be timed against the fragment path
-on real hardware, and the fragment path is the one that runs everywhere. See DESIGN.md section 5.
+NOTE: no compute-shader path. The brief allows one only where it is shown faster, and no real GPU was at hand
+to show it; Blender's Python ``gpu`` module also has no storage buffers or coherent images, so a compute sweep
+would need a dispatch per slice just like this pass. The fragment path runs on every Blender GPU backend.
 """
 
 from __future__ import annotations
@@ -110,7 +111,6 @@ class BlenderGPUBackend(VisibilityBackend):
         self.max_batch = int(max_batch)
         self.memory_budget = int(memory_budget)
         self._shaders: dict[str, object] = {}
-        self._batch = None
         self._volume = None
         self.setup_note = None
         self.shape = None
@@ -283,7 +283,7 @@ class BlenderGPUBackend(VisibilityBackend):
                 size = self._views_per_batch(axis)
                 for first in range(0, len(members), size):
                     batch = members[first : first + size]
-                    for index, summary in zip(batch, self._sweep([chunk[i] for i in batch])):
+                    for index, summary in zip(batch, self._sweep([chunk[i] for i in batch]), strict=True):
                         results[index] = summary
             yield from results
 

@@ -200,7 +200,7 @@ class ModernGLBackend(VisibilityBackend):
         if self._volume is None:
             raise RuntimeError("open() the backend first")
         views = np.zeros(len(directions), dtype=[("i", "<i4", 4), ("f", "<f4", 4)])
-        for row, direction in zip(views, directions):
+        for row, direction in zip(views, directions, strict=True):
             axis, reverse, f, w, exponent = view_parameters(direction, self.spacing)
             row["i"] = (axis, int(reverse), *f)
             row["f"] = (*w, exponent, 0.0)

@@ -32,9 +32,17 @@ class _AxisLayout:
 
     SPARSE_BELOW = 0.3  # fraction of a slice kept under which gathering beats a dense pass
 
-    def __init__(self, log_transmit: np.ndarray, inverse_weight: np.ndarray | None, axis: int, block: int):
+    def __init__(
+        self,
+        log_transmit: np.ndarray,
+        inverse_weight: np.ndarray | None,
+        axis: int,
+        block: int,
+        samples: np.ndarray | None = None,
+    ):
         self.log_transmit = np.ascontiguousarray(np.moveaxis(log_transmit, axis, 0))
         count, n1, n2 = self.log_transmit.shape
+        self.samples = self._sample_slices(samples, inverse_weight, log_transmit.shape, axis)
         self.block = block
         self.layer_shape = block_shape((count, n1, n2), block)
         self.dense: list[np.ndarray | None] = []
@@ -54,6 +62,23 @@ class _AxisLayout:
                 self.dense.append(None)
                 kept = (index.astype(np.int32), flat[index], local_atom[index].astype(np.int32))
                 self.sparse.append(kept if len(index) else None)
+
+    @staticmethod
+    def _sample_slices(samples, inverse_weight, shape, axis) -> list[tuple[np.ndarray, np.ndarray, np.ndarray] | None]:
+        """Per slice along ``axis``: (index in the slice, index in ``samples``, 1/W) of the sampled voxels."""
+        if samples is None or inverse_weight is None:
+            return []
+        coords = np.unravel_index(samples, shape)
+        others = [coords[a] for a in range(3) if a != axis]
+        n2 = shape[[a for a in range(3) if a != axis][1]]
+        in_slice = (others[0] * n2 + others[1]).astype(np.int64)
+        weights = inverse_weight.ravel()[samples]
+        out: list[tuple[np.ndarray, np.ndarray, np.ndarray] | None] = [None] * shape[axis]
+        order = np.argsort(coords[axis], kind="stable")
+        slices, starts = np.unique(coords[axis][order], return_index=True)
+        for s, chunk in zip(slices, np.split(order, starts[1:]), strict=True):
+            out[s] = (in_slice[chunk], chunk, weights[chunk])
+        return out
 
     def block_sums(self, layer_u: np.ndarray, out: np.ndarray) -> None:
         """Add the sums of a layer's u (summed over its slices) over each block to ``out`` (b1 * b2)."""
@@ -76,10 +101,21 @@ class NumpyBackend(VisibilityBackend):
         self.threads = max(1, threads or os.cpu_count() or 1)
         self._layouts: dict[int, _AxisLayout] = {}
 
-    def open(self, opacity: np.ndarray, spacing, inverse_weight: np.ndarray | None = None, block: int = 1) -> None:
+    # Reports u at single voxels (``samples``) beside the block sums; GL backends do not.
+    supports_samples = True
+
+    def open(
+        self,
+        opacity: np.ndarray,
+        spacing,
+        inverse_weight: np.ndarray | None = None,
+        block: int = 1,
+        samples: np.ndarray | None = None,
+    ) -> None:
         self.shape = tuple(opacity.shape)
         self.spacing = tuple(float(s) for s in spacing)
         self.block = int(block)
+        self._samples = None if samples is None else np.asarray(samples, dtype=np.int64)
         with np.errstate(divide="ignore"):
             self._log_transmit = np.log1p(-np.clip(opacity, 0.0, 1.0, dtype=np.float32))
         self._inverse = None if inverse_weight is None else np.asarray(inverse_weight, dtype=np.float32)
@@ -89,12 +125,13 @@ class NumpyBackend(VisibilityBackend):
         self._layouts = {}
         self._log_transmit = None
         self._inverse = None
+        self._samples = None
 
     def _layout(self, axis: int) -> _AxisLayout:
         # NOTE: built on first use: most direction sets touch all three axes,
         # but a single-view call should not pay for three permuted copies.
         if axis not in self._layouts:
-            self._layouts[axis] = _AxisLayout(self._log_transmit, self._inverse, axis, self.block)
+            self._layouts[axis] = _AxisLayout(self._log_transmit, self._inverse, axis, self.block, self._samples)
         return self._layouts[axis]
 
     def _sweep(self, direction) -> Iterator[tuple[int, np.ndarray]]:
@@ -143,10 +180,14 @@ class NumpyBackend(VisibilityBackend):
         layers, b1, b2 = layout.layer_shape
         mass = np.zeros((layers, b1 * b2), dtype=np.float64)
         sigma = u_log_u = 0.0
+        sample_mass = None if self._samples is None else np.zeros(len(self._samples))
         u_slice = log_slice = None
         # Dense slices add into one buffer per layer of blocks, reduced to blocks once per layer.
         layer_u, layer = None, None
         for index, slice_visibility in self._sweep(direction):
+            if sample_mass is not None and layout.samples[index] is not None:
+                where, into, inverse = layout.samples[index]
+                sample_mass[into] = slice_visibility.ravel()[where] * inverse
             dense, sparse = layout.dense[index], layout.sparse[index]
             if dense is not None:
                 if u_slice is None:
@@ -172,7 +213,7 @@ class NumpyBackend(VisibilityBackend):
         if layer is not None:
             layout.block_sums(layer_u, mass[layer])
         atom_mass = np.moveaxis(mass.reshape(layers, b1, b2), 0, geometry.axis).ravel()
-        return ViewSummary(sigma, u_log_u, atom_mass)
+        return ViewSummary(sigma, u_log_u, atom_mass, sample_mass)
 
     def summaries(self, directions: Iterable) -> Iterator[ViewSummary]:
         directions = [np.asarray(d, dtype=np.float64) for d in directions]

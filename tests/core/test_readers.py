@@ -13,7 +13,7 @@ import pytest
 
 from blender_viewsel.core import readers
 from blender_viewsel.core.errors import ViewselError
-from blender_viewsel.core.readers import SUPPORTED_EXTENSIONS, list_grids, read_importance, read_volume
+from blender_viewsel.core.readers import SUPPORTED_EXTENSIONS, count_steps, list_grids, read_importance, read_volume
 from blender_viewsel.core.volume import VolumeData
 
 TOOTH = Path(__file__).resolve().parents[2] / "data" / "tooth.nrrd"
@@ -388,13 +388,40 @@ def test_raw_errors(tmp_path):
     expect_error(p, "three positive integers", shape="a,b,c", dtype="float32")
 
 
+# ----------------------------------------------------------------------------- count_steps
+
+
+def test_count_steps(tmp_path):
+    assert count_steps(_saved(tmp_path / "v.npy", ramp())) == 1
+    assert count_steps(_saved(tmp_path / "s.npy", ramp4(5))) == 5
+    n = tmp_path / "s.nrrd"
+    nrrd.write(str(n), ramp4(4), {"kinds": ["domain", "domain", "domain", "time"]})
+    assert count_steps(n) == 4
+    f = tmp_path / "first.nrrd"
+    nrrd.write(str(f), np.moveaxis(ramp4(2), -1, 0), {"kinds": ["list", "domain", "domain", "domain"]})
+    assert count_steps(f) == 2
+    assert count_steps(TOOTH) == 1
+    i = tmp_path / "s.nii.gz"
+    nibabel.save(nibabel.Nifti1Image(ramp4(3), np.eye(4)), str(i))
+    assert count_steps(i) == 3
+    r = tmp_path / "v.raw"
+    r.write_bytes(b"\0" * 8)
+    assert count_steps(r) == 1
+    g = tmp_path / "garbage.nii"
+    g.write_bytes(b"\1" * 400)
+    with pytest.raises(ViewselError, match="garbage.nii"):
+        count_steps(g)
+    with pytest.raises(ViewselError, match="unknown volume format"):
+        count_steps(_saved(tmp_path / "v.npy", ramp()).rename(tmp_path / "v.dat"))
+
+
 # ----------------------------------------------------------------------------- importance
 
 
 def test_read_importance(tmp_path):
     like = read_volume(_saved(tmp_path / "v.npy", ramp()))
     good = read_importance(_saved(tmp_path / "imp.npy", ramp() / 10), like)
-    assert good.dtype == np.float32 and good.shape == SHAPE
+    assert good.data.dtype == np.float32 and good.shape == SHAPE
     with pytest.raises(ViewselError, match=r"shape \(4, 5, 7\).*shape \(4, 5, 6\)") as info:
         read_importance(_saved(tmp_path / "small.npy", np.ones((4, 5, 7))), like)
     assert "small.npy" in str(info.value)

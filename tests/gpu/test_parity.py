@@ -62,7 +62,7 @@ def test_summaries_match_numpy(gl_backend, shape, block):
     got = list(gl_backend.summaries(DIRECTIONS))
     want = list(reference.summaries(DIRECTIONS))
     assert len(got) == len(DIRECTIONS)
-    for direction, g, w in zip(DIRECTIONS, got, want):
+    for direction, g, w in zip(DIRECTIONS, got, want, strict=True):
         assert g.sigma == pytest.approx(w.sigma, rel=1e-5), direction
         assert abs(g.entropy - w.entropy) <= 1e-4, direction
         assert g.atom_mass.shape == w.atom_mass.shape
@@ -206,7 +206,7 @@ def test_flat_volumes(gl_backend, shape):
     for direction in DIRECTIONS:
         assert np.abs(gl_backend.visibility(direction) - reference.visibility(direction)).max() <= 1e-4
     got, want = gl_backend.summaries(DIRECTIONS[:4]), reference.summaries(DIRECTIONS[:4])
-    for g, w in zip(got, want):
+    for g, w in zip(got, want, strict=True):
         assert g.sigma == pytest.approx(w.sigma, rel=1e-5)
 
 
@@ -258,7 +258,7 @@ def test_blender_atom_atlas_wraps_into_columns(blender_gpu):
     try:
         reference = opened(backend, (12, 14, 16), block=1, seed=6)
         assert backend._batch_layout(backend.shape, 1, 2, 1)[2] < 16  # strips per column < layers
-        for g, w in zip(backend.summaries(DIRECTIONS), reference.summaries(DIRECTIONS)):
+        for g, w in zip(backend.summaries(DIRECTIONS), reference.summaries(DIRECTIONS), strict=True):
             np.testing.assert_allclose(g.atom_mass, w.atom_mass, rtol=1e-4, atol=1e-6 * w.atom_mass.max())
             assert abs(g.entropy - w.entropy) <= 1e-4
     finally:

@@ -1,0 +1,152 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Engine benchmark: visibility and full-pipeline time, peak memory, and JS accuracy.
+
+Prints, for 128 views on the numpy backend, the bundled tooth CT resampled to
+64^3, 128^3 and 256^3 (each size in its own process so peak memory is its
+own), then the JS matrix of the default method against the exact one (single
+voxel atoms) on the tooth at its native 103 x 94 x 161.
+
+    .venv/bin/python bench/bench_pipeline.py [--sizes 64,128,256] [--no-accuracy]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from blender_viewsel.core import measures  # noqa: E402
+from blender_viewsel.core.pipeline import (  # noqa: E402
+    Settings,
+    evaluate,
+    js_for_plan,
+    plan_atoms,
+    prepare_fields,
+    run,
+)
+from blender_viewsel.core.readers import read_volume  # noqa: E402
+from blender_viewsel.core.transfer_function import parse_transfer_function  # noqa: E402
+from blender_viewsel.core.view_sphere import tessellate  # noqa: E402
+from blender_viewsel.gpu.numpy_backend import NumpyBackend  # noqa: E402
+
+TOOTH = ROOT / "data" / "tooth.nrrd"
+TF = "0.3:0,0.5:0.6,1:0.9"
+
+
+def tooth_at(size: int):
+    from scipy import ndimage
+
+    volume = read_volume(TOOTH)
+    zoom = [size / n for n in volume.shape]
+    data = ndimage.zoom(volume.data, zoom, order=1, prefilter=False).astype(np.float32)
+    return volume.with_data(data, name=f"tooth@{size}")
+
+
+def one_size(size: int) -> dict:
+    volume = tooth_at(size)
+    tf = parse_transfer_function(TF)
+    sphere = tessellate("octahedron", 2)
+    start = time.perf_counter()
+    result = run(evaluate(volume, tf, sphere, NumpyBackend(), Settings()))
+    total = time.perf_counter() - start
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
+    return {
+        "size": size,
+        "visibility_s": result.timings["visibility"],
+        "pipeline_s": total,
+        "peak_mib": peak,
+        "atoms": result.settings["atoms"],
+        "js": result.settings["js_method"],
+    }
+
+
+def accuracy(budgets=(1 << 18, 1 << 16)) -> dict:
+    """Max |JS - exact JS| over all pairs on the native tooth, for the pipeline's atoms at a few budgets."""
+    volume = read_volume(TOOTH)
+    tf = parse_transfer_function(TF)
+    opacity, inverse = prepare_fields(volume, tf, Settings())
+    sphere = tessellate("octahedron", 2)
+    out = {"kept_voxels": int((inverse > 0).sum())}
+    with NumpyBackend() as backend:
+        backend.open(opacity, volume.spacing, inverse, 1)
+        exact_masses = _normalised(np.stack([s.atom_mass for s in backend.summaries(sphere.directions)]))
+    start = time.perf_counter()
+    exact = measures.js_matrix(exact_masses[:, exact_masses.any(axis=0)])
+    out["exact_s"] = time.perf_counter() - start
+    out["js_median"] = float(np.median(exact[np.triu_indices(len(exact), 1)]))
+    del exact_masses
+    rows = []
+    for budget in budgets:
+        plan = plan_atoms(inverse, budget)
+        with NumpyBackend() as backend:
+            backend.open(opacity, volume.spacing, inverse, plan.block, plan.samples)
+            summaries = list(backend.summaries(sphere.directions))
+        scale = np.array([1.0 / s.sigma for s in summaries])[:, None]
+        masses = np.stack([s.atom_mass for s in summaries]) * scale
+        samples = np.stack([s.sample_mass for s in summaries]) * scale
+        start = time.perf_counter()
+        corrected = js_for_plan(masses, samples, plan, measures.js_matrix)
+        seconds = time.perf_counter() - start
+        plain = measures.js_matrix(masses[:, masses.any(axis=0)])
+        rows.append((budget, plan.method, float(np.abs(corrected - exact).max()), seconds,
+                     float(np.abs(plain - exact).max())))  # fmt: skip
+    out["rows"] = rows
+    return out
+
+
+def _normalised(masses: np.ndarray) -> np.ndarray:
+    return masses / masses.sum(axis=1, keepdims=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--sizes", default="64,128,256")
+    parser.add_argument("--one", type=int, help=argparse.SUPPRESS)
+    parser.add_argument("--no-accuracy", action="store_true")
+    args = parser.parse_args()
+    if args.one:
+        print(json.dumps(one_size(args.one)))
+        return
+    cpu = platform.processor() or platform.machine()
+    print(f"machine: {cpu}, {os.cpu_count()} cores, Python {platform.python_version()}")
+    print(f"volume: bundled tooth CT resampled to N^3, --tf {TF}, 128 views (octahedron:2), numpy backend")
+    print(f"{'size':>6} {'visibility s':>13} {'pipeline s':>11} {'peak MiB':>9} {'atoms':>8}  JS")
+    for size in (int(s) for s in args.sizes.split(",")):
+        line = (
+            subprocess.run([sys.executable, __file__, "--one", str(size)], capture_output=True, text=True, check=True)
+            .stdout.strip()
+            .splitlines()[-1]
+        )
+        row = json.loads(line)
+        print(
+            f"{row['size']:>5}^3 {row['visibility_s']:>13.2f} {row['pipeline_s']:>11.2f} {row['peak_mib']:>9.0f} "
+            f"{row['atoms']:>8}  {row['js']}"
+        )
+    if not args.no_accuracy:
+        acc = accuracy()
+        print(
+            f"JS accuracy on the native tooth ({acc['kept_voxels']} kept voxels, "
+            f"median JS {acc['js_median']:.3f} bits):"
+        )
+        print(f"  exact (voxel atoms): {acc['exact_s']:.1f} s")
+        for block in (2, 4):
+            err, seconds = acc[f"extrapolated_{block}"]
+            print(
+                f"  {block}^3 blocks extrapolated: max |dJS| {err:.2e} bits in {seconds:.1f} s "
+                f"(plain blocks: {acc[f'plain_{block}']:.2e})"
+            )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,75 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""blender_viewsel: suggest camera views for volume rendering (Bordoloi & Shen 2005).
+
+Only ``register()`` and ``unregister()`` live here. Nothing is imported at module level, so
+``python -m blender_viewsel`` and the core's tests need no bpy, and enabling the add-on is cheap.
+"""
+
+__version__ = "0.1.0"
+
+# Registered in this order, unregistered in reverse. The series modules belong to the
+# time-series work and are registered once they exist.
+_MODULES = (
+    "scene.properties",
+    "ops.import_volume",
+    "ops.apply_preset",
+    "ops.evaluate_views",
+    "ops.create_cameras",
+    "ops.view_sphere_map",
+    "ops.render_stills",
+    "ops.look_through_view",
+    "ops.set_active_camera",
+    "ops.evaluate_series",
+    "ops.create_camera_path",
+    "ui.lists",
+    "ui.panels",
+    "ui.series_panel",
+)
+_OPTIONAL = {"ops.evaluate_series", "ops.create_camera_path", "ui.series_panel"}
+
+_registered: tuple = ()
+_cli_command = None
+
+
+def _classes() -> tuple:
+    import importlib
+    import importlib.util
+
+    found = []
+    for name in _MODULES:
+        # NOTE: only a module that is not there is skipped; one that fails to import raises.
+        if name in _OPTIONAL and importlib.util.find_spec(f"{__package__}.{name}") is None:
+            continue
+        found.extend(importlib.import_module(f".{name}", __package__).classes)
+    return tuple(found)
+
+
+def register() -> None:
+    global _registered, _cli_command
+    import bpy
+
+    from .scene import properties
+
+    classes = _classes()
+    for cls in classes:
+        bpy.utils.register_class(cls)
+    _registered = classes
+    properties.register_properties()
+    from .cli import blender_command
+
+    _cli_command = bpy.utils.register_cli_command("viewsel", blender_command)
+
+
+def unregister() -> None:
+    global _registered, _cli_command
+    import bpy
+
+    from .scene import properties
+
+    if _cli_command is not None:
+        bpy.utils.unregister_cli_command(_cli_command)
+        _cli_command = None
+    properties.unregister_properties()
+    for cls in reversed(_registered):
+        bpy.utils.unregister_class(cls)
+    _registered = ()

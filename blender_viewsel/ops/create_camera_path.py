@@ -1,0 +1,42 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Create Camera Path: key the last series result's path as a camera moving around the view sphere."""
+
+import bpy
+
+from ..core.errors import ViewselError
+
+
+class VIEWSEL_OT_create_camera_path(bpy.types.Operator):
+    """Key a camera that follows the series' best path, smoothly around the volume, and make it the scene camera"""
+
+    bl_idname = "viewsel.create_camera_path"
+    bl_label = "Create Camera Path"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        props = getattr(context.scene, "viewsel_series", None)
+        return props is not None and bool(props.result_json)
+
+    def execute(self, context):
+        from ..scene import camera_path
+        from .evaluate_series import stored_series_result
+
+        props = context.scene.viewsel_series
+        try:
+            result = stored_series_result(context.scene)
+            obj = props.result_object
+            if obj is not None and context.scene.objects.get(obj.name) is None:
+                raise ViewselError("the scored series is no longer in the scene: run Evaluate Series again")
+            empty, camera = camera_path.create_camera_path(
+                result, obj, context.scene, frames_per_step=props.frames_per_step
+            )
+        except ViewselError as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        frames = list(empty["viewsel_frames"])
+        self.report({"INFO"}, f"Keyed {camera.name!r} on {len(frames)} steps, frames {frames[0]}..{frames[-1]}")
+        return {"FINISHED"}
+
+
+classes = (VIEWSEL_OT_create_camera_path,)

@@ -1,0 +1,41 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""ViewSel > Import Volume."""
+
+import bpy
+from bpy.props import BoolProperty, StringProperty
+from bpy_extras.io_utils import ImportHelper
+
+from ..core.errors import ViewselError
+
+
+class VIEWSEL_OT_import_volume(bpy.types.Operator, ImportHelper):
+    """Import a volume (.vdb kept as is; .npy .nrrd .nii .raw written to a .vdb) with a transfer-function material"""
+
+    bl_idname = "viewsel.import_volume"
+    bl_label = "Import Volume"
+    bl_options = {"REGISTER", "UNDO"}
+
+    filter_glob: StringProperty(default="*.vdb;*.npy;*.nrrd;*.nhdr;*.nii;*.nii.gz;*.raw", options={"HIDDEN"})
+    grid: StringProperty(name="Grid", description="VDB grid to show (empty: 'density' or the only float grid)")
+    shape: StringProperty(name="Raw Shape", description="X,Y,Z of a .raw file")
+    dtype: StringProperty(name="Raw Type", description="Element type of a .raw file (uint8, <u2, float32, ...)")
+    nan_as_zero: BoolProperty(name="NaN as Empty", description="Treat NaN/Inf voxels as empty")
+
+    def execute(self, context):
+        from ..scene import material, volume
+
+        try:
+            obj = volume.import_volume(
+                context, self.filepath, grid=self.grid or None, shape=self.shape or None,
+                dtype=self.dtype or None, nan_as_zero=self.nan_as_zero,
+            )  # fmt: skip
+            props = context.scene.viewsel
+            material.apply_preset(obj, props.preset, props.preset_parameter)
+        except ViewselError as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"Imported {obj.name} ({obj.data.filepath})")
+        return {"FINISHED"}
+
+
+classes = (VIEWSEL_OT_import_volume,)

@@ -1,0 +1,41 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Render Stills of every viewpoint camera, and a labelled contact sheet."""
+
+import os
+
+import bpy
+from bpy.props import StringProperty
+
+from ..core.errors import ViewselError
+
+
+class VIEWSEL_OT_render_stills(bpy.types.Operator):
+    """Render each viewpoint camera to a PNG, and a contact sheet labelled by rank and entropy"""
+
+    bl_idname = "viewsel.render_stills"
+    bl_label = "Render Stills"
+    bl_options = {"REGISTER"}
+
+    directory: StringProperty(name="Folder", subtype="DIR_PATH", description="Empty: the panel's folder")
+
+    def execute(self, context):
+        from ..scene import stills
+
+        props = context.scene.viewsel
+        folder = bpy.path.abspath(self.directory or props.stills_dir)
+        if folder.startswith("//") or not folder:
+            self.report({"ERROR"}, "save the .blend first, or choose an absolute stills folder")
+            return {"CANCELLED"}
+        try:
+            written = stills.render_stills(
+                context.scene, folder, props.resolution, props.samples, props.engine, log=lambda m: None
+            )
+            sheet = stills.write_contact_sheet(written, os.path.join(folder, "contact_sheet.png"))
+        except ViewselError as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"Wrote {len(written)} stills and {sheet}")
+        return {"FINISHED"}
+
+
+classes = (VIEWSEL_OT_render_stills,)

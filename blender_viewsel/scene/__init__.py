@@ -1,0 +1,2 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""bpy adapters: volume objects and .vdb files, the transfer function as nodes, cameras, maps, stills."""

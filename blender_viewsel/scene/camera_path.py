@@ -1,0 +1,200 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Key a series Result's camera path in Blender: a rig that can only move the camera around the view sphere.
+
+The rig is an Empty at the volume's centre whose quaternion rotation is keyed
+once per step, and a camera parented to it at the framing distance on the
+Empty's +Z axis, looking down its own -Z at the centre. Whatever the
+interpolation does between keys, the camera stays on the sphere and faces the
+centre: it cannot pass through the volume. Each key is the smallest turn from
+the previous one (no roll flips) and takes the sign that makes consecutive
+quaternions agree (dot >= 0), so interpolation goes the short way.
+
+Steps map to frames: for a volume sequence object, the frame that shows the
+step's file (from the sequence's frame start and offset); otherwise
+``scene.frame_start + step * frames_per_step``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import bpy
+from mathutils import Matrix, Quaternion, Vector
+
+from ..core.errors import ViewselError
+
+RIG_TAG = "viewsel_path_of"  # custom property naming the volume (or "") a rig object belongs to
+_Z = Vector((0.0, 0.0, 1.0))
+
+
+def _section(result, key: str, default=None):
+    """A section (``path``, ``steps``, ``center``...) of a series Result or of its JSON dict."""
+    if isinstance(result, dict):
+        value = result.get(key)
+    else:
+        value = getattr(result, key, None)
+        if value is None:
+            value = result.extra.get(key)
+    if value is None:
+        if default is not None:
+            return default
+        raise ViewselError(f"not a time-series result: it has no {key!r}")
+    return value
+
+
+def path_quaternions(directions) -> list[Quaternion]:
+    """Rotations taking +Z to each direction; each the smallest turn from the one before, signs kept consistent."""
+    quaternions: list[Quaternion] = []
+    for direction in directions:
+        target = Vector(direction).normalized()
+        if not quaternions:
+            quaternion = target.to_track_quat("Z", "Y")
+        else:
+            previous = quaternions[-1]
+            quaternion = (previous @ _Z).rotation_difference(target) @ previous
+            if quaternion.dot(previous) < 0:
+                quaternion.negate()
+        quaternions.append(quaternion.normalized())
+    return quaternions
+
+
+def step_frames(steps: list[dict], volume_object=None, scene=None, frames_per_step: int = 1) -> list[int]:
+    """The scene frame of each step (see the module docstring)."""
+    scene = scene or bpy.context.scene
+    volume = getattr(volume_object, "data", None)
+    if isinstance(volume, bpy.types.Volume) and volume.is_sequence:
+        numbers = [s.get("frame") for s in steps]
+        if any(n is None for n in numbers):
+            numbers = list(range(1, len(steps) + 1))
+        # Blender shows file number n at scene frame n - 1 - frame_offset + frame_start.
+        frames = [int(n) - 1 - volume.frame_offset + volume.frame_start for n in numbers]
+        shown = range(volume.frame_start, volume.frame_start + volume.frame_duration)
+        if volume.frame_duration and not (frames[0] in shown and frames[-1] in shown):
+            raise ViewselError(
+                f"the path's {len(steps)} steps fall on frames {frames[0]}..{frames[-1]}, but the volume sequence "
+                f"{volume.name!r} shows frames {shown.start}..{shown.stop - 1}: evaluate this sequence's files"
+            )
+        return frames
+    if frames_per_step < 1:
+        raise ViewselError(f"frames per step must be at least 1, got {frames_per_step}")
+    return [scene.frame_start + int(s["step"]) * frames_per_step for s in steps]
+
+
+def smaller_field_of_view(camera_data, scene) -> float:
+    """The narrower of the camera's horizontal and vertical fields of view (radians) at the render's aspect."""
+    render = scene.render
+    width = render.resolution_x * render.pixel_aspect_x
+    height = render.resolution_y * render.pixel_aspect_y
+    fit = camera_data.sensor_fit
+    if fit == "AUTO":
+        wide = camera_data.angle  # AUTO fits the sensor width to the longer side
+        return 2.0 * math.atan(math.tan(wide / 2.0) * min(width, height) / max(width, height))
+    if fit == "HORIZONTAL":
+        horizontal = camera_data.angle_x
+        return min(horizontal, 2.0 * math.atan(math.tan(horizontal / 2.0) * height / width))
+    vertical = camera_data.angle_y
+    return min(vertical, 2.0 * math.atan(math.tan(vertical / 2.0) * width / height))
+
+
+def framing_distance(radius: float, camera_data, scene) -> float:
+    """Distance at which a sphere of ``radius`` just fits the narrower field of view."""
+    return radius / math.sin(smaller_field_of_view(camera_data, scene) / 2.0)
+
+
+def _volume_frame(result, volume_object) -> tuple[Vector, Matrix, float]:
+    """World centre, object-to-world rotation part, and world bounding-sphere radius of the scored volume."""
+    matrix = volume_object.matrix_world.copy() if volume_object is not None else Matrix.Identity(4)
+    linear = matrix.to_3x3()
+    centre = matrix @ Vector(_section(result, "center"))
+    # Half the box's diagonal: rotation and scale keep the grid a box, so this is its circumscribed sphere.
+    radius = 0.5 * (linear @ Vector(_section(result, "extent"))).length
+    return centre, linear, radius
+
+
+def remove_camera_path(volume_object=None) -> None:
+    """Delete the rig (Empty, camera and its data) made earlier for this volume."""
+    owner = volume_object.name if volume_object is not None else ""
+    for obj in [o for o in bpy.data.objects if o.get(RIG_TAG) == owner]:
+        data = obj.data
+        bpy.data.objects.remove(obj, do_unlink=True)
+        if isinstance(data, bpy.types.Camera) and data.users == 0:
+            bpy.data.cameras.remove(data)
+
+
+def create_camera_path(
+    result,
+    volume_object=None,
+    scene=None,
+    frames_per_step: int = 1,
+    name: str = "Viewsel Path",
+    make_active: bool = True,
+):
+    """Make (or remake) the path rig for ``result`` (a series Result or its JSON dict); return (empty, camera).
+
+    ``volume_object`` is the object showing the scored volume (its transform places the path; a volume
+    sequence gives the frames); None places the volume's object space at the world origin. The scene's
+    frame range is set to the path's frames.
+    """
+    scene = scene or bpy.context.scene
+    path = _section(result, "path")
+    if not path:
+        raise ViewselError("the result's camera path is empty")
+    steps = [dict(p) for p in path]
+    known = {s["step"]: s for s in _section(result, "steps", default=[])}
+    for s in steps:
+        s["frame"] = known.get(s["step"], {}).get("frame")
+    frames = step_frames(steps, volume_object, scene, frames_per_step)
+    centre, linear, radius = _volume_frame(result, volume_object)
+    directions = [(linear @ Vector(s["direction"])).normalized() for s in steps]
+
+    remove_camera_path(volume_object)
+    owner = volume_object.name if volume_object is not None else ""
+    collection = volume_object.users_collection[0] if volume_object is not None else scene.collection
+
+    camera_data = bpy.data.cameras.new(f"{name} Camera")
+    distance = framing_distance(radius, camera_data, scene)
+    camera_data.clip_start = max(1e-3, 0.01 * radius)
+    camera_data.clip_end = 2.0 * (distance + radius)
+    empty = bpy.data.objects.new(name, None)
+    empty.empty_display_type = "SPHERE"
+    empty.empty_display_size = radius
+    empty.location = centre
+    empty.rotation_mode = "QUATERNION"
+    camera = bpy.data.objects.new(f"{name} Camera", camera_data)
+    camera.parent = empty
+    camera.matrix_parent_inverse = Matrix.Identity(4)
+    camera.location = (0.0, 0.0, distance)  # on the Empty's +Z, looking down -Z at the centre
+    camera.rotation_euler = (0.0, 0.0, 0.0)
+    for obj in (empty, camera):
+        collection.objects.link(obj)
+        obj[RIG_TAG] = owner
+    empty["viewsel_frames"] = frames
+    empty["viewsel_views"] = [int(s["view"]) for s in steps]
+
+    for frame, quaternion in zip(frames, path_quaternions(directions), strict=True):
+        empty.rotation_quaternion = quaternion
+        empty.keyframe_insert("rotation_quaternion", frame=frame)
+    for curve in rotation_fcurves(empty):
+        for key in curve.keyframe_points:
+            # Auto-clamped Bezier: smooth through the keys, no overshoot past a held view.
+            key.interpolation = "BEZIER"
+            key.handle_left_type = key.handle_right_type = "AUTO_CLAMPED"
+        curve.update()
+    scene.frame_start, scene.frame_end = frames[0], max(frames[-1], frames[0] + 1)
+    if make_active:
+        scene.camera = camera
+    return empty, camera
+
+
+def rotation_fcurves(obj) -> list:
+    """The W, X, Y, Z F-curves of an object's keyed rotation_quaternion (Blender 4.5 to 5.0 slotted actions)."""
+    from bpy_extras import anim_utils
+
+    animation = obj.animation_data
+    if animation is None or animation.action is None:
+        return []
+    channelbag = anim_utils.action_get_channelbag_for_slot(animation.action, animation.action_slot)
+    if channelbag is None:
+        return []
+    curves = [c for c in channelbag.fcurves if c.data_path == "rotation_quaternion"]
+    return sorted(curves, key=lambda c: c.array_index)

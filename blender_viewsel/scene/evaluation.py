@@ -1,0 +1,117 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Scoring a volume object: inputs from the scene, a steppable job, and the result stored on the scene."""
+
+from __future__ import annotations
+
+import bpy
+
+from ..core.errors import ViewselError
+from . import material, volume
+
+
+def settings_from_props(props):
+    from ..core.pipeline import Settings
+
+    return Settings(
+        bins=props.bins,
+        opacity_threshold=props.opacity_threshold,
+        importance_mode=props.importance_mode,
+        partitions=props.partitions,
+        representative=props.representative,
+        likelihood_threshold=props.likelihood_threshold or None,
+        max_resolution=props.max_resolution or None,
+    )
+
+
+class EvaluationJob:
+    """The pipeline generator for one volume object, stepped by the operator.
+
+    Nothing touches the scene until ``store()``: cancelling (``close()``) leaves it as it was.
+    """
+
+    def __init__(self, context, obj=None, log=print):
+        from ..core.pipeline import evaluate
+        from ..core.readers import read_importance
+        from ..core.view_sphere import parse_sphere
+        from ..gpu import select_backend
+
+        props = context.scene.viewsel
+        self.obj = obj or volume.active_volume(context)
+        self.object_name = self.obj.name
+        tf = material.transfer_function(self.obj)
+        data = volume.read_object_volume(self.obj)
+        importance = None
+        if props.importance_path:
+            importance = read_importance(bpy.path.abspath(props.importance_path), data)
+        sphere = parse_sphere(props.sphere)
+        settings = settings_from_props(props)
+        if settings.partitions > sphere.count:
+            raise ViewselError(f"{settings.partitions} regions is more than the {sphere.count} views")
+        self.warnings: list[str] = []
+        backend, self.reason = select_backend(props.backend, log=self.warnings.append)
+        self._generator = evaluate(data, tf, sphere, backend, settings, importance)
+        self.fraction = 0.0
+        self.message = "starting"
+        self.result = None
+
+    def step(self) -> bool:
+        """Advance by one progress report; True when the result is ready."""
+        try:
+            progress = next(self._generator)
+        except StopIteration as stop:
+            self.result = stop.value
+            self.fraction, self.message = 1.0, "done"
+            return True
+        self.fraction, self.message = progress.fraction, progress.message
+        return False
+
+    def run(self):
+        while not self.step():
+            pass
+        return self.result
+
+    def close(self) -> None:
+        """Stop early: the generator's ``with backend`` block frees the backend."""
+        self._generator.close()
+
+    def store(self, scene) -> None:
+        store_result(scene, self.obj, self.result)
+
+
+def store_result(scene, obj, result) -> None:
+    """Write ``result`` onto the scene: the JSON (the full record) and the list the UI shows."""
+    props = scene.viewsel
+    props.result_json = result.to_json()
+    props.result_object = obj
+    ranks = {view: rank for rank, view in enumerate(result.representatives, 1)}
+    props.views.clear()
+    for i, view in enumerate(result.views):
+        item = props.views.add()
+        item.index = i
+        item.rank = ranks.get(i, 0)
+        item.entropy = view.entropy
+        item.likelihood = view.likelihood
+        item.instability = -1.0 if view.instability is None else view.instability
+        item.region = view.partition
+        item.direction = view.direction
+    # Set without looking through: storing a result must not move the user's view.
+    props["active_index"] = result.representatives[0] if result.representatives else -1
+
+
+def stored_result(scene):
+    """The scene's last Result, or a clear error when there is none."""
+    import json
+
+    from ..core.result import Result
+
+    text = scene.viewsel.result_json
+    if not text:
+        raise ViewselError("no views scored yet: run Evaluate Views first")
+    return Result.from_dict(json.loads(text))
+
+
+def result_object(scene):
+    obj = scene.viewsel.result_object
+    if obj is None or scene.objects.get(obj.name) is None:
+        raise ViewselError("the scored volume is no longer in the scene: run Evaluate Views again")
+    return obj

@@ -1,0 +1,145 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The transfer function as a material: grid value -> Map Range -> Color Ramp -> Principled Volume.
+
+The ramp's alpha is the opacity of one voxel (what scoring uses); its colour is the colour. Density
+is alpha / voxel size, so a voxel of alpha a absorbs about a of the light crossing it, as in the
+scoring's model; emission follows the density, so the volume shows without lights.
+"""
+
+from __future__ import annotations
+
+import bpy
+
+from ..core.errors import ViewselError
+
+RAMP = "ViewSel Transfer Function"
+MAP_RANGE = "ViewSel Value Range"
+DENSITY = "ViewSel Density"
+ATTRIBUTE = "ViewSel Grid"
+LUT_POINTS = 256
+MAX_RAMP_POINTS = 32  # Blender's limit on Color Ramp elements
+
+
+def _colour(position: float) -> tuple[float, float, float, float]:
+    """A warm colour map over the normalised value (dark red to pale yellow), opaque."""
+    t = min(max(position, 0.0), 1.0)
+    return (0.25 + 0.75 * t, 0.05 + 0.85 * t**1.5, 0.02 + 0.7 * t**3, 1.0)
+
+
+def use_nodes(owner) -> None:
+    """Give a material or world its node tree."""
+    # NOTE: 5.0 always has one and deprecates use_nodes; 4.5 needs it set.
+    if bpy.app.version < (5, 0, 0):
+        owner.use_nodes = True
+
+
+def build_material(name: str, grid: str, value_range, voxel_size: float) -> bpy.types.Material:
+    material = bpy.data.materials.new(name)
+    use_nodes(material)
+    nodes, links = material.node_tree.nodes, material.node_tree.links
+    nodes.clear()
+    output = nodes.new("ShaderNodeOutputMaterial")
+    output.location = (600, 0)
+    volume = nodes.new("ShaderNodeVolumePrincipled")
+    volume.location = (350, 0)
+    # The density input alone sets the density: an attribute here would multiply it again.
+    volume.inputs["Density Attribute"].default_value = ""
+    attribute = nodes.new("ShaderNodeAttribute")
+    attribute.name = attribute.label = ATTRIBUTE
+    attribute.attribute_type = "GEOMETRY"
+    attribute.attribute_name = grid
+    attribute.location = (-650, 0)
+    map_range = nodes.new("ShaderNodeMapRange")
+    map_range.name = map_range.label = MAP_RANGE
+    map_range.clamp = True
+    map_range.inputs["From Min"].default_value, map_range.inputs["From Max"].default_value = value_range
+    map_range.location = (-450, 0)
+    ramp = nodes.new("ShaderNodeValToRGB")
+    ramp.name = ramp.label = RAMP
+    ramp.location = (-250, 0)
+    density = nodes.new("ShaderNodeMath")
+    density.name = density.label = DENSITY
+    density.operation = "MULTIPLY"
+    density.inputs[1].default_value = 1.0 / voxel_size
+    density.location = (100, -150)
+    links.new(attribute.outputs["Fac"], map_range.inputs["Value"])
+    links.new(map_range.outputs["Result"], ramp.inputs["Fac"])
+    links.new(ramp.outputs["Alpha"], density.inputs[0])
+    links.new(density.outputs["Value"], volume.inputs["Density"])
+    links.new(density.outputs["Value"], volume.inputs["Emission Strength"])
+    links.new(ramp.outputs["Color"], volume.inputs["Color"])
+    links.new(ramp.outputs["Color"], volume.inputs["Emission Color"])
+    links.new(volume.outputs["Volume"], output.inputs["Volume"])
+    fill_ramp(ramp, ((0.0, 0.0), (1.0, 1.0)))
+    return material
+
+
+def assign(obj, grid: str, value_range, voxel_size: float) -> bpy.types.Material:
+    material = build_material(f"{obj.name} Transfer Function", grid, value_range, voxel_size)
+    obj.data.materials.clear()
+    obj.data.materials.append(material)
+    return material
+
+
+def fill_ramp(ramp_node, points) -> None:
+    """Set the ramp's elements to ``(position, opacity)`` points (resampled when there are too many)."""
+    points = sorted((float(p), float(a)) for p, a in points)
+    if len(points) > MAX_RAMP_POINTS:
+        import numpy as np
+
+        positions, alphas = zip(*points, strict=True)
+        grid = np.linspace(0.0, 1.0, MAX_RAMP_POINTS)
+        points = list(zip(grid.tolist(), np.interp(grid, positions, alphas).tolist(), strict=True))
+    ramp = ramp_node.color_ramp
+    ramp.interpolation = "LINEAR"
+    ramp.color_mode = "RGB"
+    elements = ramp.elements
+    while len(elements) > 1:
+        elements.remove(elements[-1])
+    # Positions first (elements keep themselves sorted), then colours.
+    elements[0].position = points[0][0]
+    for position, _ in points[1:]:
+        elements.new(position)
+    for element, (position, alpha) in zip(elements, points, strict=True):
+        element.color = _colour(position)[:3] + (alpha,)
+
+
+def find_nodes(obj):
+    """(ramp node, map range node) of a volume object's transfer-function material, or a clear error."""
+    for slot in getattr(obj.data, "materials", ()):
+        if slot is None or slot.node_tree is None:
+            continue
+        nodes = slot.node_tree.nodes
+        ramp = nodes.get(RAMP) or next((n for n in nodes if n.bl_idname == "ShaderNodeValToRGB"), None)
+        if ramp is not None:
+            return ramp, nodes.get(MAP_RANGE) or next((n for n in nodes if n.bl_idname == "ShaderNodeMapRange"), None)
+    raise ViewselError(f"volume {obj.name!r} has no transfer-function material (a Color Ramp feeding the density)")
+
+
+def transfer_function(obj):
+    """The TransferFunction the object renders with: its ramp's alpha, over its Map Range's values."""
+    from ..core.transfer_function import TransferFunction
+
+    ramp, map_range = find_nodes(obj)
+    if map_range is not None:
+        value_range = (map_range.inputs["From Min"].default_value, map_range.inputs["From Max"].default_value)
+    else:
+        value_range = tuple(obj.get("viewsel_range", (0.0, 1.0)))
+    lo, hi = (float(v) for v in value_range)
+    if not hi > lo:
+        raise ViewselError(f"the Map Range of volume {obj.name!r} maps {lo:g}..{hi:g}: From Max must exceed From Min")
+    positions = [i / (LUT_POINTS - 1) for i in range(LUT_POINTS)]
+    alphas = [min(max(ramp.color_ramp.evaluate(t)[3], 0.0), 1.0) for t in positions]
+    if max(alphas) <= 0.0:
+        raise ViewselError(f"the transfer function of volume {obj.name!r} makes everything transparent")
+    spec = "ramp:" + ",".join(f"{e.position:.4g}:{e.color[3]:.4g}" for e in ramp.color_ramp.elements)
+    return TransferFunction(tuple(zip(positions, alphas, strict=True)), (lo, hi), spec=spec)
+
+
+def apply_preset(obj, name: str, parameter: float | None = None) -> None:
+    from ..core.transfer_function import PRESETS
+
+    if name not in PRESETS:
+        raise ViewselError(f"unknown transfer-function preset {name!r}")
+    ramp, _ = find_nodes(obj)
+    fill_ramp(ramp, PRESETS[name](parameter))

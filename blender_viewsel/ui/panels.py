@@ -1,0 +1,134 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""3D viewport > sidebar > ViewSel."""
+
+import bpy
+
+
+class _ViewselPanel:
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "ViewSel"
+
+
+def _active_volume(context):
+    obj = context.active_object
+    return obj if obj is not None and obj.type == "VOLUME" else None
+
+
+class VIEWSEL_PT_main(_ViewselPanel, bpy.types.Panel):
+    bl_label = "View Selection"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.operator("viewsel.import_volume", icon="IMPORT")
+        obj = _active_volume(context)
+        if obj is None:
+            layout.label(text="Select a volume object", icon="INFO")
+        else:
+            layout.label(text=obj.name, icon="OUTLINER_OB_VOLUME")
+
+
+class VIEWSEL_PT_transfer_function(_ViewselPanel, bpy.types.Panel):
+    bl_label = "Transfer Function"
+    bl_parent_id = "VIEWSEL_PT_main"
+
+    @classmethod
+    def poll(cls, context):
+        return _active_volume(context) is not None
+
+    def draw(self, context):
+        from ..core.errors import ViewselError
+        from ..scene import material
+
+        layout = self.layout
+        props = context.scene.viewsel
+        row = layout.row(align=True)
+        row.prop(props, "preset", text="")
+        row.prop(props, "preset_parameter", text="")
+        op = row.operator("viewsel.apply_preset", text="", icon="CHECKMARK")
+        op.preset, op.parameter = props.preset, props.preset_parameter
+        try:
+            ramp, map_range = material.find_nodes(_active_volume(context))
+        except ViewselError as error:
+            layout.label(text=str(error), icon="ERROR")
+            return
+        layout.template_color_ramp(ramp, "color_ramp", expand=True)
+        if map_range is not None:
+            col = layout.column(align=True)
+            col.prop(map_range.inputs["From Min"], "default_value", text="Value 0")
+            col.prop(map_range.inputs["From Max"], "default_value", text="Value 1")
+
+
+class VIEWSEL_PT_evaluate(_ViewselPanel, bpy.types.Panel):
+    bl_label = "Evaluate"
+    bl_parent_id = "VIEWSEL_PT_main"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        props = context.scene.viewsel
+        col = layout.column()
+        col.prop(props, "sphere")
+        col.prop(props, "partitions")
+        col.prop(props, "representative")
+        col.prop(props, "bins")
+        col.prop(props, "opacity_threshold")
+        col.prop(props, "likelihood_threshold")
+        col.prop(props, "importance_path")
+        if props.importance_path:
+            col.prop(props, "importance_mode")
+        col.prop(props, "max_resolution")
+        col.prop(props, "backend")
+        layout.operator("viewsel.evaluate_views", icon="VIEWZOOM")
+
+
+class VIEWSEL_PT_results(_ViewselPanel, bpy.types.Panel):
+    bl_label = "Views"
+    bl_parent_id = "VIEWSEL_PT_main"
+
+    def draw(self, context):
+        layout = self.layout
+        props = context.scene.viewsel
+        if not props.views:
+            layout.label(text="No views scored yet")
+            return
+        header = layout.row(align=True)
+        for text in ("Rank", "Entropy", "Likely", "Unstable", "Region"):
+            header.label(text=text)
+        layout.template_list("VIEWSEL_UL_views", "", props, "views", props, "active_index", rows=6)
+        row = layout.row(align=True)
+        row.prop(props, "look_through_on_click", text="Look Through on Click")
+        row.operator("viewsel.look_through_view", text="", icon="HIDE_OFF")
+
+
+class VIEWSEL_PT_output(_ViewselPanel, bpy.types.Panel):
+    bl_label = "Cameras and Stills"
+    bl_parent_id = "VIEWSEL_PT_main"
+
+    def draw(self, context):
+        from ..scene import cameras
+
+        layout = self.layout
+        props = context.scene.viewsel
+        layout.operator("viewsel.create_cameras", icon="OUTLINER_OB_CAMERA")
+        for cam in cameras.viewpoint_cameras(context.scene):
+            row = layout.row(align=True)
+            active = context.scene.camera == cam
+            op = row.operator(
+                "viewsel.set_active_camera", text=cam.name, icon="CHECKBOX_HLT" if active else "CHECKBOX_DEHLT"
+            )
+            op.camera = cam.name
+        row = layout.row(align=True)
+        row.prop(props, "map_colour", text="")
+        row.operator("viewsel.view_sphere_map", icon="SPHERE")
+        layout.operator("viewsel.save_view_sphere_png", icon="IMAGE_DATA")
+        col = layout.column()
+        col.use_property_split = True
+        col.prop(props, "engine")
+        col.prop(props, "resolution")
+        col.prop(props, "samples")
+        col.prop(props, "stills_dir")
+        layout.operator("viewsel.render_stills", icon="RENDER_STILL")
+
+
+classes = (VIEWSEL_PT_main, VIEWSEL_PT_transfer_function, VIEWSEL_PT_evaluate, VIEWSEL_PT_results, VIEWSEL_PT_output)

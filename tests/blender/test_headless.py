@@ -1,0 +1,74 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The headless command end to end: the CLI with --blend/--render/--map, and the registered Blender command."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from conftest import sphere_volume
+
+bpy = pytest.importorskip("bpy")
+
+
+def test_headless_end_to_end(tmp_path):
+    from blender_viewsel import cli
+
+    volume = tmp_path / "ball.npy"
+    np.save(volume, sphere_volume(20))
+    out = tmp_path / "out"
+    argv = ["evaluate", str(volume), "--tf", "0.2:0,0.6:0.5,1:0.9", "--sphere", "octahedron:1", "--partitions", "3",
+            "--backend", "numpy", "--quiet", "--json", str(out / "result.json"), "--blend", str(out / "demo.blend"),
+            "--render", str(out / "stills"), "--map", str(out / "view_sphere.png"), "--resolution", "24",
+            "--samples", "1"]  # fmt: skip
+    out.mkdir()
+    assert cli.main(argv, log=lambda *a, **k: None) == 0
+    result = json.loads((out / "result.json").read_text())
+    reps = len(result["representatives"])
+    assert sorted(p.name for p in (out / "stills").glob("*.png")) == [f"view_{r:02d}.png" for r in range(1, reps + 1)]
+    assert (out / "contact_sheet.png").stat().st_size > 0
+    assert (out / "view_sphere.png").stat().st_size > 0
+    assert (out / "viewsel_volumes" / "ball.vdb").is_file()  # beside the .blend
+
+    bpy.ops.wm.open_mainfile(filepath=str(out / "demo.blend"))
+    scene = bpy.context.scene
+    cams = [o for o in bpy.data.collections["Viewpoints"].objects if o.type == "CAMERA"]
+    assert len(cams) == reps
+    assert json.loads(scene.viewsel.result_json)["representatives"] == result["representatives"]
+    obj = scene.viewsel.result_object
+    assert obj.data.filepath == "//viewsel_volumes/ball.vdb"
+    # The material carries the CLI's transfer function and the range that was scored.
+    from blender_viewsel.scene import material
+
+    tf = material.transfer_function(obj)
+    assert tf.value_range == pytest.approx(tuple(result["settings"]["tf_range"]), rel=1e-5)
+    assert np.interp(0.6, *zip(*tf.points, strict=True)) == pytest.approx(0.5, abs=0.01)
+
+
+def test_blender_command_is_registered_and_reports_bad_input(tmp_path, capsys):
+    from blender_viewsel import cli
+
+    # register() registered it; the handler is the CLI's, with the same parser.
+    assert cli.blender_command(["evaluate", str(tmp_path / "missing.nrrd"), "--blend", str(tmp_path / "x.blend")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    assert not (tmp_path / "x.blend").exists()
+
+
+def test_headless_in_plain_python_without_the_addon_registered(tmp_path):
+    """``python -m blender_viewsel`` with the bpy module: build_scene registers what it needs itself."""
+    import blender_viewsel
+    from blender_viewsel import cli
+
+    blender_viewsel.unregister()
+    try:
+        volume = tmp_path / "ball.npy"
+        np.save(volume, sphere_volume(12))
+        argv = ["evaluate", str(volume), "--sphere", "octahedron:0", "--partitions", "2", "--backend", "numpy",
+                "--quiet", "--blend", str(tmp_path / "a.blend")]  # fmt: skip
+        assert cli.main(argv, log=lambda *a, **k: None) == 0
+        assert not hasattr(bpy.types.Scene, "viewsel")  # put back as it was
+    finally:
+        blender_viewsel.register()
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "a.blend"))
+    assert len(bpy.context.scene.viewsel.views) == 8

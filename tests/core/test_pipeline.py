@@ -1,0 +1,370 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The evaluation pipeline end to end on small synthetic volumes, with the numpy backend."""
+
+from __future__ import annotations
+
+import json
+import re
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from blender_viewsel.core import pipeline
+from blender_viewsel.core.errors import ViewselError
+from blender_viewsel.core.pipeline import Progress, Settings, evaluate, run
+from blender_viewsel.core.transfer_function import parse_transfer_function
+from blender_viewsel.core.view_sphere import from_directions, parse_sphere
+from blender_viewsel.core.volume import VolumeData, downsample
+from blender_viewsel.gpu.numpy_backend import NumpyBackend
+
+RAMP = parse_transfer_function("ramp")
+
+
+def grid(n):
+    return np.meshgrid(*[np.arange(n, dtype=np.float64)] * 3, indexing="ij")
+
+
+def lopsided(n=24) -> np.ndarray:
+    """A soft ball with a dense lump off to one side: views differ."""
+    x, y, z = grid(n)
+    c = (n - 1) / 2
+    data = np.exp(-((x - c) ** 2 + (y - c) ** 2 + (z - c) ** 2) / (n * n / 16))
+    data += 1.5 * ((x - 0.7 * n) ** 2 + (y - 0.3 * n) ** 2 + (z - 0.6 * n) ** 2 < (n / 6) ** 2)
+    return data.astype(np.float32)
+
+
+def score(data, sphere="octahedron:1", tf=RAMP, importance=None, spacing=(1.0, 1.0, 1.0), **settings):
+    volume = VolumeData(np.asarray(data, dtype=np.float32), spacing=spacing, source="synthetic.npy")
+    sphere = parse_sphere(sphere) if isinstance(sphere, str) else sphere
+    settings.setdefault("partitions", 3)
+    return run(evaluate(volume, tf, sphere, NumpyBackend(threads=2), Settings(**settings), importance))
+
+
+@pytest.fixture(scope="module")
+def lopsided_result():
+    return score(lopsided())
+
+
+def test_result_shape(lopsided_result):
+    r = lopsided_result
+    assert len(r.views) == 32
+    assert r.shape == [24, 24, 24]
+    assert r.backend == "numpy"
+    assert r.scored_shape is None
+    assert len(r.representatives) == 3 and len(set(r.representatives)) == 3
+    entropy = np.array([v.entropy for v in r.views])
+    assert r.best == int(np.argmax(entropy))
+    assert r.best in r.representatives
+    assert r.representatives[0] == r.best
+    directions = np.array([v.direction for v in r.views])
+    np.testing.assert_allclose(np.linalg.norm(directions, axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(directions, parse_sphere("octahedron:1").directions)
+    assert sorted({v.partition for v in r.views}) == [0, 1, 2]
+    assert all(0 < v.likelihood <= 1 for v in r.views)  # each view is within any positive threshold of itself
+    assert all(v.instability is not None and 0 <= v.instability <= 2 for v in r.views)
+    # Entropies differ between views (the lump is off-centre), and are at most log2 of the kept voxels.
+    assert entropy.max() - entropy.min() > 1e-3
+    assert entropy.max() <= np.log2(24**3)
+    assert r.settings["views"] == 32 and r.settings["sphere"] == "octahedron:1"
+    assert r.settings["atom_block"] == 1
+
+
+def test_progress_is_reported_and_ends_at_the_result():
+    volume = VolumeData(lopsided(16))
+    steps = []
+    generator = evaluate(volume, RAMP, parse_sphere("octahedron:0"), NumpyBackend(threads=1), Settings(partitions=2))
+    while True:
+        try:
+            steps.append(next(generator))
+        except StopIteration as stop:
+            result = stop.value
+            break
+    assert all(isinstance(s, Progress) for s in steps)
+    fractions = [s.fraction for s in steps]
+    assert fractions == sorted(fractions) and 0 <= fractions[0] and fractions[-1] < 1
+    assert sum("view" in s.message for s in steps) >= 8
+    assert len(result.views) == 8
+
+
+def test_deterministic_json(lopsided_result):
+    again = score(lopsided())
+    assert again.to_json(timings=False) == lopsided_result.to_json(timings=False)
+    data = json.loads(again.to_json(timings=False))
+    assert data["timings"] is None
+    assert data["schema"] == "blender_viewsel.result/1"
+
+
+def test_constant_volume():
+    with pytest.raises(ViewselError, match="constant") as info:
+        score(np.full((12, 12, 12), 3.0), tf=parse_transfer_function("opaque"))
+    assert "synthetic.npy" in str(info.value)
+    with pytest.raises(ViewselError, match="constant"):
+        score(np.full((12, 12, 12), 3.0))
+
+
+def test_transfer_function_that_shows_nothing():
+    with pytest.raises(ViewselError, match="nothing to score") as info:
+        score(lopsided(16), tf=parse_transfer_function("0:0,1:0"))
+    assert "synthetic.npy" in str(info.value)
+
+
+def test_more_regions_than_views():
+    with pytest.raises(ViewselError, match="more than the 8 views"):
+        score(lopsided(12), sphere="octahedron:0", partitions=9)
+
+
+def direct_entropies(data, directions, inverse):
+    backend = NumpyBackend(threads=1)
+    backend.open(RAMP.opacity(data), (1.0, 1.0, 1.0))
+    out = []
+    for d in directions:
+        u = backend.visibility(d).astype(np.float64) * inverse
+        q = u[u > 0] / u.sum()
+        out.append(float(-(q * np.log2(q)).sum()))
+    return np.array(out)
+
+
+def test_importance_replace_with_ones_is_the_entropy_of_visibility():
+    data = lopsided(16)
+    ones = VolumeData(np.ones_like(data), source="ones.npy")
+    r = score(data, sphere="octahedron:0", importance=ones, importance_mode="replace")
+    kept = (RAMP.opacity(data) >= 1e-3).astype(np.float64)
+    directions = parse_sphere("octahedron:0").directions
+    want = direct_entropies(data, directions, kept)
+    np.testing.assert_allclose([v.entropy for v in r.views], want, atol=1e-5)
+    assert r.settings["importance"] == "ones.npy"
+
+
+def test_importance_changes_the_entropies():
+    data = lopsided(16)
+    x = grid(16)[0]
+    importance = VolumeData((1.0 + 4.0 * (x > 8)).astype(np.float32), source="imp.npy")
+    plain = np.array([v.entropy for v in score(data, sphere="octahedron:0").views])
+    for mode in ("multiply", "replace"):
+        weighted = np.array([v.entropy for v in score(data, "octahedron:0", importance=importance,
+                                                      importance_mode=mode).views])  # fmt: skip
+        assert np.abs(weighted - plain).max() > 1e-3, mode
+    with pytest.raises(ViewselError, match="importance-mode"):
+        score(data, sphere="octahedron:0", importance=importance, importance_mode="add")
+
+
+def test_multiply_by_a_constant_importance_changes_nothing():
+    data = lopsided(16)
+    three = VolumeData(np.full(data.shape, 3.0, dtype=np.float32))
+    plain = [v.entropy for v in score(data, sphere="octahedron:0").views]
+    scaled = [v.entropy for v in score(data, "octahedron:0", importance=three).views]
+    np.testing.assert_allclose(scaled, plain, atol=1e-5)
+
+
+def test_downsampling_records_scored_shape_and_a_note():
+    r = score(lopsided(32), sphere="octahedron:0", max_resolution=16, partitions=2)
+    assert r.shape == [32, 32, 32]
+    assert r.scored_shape == [16, 16, 16]
+    assert any("downsampled" in note and "16x16x16" in note for note in r.notes)
+    assert r.spacing == [1.0, 1.0, 1.0]  # the original's
+    small = score(lopsided(16), sphere="octahedron:0", max_resolution=16, partitions=2)
+    assert small.scored_shape is None and small.notes == []
+
+
+def test_downsampled_result_is_close_to_the_full_one():
+    full = score(lopsided(32), sphere="octahedron:0", partitions=2)
+    half = score(lopsided(32), sphere="octahedron:0", max_resolution=16, partitions=2)
+    ef = np.array([v.entropy for v in full.views])
+    eh = np.array([v.entropy for v in half.views])
+    # The best view of the full volume is still among the better half at the lower resolution.
+    assert eh[np.argmax(ef)] >= np.median(eh)
+
+
+def test_atom_budget_coarse_js_is_close_to_exact():
+    data = lopsided(24)
+    exact = score(data, atom_budget=1 << 20)
+    coarse = score(data, atom_budget=2000)
+    assert exact.settings["atom_block"] == 1
+    assert coarse.settings["atom_block"] > 1
+    assert coarse.settings["atoms"] <= 2000 < exact.settings["atoms"]
+    # Entropy does not depend on atoms at all.
+    np.testing.assert_array_equal([v.entropy for v in coarse.views], [v.entropy for v in exact.views])
+    e = np.array([v.instability for v in exact.views])
+    c = np.array([v.instability for v in coarse.views])
+    relative = np.abs(c - e) / e
+    assert relative.mean() < 0.05 and relative.max() < 0.15, relative
+
+
+def brute_force_js(data, directions, inverse):
+    backend = NumpyBackend(threads=1)
+    backend.open(RAMP.opacity(data), (1.0, 1.0, 1.0))
+    q = []
+    for d in directions:
+        u = backend.visibility(d).astype(np.float64).ravel() * inverse.ravel()
+        q.append(u / u.sum())
+    q = np.array(q)
+
+    def h(p):
+        p = p[p > 0]
+        return -(p * np.log2(p)).sum()
+
+    hs = [h(p) for p in q]
+    js = np.array([[2 * h((q[i] + q[j]) / 2) - hs[i] - hs[j] for j in range(len(q))] for i in range(len(q))])
+    return js, np.array(hs)
+
+
+def test_exact_js_matches_brute_force_from_full_visibility():
+    n = 10
+    x, y, z = grid(n)
+    # Two values, far from bin edges: the information of each is easy to write down.
+    data = np.where((x - 3) ** 2 + (y - 6) ** 2 + (z - 4) ** 2 < 9, 1.0, 0.5).astype(np.float32)
+    data[0, 0, 0] = 0.0  # the minimum: opacity 0, left out
+    opacity = RAMP.opacity(data)
+    values, counts = np.unique(data, return_counts=True)
+    information = -np.log2(counts / data.size)
+    info = information[np.searchsorted(values, data)]
+    weight = opacity * info
+    inverse = np.where((opacity >= 1e-3) & (weight > 0), 1.0 / np.where(weight > 0, weight, 1), 0.0)
+    sphere = parse_sphere("octahedron:1")
+    r = score(data, sphere=sphere, atom_budget=1 << 20, likelihood_threshold=0.05)
+    assert r.settings["atom_block"] == 1
+    js, h = brute_force_js(data, sphere.directions, inverse)
+    np.testing.assert_allclose([v.entropy for v in r.views], h, atol=1e-5)
+    for i, n_ in enumerate(sphere.neighbours()):
+        assert r.views[i].instability == pytest.approx(js[i, n_].max(), abs=1e-5)
+    # Likelihood with a threshold set away from any distance.
+    margin = np.abs(js - 0.05).min()
+    assume_clear = margin > 1e-5
+    if assume_clear:
+        np.testing.assert_allclose([v.likelihood for v in r.views], (js < 0.05).mean(axis=1))
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_mirrored_volume_scores_the_mirrored_views(axis):
+    data = lopsided(16)
+    sphere = parse_sphere("octahedron:1")  # symmetric under each coordinate reflection
+    a = score(data, sphere=sphere, atom_budget=1 << 20)
+    b = score(np.flip(data, axis), sphere=sphere, atom_budget=1 << 20)
+    mirror = sphere.directions.copy()
+    mirror[:, axis] *= -1
+    match = np.argmax(mirror @ sphere.directions.T, axis=1)  # view i of a is view match[i] of b
+    np.testing.assert_allclose(sphere.directions[match], mirror, atol=1e-9)
+    np.testing.assert_allclose([b.views[j].entropy for j in match], [v.entropy for v in a.views], atol=1e-4)
+    np.testing.assert_allclose([b.views[j].instability for j in match], [v.instability for v in a.views], atol=1e-4)
+    assert match[a.best] == b.best or abs(a.views[a.best].entropy - b.views[b.best].entropy) < 1e-4
+
+
+def test_result_json_round_trip(lopsided_result):
+    from blender_viewsel.core.result import Result
+
+    text = lopsided_result.to_json(timings=False)
+    again = Result.from_dict(json.loads(text))
+    assert again.to_json(timings=False) == text
+    assert again.region_sizes() == lopsided_result.region_sizes()
+    assert sum(again.region_sizes()) == 32
+
+
+# ----------------------------------------------------------------------------- direction sign
+
+
+def open_box(n: int, axis: int, sign: int) -> np.ndarray:
+    """An opaque box open on one side (the +axis side for sign +1) holding a ball of a rarer value."""
+    data = np.zeros((n, n, n), dtype=np.float32)
+    for a in range(3):
+        for end in (0, -1):
+            index = [slice(None)] * 3
+            index[a] = end
+            data[tuple(index)] = 1.0
+    index = [slice(None)] * 3
+    index[axis] = -1 if sign > 0 else 0
+    data[tuple(index)] = 0.0
+    x, y, z = grid(n)
+    c, r = n // 2, n // 5
+    data[(x - c) ** 2 + (y - c) ** 2 + (z - c) ** 2 <= r * r] = 0.6
+    return data
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+@pytest.mark.parametrize("sign", [1, -1])
+def test_best_view_looks_in_through_the_open_side(axis, sign):
+    tf = parse_transfer_function("0:0,0.5:0.3,1:1")
+    r = score(open_box(20, axis, sign), tf=tf)
+    best = np.array(r.views[r.best].direction)
+    # The direction points from the centre toward the camera: out through the open side.
+    assert sign * best[axis] > 0.5, best
+    assert np.argmax(np.abs(best)) == axis
+    data = json.loads(r.to_json(timings=False))
+    assert sign * data["views"][data["best"]]["direction"][axis] > 0.5
+
+
+# ----------------------------------------------------------------------------- directions without a triangulation
+
+
+def test_directions_on_a_circle_give_no_instability():
+    t = np.linspace(0, 2 * np.pi, 8, endpoint=False)
+    sphere = from_directions(np.stack([np.cos(t), np.sin(t), np.zeros_like(t)], axis=1), "circle.npy")
+    r = score(lopsided(12), sphere=sphere)
+    assert all(v.instability is None for v in r.views)
+    assert '"instability": null' in r.to_json()
+
+
+def test_anisotropic_spacing_runs_and_records_it():
+    r = score(lopsided(12), sphere="octahedron:0", spacing=(1.0, 2.0, 0.5), partitions=2)
+    assert r.spacing == [1.0, 2.0, 0.5]
+    assert r.extent == [12.0, 24.0, 6.0]
+
+
+# ----------------------------------------------------------------------------- memory check
+
+
+def test_memory_check_refuses_a_run_that_would_not_fit(monkeypatch):
+    """With clearly less memory than the run's real peak (60% of it), the check must refuse it up front."""
+    data = lopsided(48)
+    tracemalloc.start()
+    try:
+        score(data, atom_budget=1 << 20)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    available = int(peak * 0.6)
+    monkeypatch.setattr(pipeline, "_available_memory", lambda: available)
+    try:
+        score(data, atom_budget=1 << 20)
+    except ViewselError as error:
+        assert "--max-resolution" in str(error)
+    else:
+        pytest.fail(
+            f"the run's traced peak is {peak / 2**20:.0f} MiB; the check let it run in {available / 2**20:.0f} MiB"
+        )
+
+
+def test_memory_advice_is_enough(monkeypatch):
+    """Following the suggested --max-resolution passes the same check."""
+    volume = VolumeData(lopsided(64), source="big.npy")
+    monkeypatch.setattr(pipeline, "_available_memory", lambda: 20 << 20)
+    with pytest.raises(ViewselError, match=r"--max-resolution \d+") as info:
+        pipeline.check_memory(volume.shape, 32, Settings.atom_budget, volume.source)
+    assert "big.npy" in str(info.value)
+    suggested = int(re.search(r"--max-resolution (\d+)", str(info.value)).group(1))
+    assert 2 <= suggested < 64
+    pipeline.check_memory(downsample(volume, suggested).shape, 32, Settings.atom_budget, volume.source)
+
+
+def test_memory_check_passes_when_memory_is_unknown(monkeypatch):
+    monkeypatch.setattr(pipeline, "_available_memory", lambda: None)
+    pipeline.check_memory((4096, 4096, 4096), 128, Settings.atom_budget, "huge.npy")
+
+
+def test_nan_voxels_read_with_nan_as_zero_get_zero_opacity(tmp_path):
+    """The reader's note says NaN/Inf voxels are 'treated as 0 opacity': they must be, whatever the TF gives the
+    lowest value."""
+    from blender_viewsel.core.readers import read_volume
+
+    data = lopsided(12)
+    holes = np.zeros(data.shape, dtype=bool)
+    holes[9:, :, :] = True
+    data[holes] = np.nan
+    path = tmp_path / "holes.npy"
+    np.save(path, data)
+    volume = read_volume(path, nan_as_zero=True)
+    assert any("0 opacity" in note for note in volume.notes)
+    tf = parse_transfer_function("0:0.5,1:1")
+    opacity, inverse = pipeline.prepare_fields(volume, tf, Settings())
+    assert np.all(opacity[holes] == 0), f"NaN voxels got opacity {np.unique(opacity[holes])}"
+    assert np.all(inverse[holes] == 0)

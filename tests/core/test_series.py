@@ -1,0 +1,170 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Reading time series: folders, lists, numbered sequences, 4D files, NetCDF; and their errors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from blender_viewsel.core import series
+from blender_viewsel.core.errors import ViewselError
+
+DATA = Path(__file__).resolve().parents[2] / "data"
+
+
+def _frames(count: int, shape=(4, 5, 6)) -> list[np.ndarray]:
+    rng = np.random.default_rng(0)
+    return [rng.random(shape).astype(np.float32) for _ in range(count)]
+
+
+def _save(folder: Path, names: list[str], arrays: list[np.ndarray]) -> list[Path]:
+    paths = []
+    for name, array in zip(names, arrays, strict=True):
+        np.save(folder / name, array)
+        paths.append(folder / name)
+    return paths
+
+
+def test_folder_is_read_in_natural_order(tmp_path):
+    arrays = _frames(3)
+    _save(tmp_path, ["t10.npy", "t2.npy", "t1.npy"], [arrays[2], arrays[1], arrays[0]])
+    assert series.is_series(tmp_path)
+    steps = series.read_series(str(tmp_path))
+    assert [Path(s.source).name for s in steps] == ["t1.npy", "t2.npy", "t10.npy"]
+    assert [s.step for s in steps] == [0, 1, 2]
+    for step, array in zip(steps, arrays, strict=True):
+        np.testing.assert_array_equal(step.data, array)
+
+
+def test_list_of_files_is_sorted_naturally(tmp_path):
+    paths = _save(tmp_path, ["a_10.npy", "a_9.npy"], _frames(2))
+    steps = series.read_series([str(p) for p in paths])
+    assert [Path(s.source).name for s in steps] == ["a_9.npy", "a_10.npy"]
+
+
+def test_folder_mixing_formats_is_an_error(tmp_path):
+    _save(tmp_path, ["a.npy"], _frames(1))
+    (tmp_path / "b.nrrd").write_bytes(b"NRRD0004\n")
+    with pytest.raises(ViewselError, match="mixes volume formats"):
+        series.read_series(tmp_path)
+
+
+def test_numbered_sequence_from_its_first_file_and_patterns(tmp_path):
+    arrays = _frames(3)
+    _save(tmp_path, ["smoke_0001.npy", "smoke_0002.npy", "smoke_0003.npy"], arrays)
+    first = tmp_path / "smoke_0001.npy"
+    assert series.is_series(first)
+    for spec in (first, tmp_path / "smoke_####.npy", tmp_path / "smoke_%04d.npy"):
+        assert series.is_series(spec)
+        steps = series.read_series(spec)
+        assert len(steps) == 3
+        np.testing.assert_array_equal(steps[2].data, arrays[2])
+    assert series.frame_number(first) == 1
+
+
+def test_lone_numbered_file_is_not_a_series(tmp_path):
+    _save(tmp_path, ["smoke_0001.npy"], _frames(1))
+    assert not series.is_series(tmp_path / "smoke_0001.npy")
+
+
+def test_missing_frame_is_an_error_naming_it(tmp_path):
+    _save(tmp_path, ["smoke_0001.npy", "smoke_0002.npy", "smoke_0004.npy"], _frames(3))
+    with pytest.raises(ViewselError, match=r"frame 3 .* missing: no smoke_0003\.npy"):
+        series.read_series(tmp_path / "smoke_0001.npy")
+
+
+def test_shape_mismatch_names_the_step(tmp_path):
+    _save(tmp_path, ["s1.npy", "s2.npy"], _frames(1) + _frames(1, shape=(4, 5, 7)))
+    with pytest.raises(ViewselError, match=r"s2\.npy: step 1 has grid shape 4x5x7.*4x5x6"):
+        series.read_series(tmp_path)
+
+
+def test_single_step_is_an_error(tmp_path):
+    _save(tmp_path, ["only.npy"], _frames(1))
+    with pytest.raises(ViewselError, match="at least 2 steps"):
+        series.read_series(tmp_path)
+    np.save(tmp_path / "one4d.npy", np.zeros((3, 3, 3, 1), dtype=np.float32))
+    with pytest.raises(ViewselError, match="at least 2 steps"):
+        series.read_series(tmp_path / "one4d.npy")
+
+
+def test_one_3d_file_is_not_a_series(tmp_path):
+    _save(tmp_path, ["vol.npy"], _frames(1))
+    assert not series.is_series(tmp_path / "vol.npy")
+    with pytest.raises(ViewselError, match="not a time series"):
+        series.read_series(tmp_path / "vol.npy")
+
+
+def test_4d_npy_and_nifti(tmp_path):
+    import nibabel
+
+    array = np.stack(_frames(3), axis=-1)
+    np.save(tmp_path / "four.npy", array)
+    nibabel.save(nibabel.Nifti1Image(array, np.diag([2.0, 2.0, 3.0, 1.0])), tmp_path / "four.nii.gz")
+    for name in ("four.npy", "four.nii.gz"):
+        assert series.is_series(tmp_path / name)
+        steps = series.read_series(tmp_path / name)
+        assert [s.step for s in steps] == [0, 1, 2]
+        np.testing.assert_allclose(steps[1].data, array[..., 1], rtol=1e-6)
+    assert steps[0].spacing == (2.0, 2.0, 3.0)
+
+
+def test_netcdf_variable_with_time(tmp_path):
+    from scipy.io import netcdf_file
+
+    path = DATA / "contour.cdf"
+    assert series.is_series(path)
+    steps = series.read_series(path, grid="T")
+    assert len(steps) == 7 and steps[0].shape == (36, 33, 10)  # lon, lat, level
+    with netcdf_file(str(path), "r", mmap=False) as handle:
+        raw = np.array(handle.variables["T"].data)
+    np.testing.assert_array_equal(steps[4].data, raw[4].transpose(2, 1, 0))
+    assert 150 < steps[0].data.min() < steps[0].data.max() < 350  # kelvin
+    with pytest.raises(ViewselError, match="pick a variable with --grid"):
+        series.read_series(path)
+    with pytest.raises(ViewselError, match="a time series needs"):
+        series.read_series(path, grid="Psl")
+
+
+def test_netcdf_scale_offset_and_fill(tmp_path):
+    from scipy.io import netcdf_file
+
+    path = tmp_path / "packed.nc"
+    with netcdf_file(str(path), "w") as handle:
+        for name, size in (("time", 2), ("z", 2), ("y", 3), ("x", 4)):
+            handle.createDimension(name, size)
+        var = handle.createVariable("rho", "h", ("time", "z", "y", "x"))
+        values = np.arange(48, dtype=np.int16).reshape(2, 2, 3, 4)
+        values[1, 0, 0, 0] = -1
+        var[:] = values
+        var.scale_factor = 0.5
+        var.add_offset = 10.0
+        var._FillValue = np.int16(-1)
+    with pytest.raises(ViewselError, match=r"rho\[time=1\]: 1 voxels are missing"):
+        series.read_series(path)
+    steps = series.read_series(path, nan_as_zero=True)
+    assert steps[0].data[3, 2, 1] == pytest.approx(10.0 + 0.5 * values[0, 1, 2, 3])
+    assert steps[1].data[0, 0, 0] == steps[1].data.min()
+    assert steps[1].notes
+
+
+def test_vdb_sequence(tmp_path):
+    from blender_viewsel.core import readers
+    from blender_viewsel.core.volume import VolumeData
+
+    try:
+        readers.import_openvdb()
+    except ViewselError as error:
+        pytest.skip(str(error))
+    arrays = _frames(3, shape=(6, 6, 6))
+    for number, array in zip((3, 4, 5), arrays, strict=True):
+        array[0, 0, 0] = array[-1, -1, -1] = 0.5  # keep the active box the full grid
+        readers.write_vdb(VolumeData(array), tmp_path / f"smoke_{number:04d}.vdb")
+    steps = series.read_series(tmp_path / "smoke_0003.vdb")
+    assert len(steps) == 3 and steps[0].shape == (6, 6, 6)
+    np.testing.assert_array_equal(steps[1].data, arrays[1])
+    (tmp_path / "smoke_0004.vdb").unlink()
+    with pytest.raises(ViewselError, match="smoke_0004.vdb"):
+        series.read_series(tmp_path / "smoke_0003.vdb")
