@@ -3,8 +3,11 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+# The Blender tier runs again on the oldest supported Blender, 4.5 LTS, from its own wheel.
+VENV45 := .venv45
+STAMP45 := $(VENV45)/.installed
 
-.PHONY: venv test test-core test-gpu test-blender demo bench addon lint format clean
+.PHONY: venv test test-core test-gpu test-blender test-blender-45 demo bench addon lint format clean
 
 venv: $(STAMP)
 
@@ -18,6 +21,16 @@ $(STAMP): requirements.txt
 test: venv
 	$(PY) -m pytest tests -q; status=$$?; \
 	if [ $$status -eq 5 ]; then echo "pytest: no tests collected"; exit 0; fi; exit $$status
+
+$(STAMP45): requirements.txt
+	$(PYTHON) -m venv $(VENV45)
+	$(VENV45)/bin/python -m pip install --quiet --upgrade pip
+	grep -v '^bpy==' requirements.txt > $(VENV45)/requirements.txt
+	$(VENV45)/bin/python -m pip install --quiet bpy==4.5.17 -r $(VENV45)/requirements.txt
+	touch $(STAMP45)
+
+test-blender-45: $(STAMP45)
+	PYTHONPATH=. $(VENV45)/bin/python -m pytest tests/blender -q -p no:cacheprovider
 
 test-core: venv
 	$(PY) -m pytest tests/core -q

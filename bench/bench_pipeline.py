@@ -26,7 +26,6 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from blender_viewsel.core import measures  # noqa: E402
 from blender_viewsel.core.pipeline import (  # noqa: E402
     Settings,
     evaluate,
@@ -71,42 +70,41 @@ def one_size(size: int) -> dict:
     }
 
 
-def accuracy(budgets=(1 << 18, 1 << 16)) -> dict:
-    """Max |JS - exact JS| over all pairs on the native tooth, for the pipeline's atoms at a few budgets."""
-    volume = read_volume(TOOTH)
+def accuracy(volume, budgets=(1 << 18, 1 << 17, 1 << 16)) -> dict:
+    """Max |JS - exact JS| over all pairs of 128 views, for the pipeline's atoms at a few budgets."""
     tf = parse_transfer_function(TF)
     opacity, inverse = prepare_fields(volume, tf, Settings())
     sphere = tessellate("octahedron", 2)
-    out = {"kept_voxels": int((inverse > 0).sum())}
-    with NumpyBackend() as backend:
-        backend.open(opacity, volume.spacing, inverse, 1)
-        exact_masses = _normalised(np.stack([s.atom_mass for s in backend.summaries(sphere.directions)]))
-    start = time.perf_counter()
-    exact = measures.js_matrix(exact_masses[:, exact_masses.any(axis=0)])
-    out["exact_s"] = time.perf_counter() - start
-    out["js_median"] = float(np.median(exact[np.triu_indices(len(exact), 1)]))
-    del exact_masses
+    exact_plan = plan_atoms(inverse, int((inverse > 0).sum()))
+    exact, exact_seconds = _js_of_plan(volume, opacity, inverse, exact_plan, sphere)
+    out = {
+        "exact_s": exact_seconds,
+        "kept_voxels": exact_plan.atoms,
+        "js_median": float(np.median(exact[np.triu_indices(len(exact), 1)])),
+    }
     rows = []
     for budget in budgets:
         plan = plan_atoms(inverse, budget)
-        with NumpyBackend() as backend:
-            backend.open(opacity, volume.spacing, inverse, plan.block, plan.samples)
-            summaries = list(backend.summaries(sphere.directions))
-        scale = np.array([1.0 / s.sigma for s in summaries])[:, None]
-        masses = np.stack([s.atom_mass for s in summaries]) * scale
-        samples = np.stack([s.sample_mass for s in summaries]) * scale
-        start = time.perf_counter()
-        corrected = js_for_plan(masses, samples, plan, measures.js_matrix)
-        seconds = time.perf_counter() - start
-        plain = measures.js_matrix(masses[:, masses.any(axis=0)])
+        corrected, seconds = _js_of_plan(volume, opacity, inverse, plan, sphere)
+        plain, _ = _js_of_plan(volume, opacity, inverse, plan_atoms(inverse, budget, samples=False), sphere)
         rows.append((budget, plan.method, float(np.abs(corrected - exact).max()), seconds,
                      float(np.abs(plain - exact).max())))  # fmt: skip
     out["rows"] = rows
     return out
 
 
-def _normalised(masses: np.ndarray) -> np.ndarray:
-    return masses / masses.sum(axis=1, keepdims=True)
+def _js_of_plan(volume, opacity, inverse, plan, sphere):
+    """The pipeline's JS matrix for one atom plan, and the seconds it took (visibility excluded)."""
+    with NumpyBackend() as backend:
+        backend.open(opacity, volume.spacing, inverse, plan.block, plan.samples)
+        summaries = list(backend.summaries(sphere.directions))
+    scale = np.array([1.0 / s.sigma for s in summaries], dtype=np.float32)[:, None]
+    masses = np.stack([s.atom_mass[plan.kept_blocks].astype(np.float32) for s in summaries]) * scale
+    samples = None if plan.samples is None else np.stack([s.sample_mass for s in summaries]).astype(np.float32) * scale
+    del summaries
+    start = time.perf_counter()
+    js = js_for_plan(masses, samples, plan)
+    return js, time.perf_counter() - start
 
 
 def main() -> None:
@@ -134,18 +132,16 @@ def main() -> None:
             f"{row['atoms']:>8}  {row['js']}"
         )
     if not args.no_accuracy:
-        acc = accuracy()
-        print(
-            f"JS accuracy on the native tooth ({acc['kept_voxels']} kept voxels, "
-            f"median JS {acc['js_median']:.3f} bits):"
-        )
-        print(f"  exact (voxel atoms): {acc['exact_s']:.1f} s")
-        for block in (2, 4):
-            err, seconds = acc[f"extrapolated_{block}"]
+        for volume in (read_volume(TOOTH), tooth_at(128)):
+            acc = accuracy(volume)
+            shape = "x".join(map(str, volume.shape))
             print(
-                f"  {block}^3 blocks extrapolated: max |dJS| {err:.2e} bits in {seconds:.1f} s "
-                f"(plain blocks: {acc[f'plain_{block}']:.2e})"
+                f"JS accuracy, tooth at {shape} ({acc['kept_voxels']} kept voxels, median JS {acc['js_median']:.3f}):"
             )
+            print(f"  exact (voxel atoms): {acc['exact_s']:.1f} s")
+            for budget, method, err, seconds, plain in acc["rows"]:
+                print(f"  --atom-budget {budget}: {method}: max |dJS| {err:.2e} bits in {seconds:.1f} s")
+                print(f"      the same blocks without the sampled correction: {plain:.2e}")
 
 
 if __name__ == "__main__":

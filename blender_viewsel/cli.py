@@ -133,36 +133,19 @@ def load_sphere(args):
     return parse_sphere(args.sphere or DEFAULT_SPHERE)
 
 
-def settings_from_args(args):
-    from .core.pipeline import Settings
-
-    return Settings(
-        bins=args.bins,
-        opacity_threshold=args.opacity_threshold,
-        importance_mode=args.importance_mode,
-        partitions=args.partitions,
-        representative=args.representative,
-        likelihood_threshold=args.likelihood_threshold,
-        separation=args.separation,
-        angular_weight=args.angular_weight,
-        max_resolution=args.max_resolution,
-        atom_budget=args.atom_budget,
-    )
-
-
 def read_kwargs(args) -> dict:
     return dict(grid=args.grid, shape=args.shape, dtype=args.dtype, nan_as_zero=args.nan_as_zero)
 
 
 def evaluate_command(args, log=print) -> int:
-    from .core.pipeline import evaluate
+    from .core.pipeline import Settings, evaluate
     from .core.readers import read_importance, read_volume
     from .core.transfer_function import parse_transfer_function, parse_value_range
     from .gpu import select_backend
 
     tf = parse_transfer_function(args.tf, parse_value_range(args.tf_range))
     sphere = load_sphere(args)
-    settings = settings_from_args(args)
+    settings = Settings.from_options(args)
     if len(args.volume) > 1 or _is_series(args):
         return _evaluate_series(args, tf, sphere, settings, log)
     volume = read_volume(args.volume[0], step=args.step, **read_kwargs(args))

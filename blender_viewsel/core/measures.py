@@ -53,7 +53,8 @@ def js_matrix(probabilities: np.ndarray, threads: int | None = None) -> np.ndarr
     starts = range(0, p.shape[1], _CHUNK)
     workers = max(1, min(threads or os.cpu_count() or 1, len(starts)))
     with ThreadPoolExecutor(workers) as pool:
-        parts = list(pool.map(lambda start: _pair_terms(p[:, start : start + _CHUNK]), starts))
+        # NOTE: each chunk is copied to be contiguous: its rows would otherwise lie a whole row of p apart.
+        parts = list(pool.map(lambda start: _pair_terms(np.ascontiguousarray(p[:, start : start + _CHUNK])), starts))
     s_log_s = sum(part[0] for part in parts)
     mass_plus_x_log_x = sum(part[1] for part in parts)
     js = mass_plus_x_log_x[:, None] + mass_plus_x_log_x[None, :] - s_log_s

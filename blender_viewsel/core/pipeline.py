@@ -10,10 +10,11 @@ knows only its interface.
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections.abc import Generator
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
@@ -26,7 +27,7 @@ from .noteworthiness import (
     noteworthiness,
     value_information,
 )
-from .partition import partition_views
+from .partition import Partition, partition_views
 from .result import Result, ViewRecord
 from .transfer_function import TransferFunction
 from .view_sphere import ViewSphere
@@ -54,6 +55,41 @@ class Settings:
     angular_weight: float = 0.0
     max_resolution: int | None = None
     atom_budget: int = 1 << 18  # most atoms (voxel blocks) in the JS matrix; exact when the kept voxels fit
+
+    @classmethod
+    def from_options(cls, options, zero_means_default: tuple[str, ...] = ()) -> Settings:
+        """Settings from any object with attributes named like the fields: parsed arguments, a PropertyGroup.
+
+        Fields it lacks keep their defaults; those in ``zero_means_default`` do too when they are 0 (a
+        Blender property cannot be None).
+        """
+        values = {}
+        for f in fields(cls):
+            if hasattr(options, f.name):
+                value = getattr(options, f.name)
+                if not (f.name in zero_means_default and value == 0):
+                    values[f.name] = value
+        return cls(**values)
+
+    def check(self, views: int) -> None:
+        """Refuse impossible settings before any work is done."""
+        if self.partitions < 1:
+            raise ViewselError(f"--partitions must be at least 1, got {self.partitions}")
+        if self.partitions > views:
+            raise ViewselError(f"--partitions {self.partitions} is more than the {views} views")
+        if self.bins < 2:
+            raise ViewselError(f"--bins must be at least 2, got {self.bins}")
+        if self.atom_budget < 1:
+            raise ViewselError(f"--atom-budget must be at least 1, got {self.atom_budget}")
+        if not 0.0 <= self.angular_weight <= 1.0:
+            raise ViewselError(f"--angular-weight must be in [0, 1], got {self.angular_weight}")
+        if not (math.isfinite(self.opacity_threshold) and 0.0 <= self.opacity_threshold <= 1.0):
+            raise ViewselError(f"--opacity-threshold must be in [0, 1], got {self.opacity_threshold}")
+        for name, value in (("--likelihood-threshold", self.likelihood_threshold), ("--separation", self.separation)):
+            if value is not None and not (math.isfinite(value) and value >= 0):
+                raise ViewselError(f"{name} must be a number of bits >= 0, got {value}")
+        if self.max_resolution is not None and self.max_resolution < 2:
+            raise ViewselError(f"--max-resolution must be at least 2, got {self.max_resolution}")
 
 
 @dataclass(frozen=True)
@@ -212,6 +248,38 @@ def _nothing_to_score(volume: VolumeData, tf: TransferFunction, threshold: float
     )
 
 
+def scoring_limit(volume: VolumeData, settings: Settings, backend) -> int | None:
+    """The longest axis to score at: the user's --max-resolution, lowered to what the backend can hold."""
+    limit = settings.max_resolution
+    backend_limit = getattr(backend, "max_resolution", lambda: None)()
+    if backend_limit is not None and max(volume.shape) > backend_limit:
+        limit = backend_limit if limit is None else min(limit, backend_limit)
+    return limit
+
+
+@dataclass(frozen=True)
+class ViewMeasures:
+    """What the JS matrix says about each view, and the regions."""
+
+    likelihood_threshold: float
+    separation: float
+    likelihood: np.ndarray
+    instability: np.ndarray
+    partition: Partition
+
+
+def view_measures(js: np.ndarray, sphere: ViewSphere, score: np.ndarray, settings: Settings) -> ViewMeasures:
+    """Likelihood, instability and regions from the JS matrix; ``score`` ranks views (their entropy)."""
+    threshold = measures.auto_threshold(js) if settings.likelihood_threshold is None else settings.likelihood_threshold
+    separation = threshold if settings.separation is None else settings.separation
+    likely = measures.likelihood(js, threshold)
+    partition = partition_views(
+        js, sphere.directions, score, likely, settings.partitions,
+        settings.representative, separation, settings.angular_weight,
+    )  # fmt: skip
+    return ViewMeasures(threshold, separation, likely, measures.instability(js, sphere.neighbours()), partition)
+
+
 def _stream_views(backend, sphere: ViewSphere, plan: AtomPlan):
     """Stream the backend's summaries into entropies and per-view normalised masses (a sub-generator)."""
     entropy = np.empty(sphere.count)
@@ -247,12 +315,8 @@ def evaluate(
     timings: dict[str, float] = {}
     clock = time.perf_counter()
     original = volume
-    if settings.partitions > sphere.count:
-        raise ViewselError(f"--partitions {settings.partitions} is more than the {sphere.count} views")
-    limit = settings.max_resolution
-    backend_limit = getattr(backend, "max_resolution", lambda: None)()
-    if backend_limit is not None and max(volume.shape) > backend_limit:
-        limit = backend_limit if limit is None else min(limit, backend_limit)
+    settings.check(sphere.count)
+    limit = scoring_limit(volume, settings, backend)
     if limit is not None:
         volume = downsample(volume, limit)
         if importance is not None:
@@ -284,16 +348,7 @@ def evaluate(
 
     clock = time.perf_counter()
     yield Progress(0.97, "likelihood, instability, regions")
-    threshold = settings.likelihood_threshold
-    if threshold is None:
-        threshold = measures.auto_threshold(js)
-    separation = threshold if settings.separation is None else settings.separation
-    likely = measures.likelihood(js, threshold)
-    unstable = measures.instability(js, sphere.neighbours())
-    partition = partition_views(
-        js, sphere.directions, entropy, likely, settings.partitions,
-        settings.representative, separation, settings.angular_weight,
-    )  # fmt: skip
+    found = view_measures(js, sphere, entropy, settings)
     timings["regions"] = time.perf_counter() - clock
 
     resolved = asdict(settings) | {
@@ -302,8 +357,8 @@ def evaluate(
         "transfer_function": tf.spec or ",".join(f"{p:g}:{a:g}" for p, a in tf.points),
         "tf_points": [list(p) for p in tf.points],
         "tf_range": list(value_range),
-        "likelihood_threshold": threshold,
-        "separation": separation,
+        "likelihood_threshold": found.likelihood_threshold,
+        "separation": found.separation,
         "atom_block": plan.block,
         "atoms": plan.atoms,
         "js_method": plan.method,
@@ -313,13 +368,13 @@ def evaluate(
         ViewRecord(
             direction=[float(c) for c in sphere.directions[i]],
             entropy=float(entropy[i]),
-            likelihood=float(likely[i]),
-            instability=None if np.isnan(unstable[i]) else float(unstable[i]),
-            partition=int(partition.labels[i]),
+            likelihood=float(found.likelihood[i]),
+            instability=None if np.isnan(found.instability[i]) else float(found.instability[i]),
+            partition=int(found.partition.labels[i]),
         )
         for i in range(sphere.count)
     ]
-    representatives = sorted(partition.representatives.tolist(), key=lambda v: (-entropy[v], v))
+    representatives = found.partition.representatives.tolist()  # region order: ranked by the representative kind
     timings["total"] = sum(timings.values())
     return Result(
         source=original.source,

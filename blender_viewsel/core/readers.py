@@ -52,7 +52,7 @@ _openvdb = None
 # ----------------------------------------------------------------------------- dispatch
 
 
-def _extension(path: Path) -> str:
+def volume_extension(path: Path) -> str:
     name = path.name.lower()
     # Longest first, so ".nii.gz" wins over any shorter match.
     for ext in sorted(SUPPORTED_EXTENSIONS, key=len, reverse=True):
@@ -62,11 +62,11 @@ def _extension(path: Path) -> str:
 
 
 def _stem(path: Path) -> str:
-    ext = _extension(path)
+    ext = volume_extension(path)
     return path.name[: -len(ext)] if ext and path.name.lower().endswith(ext) else path.stem
 
 
-def _check_file(path: Path) -> None:
+def check_file(path: Path) -> None:
     if not path.exists():
         raise ViewselError("no such file", path)
     if path.is_dir():
@@ -88,8 +88,8 @@ def read_volume(
     NaN/Inf voxels are an error unless ``nan_as_zero``, which sets them to the lowest finite value.
     """
     path = Path(os.fspath(path)).expanduser()
-    _check_file(path)
-    ext = _extension(path)
+    check_file(path)
+    ext = volume_extension(path)
     if step is not None and (not isinstance(step, (int, np.integer)) or isinstance(step, bool) or step < 0):
         raise ViewselError(f"--step must be a non-negative integer, got {step!r}", path)
     notes: list[str] = []
@@ -150,11 +150,6 @@ def _pick_step(data: np.ndarray, step: int | None, path: Path, axis: int | None)
     raise ViewselError(f"expected a 3D volume or a 4D time series, got shape {tuple(data.shape)}", path)
 
 
-def _finish(data: np.ndarray, path: Path, nan_as_zero: bool, notes: list[str]) -> np.ndarray:
-    """Check size and finiteness; return C-contiguous float32 (NaN/Inf replaced, see ``finish_volume``)."""
-    return finish_volume(data, path, nan_as_zero, notes)[0]
-
-
 def finish_volume(
     data: np.ndarray, path: Path, nan_as_zero: bool, notes: list[str]
 ) -> tuple[np.ndarray, np.ndarray | None]:
@@ -211,7 +206,7 @@ def _read_npy(path: Path, step: int | None) -> tuple[np.ndarray, int | None]:
         # mmap, so picking one step of a big 4D file reads only that step.
         data = np.load(path, allow_pickle=False, mmap_mode="r")
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
-        raise ViewselError(f"cannot read as .npy ({_describe(e)})", path) from None
+        raise ViewselError(f"cannot read as .npy ({describe_error(e)})", path) from None
     if not isinstance(data, np.ndarray):
         raise ViewselError("expected one array, not an archive", path)
     _as_numeric(data, path)
@@ -219,7 +214,7 @@ def _read_npy(path: Path, step: int | None) -> tuple[np.ndarray, int | None]:
     try:
         return np.array(frame, dtype=np.float32), step_used
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
-        raise ViewselError(f"cannot read as .npy ({_describe(e)})", path) from None
+        raise ViewselError(f"cannot read as .npy ({describe_error(e)})", path) from None
 
 
 # ----------------------------------------------------------------------------- .nrrd / .nhdr
@@ -256,7 +251,7 @@ def _read_nrrd(path: Path, step: int | None, notes: list[str]):
         # index_order="F" (pynrrd's default) gives data[x, y, z] with x the fastest axis on disk.
         data, header = nrrd.read(str(path), index_order="F")
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
-        raise ViewselError(f"cannot read as NRRD ({_describe(e)})", path) from None
+        raise ViewselError(f"cannot read as NRRD ({describe_error(e)})", path) from None
     _as_numeric(data, path)
     ndim = data.ndim
     _kinds, directions, time_axis = _nrrd_axes(header, ndim, path)
@@ -294,7 +289,7 @@ def _read_nifti(path: Path, step: int | None, notes: list[str]):
         img = nibabel.load(str(path))
         shape = tuple(int(n) for n in img.shape)
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
-        raise ViewselError(f"cannot read as NIfTI ({_describe(e)})", path) from None
+        raise ViewselError(f"cannot read as NIfTI ({describe_error(e)})", path) from None
     # Trailing singleton axes (a 5D header with t = 1, say) carry nothing.
     while len(shape) > 4 and shape[-1] == 1:
         shape = shape[:-1]
@@ -319,7 +314,7 @@ def _read_nifti(path: Path, step: int | None, notes: list[str]):
     except ViewselError:
         raise
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
-        raise ViewselError(f"cannot read as NIfTI ({_describe(e)})", path) from None
+        raise ViewselError(f"cannot read as NIfTI ({describe_error(e)})", path) from None
     zooms = tuple(img.header.get_zooms()[:3]) + (1.0,) * max(0, 3 - len(img.header.get_zooms()))
     spacing = _clean_spacing(zooms, path, notes)
     affine = np.asarray(img.affine, dtype=float)
@@ -369,7 +364,7 @@ def _read_raw(path: Path, shape, dtype) -> np.ndarray:
     try:
         flat = np.fromfile(path, dtype=dt)
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
-        raise ViewselError(f"cannot read ({_describe(e)})", path) from None
+        raise ViewselError(f"cannot read ({describe_error(e)})", path) from None
     # x fastest on disk: Fortran order gives data[x, y, z].
     return flat.reshape(dims, order="F")
 
@@ -534,16 +529,22 @@ def _read_metadata(path: Path):
     try:
         return vdb.readAllGridMetadata(str(path))
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
-        raise ViewselError(f"cannot read as OpenVDB ({_describe(e)})", path) from None
+        raise ViewselError(f"cannot read as OpenVDB ({describe_error(e)})", path) from None
 
 
 def list_grids(path) -> list[str]:
     """Names of the grids in a .vdb file, in file order."""
     path = Path(os.fspath(path)).expanduser()
-    _check_file(path)
-    if _extension(path) != ".vdb":
+    check_file(path)
+    if volume_extension(path) != ".vdb":
         raise ViewselError("only .vdb files have grids", path)
     return [g.name for g in _read_metadata(path)]
+
+
+def chosen_grid(path, grid: str | None = None) -> str:
+    """The name of the grid ``read_volume`` reads from a .vdb for ``--grid`` (None: the default choice)."""
+    path = Path(os.fspath(path))
+    return _choose_grid(_read_metadata(path), grid, path).name
 
 
 def _choose_grid(metas, grid: str | None, path: Path):
@@ -577,7 +578,7 @@ def _read_vdb(path: Path, grid: str | None, notes: list[str]):
         empty = g.activeVoxelCount() == 0
         md = g.metadata
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
-        raise ViewselError(f"cannot read grid {name!r} as OpenVDB ({_describe(e)})", path) from None
+        raise ViewselError(f"cannot read grid {name!r} as OpenVDB ({describe_error(e)})", path) from None
     if empty:
         raise ViewselError(f"grid {name!r} has no active voxels", path)
     lo, hi = np.asarray(lo, dtype=np.int64), np.asarray(hi, dtype=np.int64)
@@ -601,7 +602,7 @@ def _read_vdb(path: Path, grid: str | None, notes: list[str]):
         axes = np.asarray([t.indexToWorld(tuple(float(i) for i in lo + e)) for e in np.eye(3, dtype=np.int64)]) - origin
         linear = bool(t.isLinear)  # a property in the nanobind bindings, not a method
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
-        raise ViewselError(f"cannot read grid {name!r} as OpenVDB ({_describe(e)})", path) from None
+        raise ViewselError(f"cannot read grid {name!r} as OpenVDB ({describe_error(e)})", path) from None
     if str(getattr(meta, "gridClass", "")).lower().replace("_", " ") == "level set":
         notes.append(f"grid {name!r} is a level set (signed distance), not a density")
     if not linear:
@@ -637,7 +638,7 @@ def write_vdb(volume: VolumeData, path, grid_name: str = "density") -> Path:
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
         with contextlib.suppress(OSError):
             tmp.unlink()
-        raise ViewselError(f"cannot write VDB ({_describe(e)})", path) from None
+        raise ViewselError(f"cannot write VDB ({describe_error(e)})", path) from None
     return path
 
 
@@ -650,8 +651,8 @@ def count_steps(path) -> int:
     Reads headers only (a memory map for .npy), so it is cheap on big series.
     """
     path = Path(os.fspath(path)).expanduser()
-    _check_file(path)
-    ext = _extension(path)
+    check_file(path)
+    ext = volume_extension(path)
     shape: tuple[int, ...] = ()
     try:
         if ext == ".npy":
@@ -674,7 +675,7 @@ def count_steps(path) -> int:
     except ViewselError:
         raise
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
-        raise ViewselError(f"cannot read the header ({_describe(e)})", path) from None
+        raise ViewselError(f"cannot read the header ({describe_error(e)})", path) from None
     if ext in SUPPORTED_EXTENSIONS:
         return 1  # .vdb and .raw hold one volume
     raise ViewselError(
@@ -696,6 +697,6 @@ def read_importance(path, like: VolumeData, **kw) -> VolumeData:
     return volume
 
 
-def _describe(e: BaseException) -> str:
+def describe_error(e: BaseException) -> str:
     text = str(e).strip().splitlines()[0] if str(e).strip() else ""
     return f"{type(e).__name__}: {text}" if text else type(e).__name__

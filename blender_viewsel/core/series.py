@@ -35,17 +35,17 @@ def natural_key(name: str) -> list:
     return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", name)]
 
 
-def _extension(path: Path) -> str:
+def volume_extension(path: Path) -> str:
     name = path.name.lower()
     for ext in NETCDF_EXTENSIONS:
         if name.endswith(ext):
             return ext
-    return readers._extension(path)
+    return readers.volume_extension(path)
 
 
 def _split_number(path: Path) -> tuple[str, str, str] | None:
     """(prefix, digits, suffix) of a file name whose stem ends in a frame number, else None."""
-    ext = _extension(path)
+    ext = volume_extension(path)
     stem = path.name[: len(path.name) - len(ext)] if ext else path.name
     match = _NUMBERED.match(stem)
     if not match or match.group(3):
@@ -118,11 +118,11 @@ def _folder_files(folder: Path) -> list[Path]:
     files = [
         folder / entry
         for entry in os.listdir(folder)
-        if (folder / entry).is_file() and readers._extension(folder / entry) in readers.SUPPORTED_EXTENSIONS
+        if (folder / entry).is_file() and readers.volume_extension(folder / entry) in readers.SUPPORTED_EXTENSIONS
     ]
     if not files:
         raise ViewselError(f"no volume files ({', '.join(readers.SUPPORTED_EXTENSIONS)}) in the folder", folder)
-    kinds = sorted({readers._extension(f) for f in files})
+    kinds = sorted({readers.volume_extension(f) for f in files})
     if len(kinds) > 1:
         raise ViewselError(f"the folder mixes volume formats ({', '.join(kinds)}); keep one per series", folder)
     return sorted(files, key=lambda f: natural_key(f.name))
@@ -130,7 +130,7 @@ def _folder_files(folder: Path) -> list[Path]:
 
 def _step_count_4d(path: Path) -> int | None:
     """Number of steps of a 4D file read from its header only; None when it is 3D or unreadable."""
-    ext = readers._extension(path)
+    ext = readers.volume_extension(path)
     try:
         if ext == ".npy":
             shape = np.load(path, mmap_mode="r", allow_pickle=False).shape
@@ -170,13 +170,13 @@ def is_series(path, grid: str | None = None) -> bool:
     path = Path(os.fspath(path)).expanduser()
     if path.is_dir():
         return True
-    if _extension(path) in NETCDF_EXTENSIONS:
+    if volume_extension(path) in NETCDF_EXTENSIONS:
         return True
     if _pattern(path) is not None and not path.exists():
         return True
     if not path.is_file():
         return False
-    ext = readers._extension(path)
+    ext = readers.volume_extension(path)
     if ext in _FOUR_D_EXTENSIONS and _step_count_4d(path) is not None:
         return True
     parts = _split_number(path)
@@ -215,12 +215,12 @@ def read_series(
 def _read_one(path: Path, kw: dict) -> list[VolumeData]:
     if path.is_dir():
         return [readers.read_volume(f, **kw) for f in _folder_files(path)]
-    if _extension(path) in NETCDF_EXTENSIONS:
+    if volume_extension(path) in NETCDF_EXTENSIONS:
         return read_netcdf(path, kw["grid"], kw["nan_as_zero"])
     if _pattern(path) is not None and not path.exists():
         return [readers.read_volume(f, **kw) for f in sequence_files(path)]
-    readers._check_file(path)
-    count = _step_count_4d(path) if readers._extension(path) in _FOUR_D_EXTENSIONS else None
+    readers.check_file(path)
+    count = _step_count_4d(path) if readers.volume_extension(path) in _FOUR_D_EXTENSIONS else None
     if count is not None:
         return [readers.read_volume(path, step=i, **kw) for i in range(count)]
     if _split_number(path) is not None:
@@ -269,11 +269,11 @@ def read_netcdf(path, variable: str | None = None, nan_as_zero: bool = False) ->
     from scipy.io import netcdf_file
 
     path = Path(os.fspath(path)).expanduser()
-    readers._check_file(path)
+    readers.check_file(path)
     try:
         handle = netcdf_file(str(path), "r", mmap=False)
     except Exception as e:  # noqa: BLE001 - any parse failure is a bad file
-        raise ViewselError(f"cannot read as NetCDF-3 ({readers._describe(e)})", path) from None
+        raise ViewselError(f"cannot read as NetCDF-3 ({readers.describe_error(e)})", path) from None
     try:
         four_d = [name for name, v in handle.variables.items() if len(v.dimensions) == 4]
         if variable is None:
@@ -325,6 +325,8 @@ def read_netcdf(path, variable: str | None = None, nan_as_zero: bool = False) ->
                 "pass --nan-as-zero to treat them as empty",
                 path,
             )
-        frame = readers._finish(frame, path, nan_as_zero, notes)
-        steps.append(VolumeData(data=frame, name=f"{variable}[{i}]", source=str(path), step=i, notes=tuple(notes)))
+        frame, empty = readers.finish_volume(frame, path, nan_as_zero, notes)
+        steps.append(
+            VolumeData(data=frame, name=f"{variable}[{i}]", source=str(path), step=i, notes=tuple(notes), empty=empty)
+        )
     return steps

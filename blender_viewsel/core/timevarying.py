@@ -28,8 +28,7 @@ import numpy as np
 from . import measures
 from .errors import ViewselError
 from .noteworthiness import inverse_noteworthiness, noteworthiness, value_information
-from .partition import partition_views
-from .pipeline import Progress, Settings, check_memory, plan_atoms
+from .pipeline import Progress, Settings, check_memory, plan_atoms, scoring_limit, view_measures
 from .result import Result, ViewRecord
 from .series import check_steps, frame_number
 from .transfer_function import TransferFunction
@@ -182,14 +181,6 @@ def find_segments(entropy: np.ndarray, count: int | None = None) -> list[tuple[i
 # ----------------------------------------------------------------------------- evaluation
 
 
-def _scoring_limit(volume: VolumeData, settings: Settings, backend) -> int | None:
-    limit = settings.max_resolution
-    backend_limit = getattr(backend, "max_resolution", lambda: None)()
-    if backend_limit is not None and max(volume.shape) > backend_limit:
-        limit = backend_limit if limit is None else min(limit, backend_limit)
-    return limit
-
-
 def series_value_range(steps: list[VolumeData], tf: TransferFunction) -> tuple[float, float]:
     """One value range for every step: the transfer function's, else the series' min and max."""
     if tf.value_range is not None:
@@ -208,12 +199,11 @@ def evaluate_series(
     """Score every view at every step; yields ``Progress``, returns the ``Result`` (see the module docstring)."""
     steps = check_steps(steps)
     options.check(len(steps))
-    if settings.partitions > sphere.count:
-        raise ViewselError(f"--partitions {settings.partitions} is more than the {sphere.count} views")
+    settings.check(sphere.count)
     timings: dict[str, float] = {}
     clock = time.perf_counter()
     originals = steps
-    limit = _scoring_limit(steps[0], settings, backend)
+    limit = scoring_limit(steps[0], settings, backend)
     if limit is not None:
         steps = [downsample(s, limit) for s in steps]
     check_memory(steps[0].shape, sphere.count, min(settings.atom_budget, options.atom_budget), steps[0].source)
@@ -281,16 +271,7 @@ def evaluate_series(
     clock = time.perf_counter()
     yield Progress(0.97, "regions, segments and path")
     total = entropy.sum(axis=0)
-    likelihood_threshold = settings.likelihood_threshold
-    if likelihood_threshold is None:
-        likelihood_threshold = measures.auto_threshold(js)
-    separation = likelihood_threshold if settings.separation is None else settings.separation
-    likely = measures.likelihood(js, likelihood_threshold)
-    unstable = measures.instability(js, sphere.neighbours())
-    partition = partition_views(
-        js, sphere.directions, total, likely, settings.partitions,
-        settings.representative, separation, settings.angular_weight,
-    )  # fmt: skip
+    found = view_measures(js, sphere, total, settings)
     best_fixed = int(np.argmax(total))
     segments = find_segments(entropy, options.segments)
     path, score = best_path(entropy, sphere.directions, options.path_penalty, options.max_turn)
@@ -306,8 +287,8 @@ def evaluate_series(
         "transfer_function": tf.spec or ",".join(f"{p:g}:{a:g}" for p, a in tf.points),
         "tf_points": [list(p) for p in tf.points],
         "tf_range": list(value_range),
-        "likelihood_threshold": likelihood_threshold,
-        "separation": separation,
+        "likelihood_threshold": found.likelihood_threshold,
+        "separation": found.separation,
         "atom_block": block,
         "atoms": int(probabilities.shape[1]),
         "importance": None,
@@ -323,9 +304,9 @@ def evaluate_series(
         ViewRecord(
             direction=direction(v),
             entropy=float(total[v]),
-            likelihood=float(likely[v]),
-            instability=None if np.isnan(unstable[v]) else float(unstable[v]),
-            partition=int(partition.labels[v]),
+            likelihood=float(found.likelihood[v]),
+            instability=None if np.isnan(found.instability[v]) else float(found.instability[v]),
+            partition=int(found.partition.labels[v]),
             extra={"conditional_entropy": [float(h) for h in entropy[:, v]], "total_entropy": float(total[v])},
         )
         for v in range(views)
@@ -368,7 +349,7 @@ def evaluate_series(
             "largest_turn_degrees": math.degrees(max(moves)),
         },
     }
-    representatives = sorted(partition.representatives.tolist(), key=lambda v: (-total[v], v))
+    representatives = found.partition.representatives.tolist()  # region order, as for a single volume
     notes = list(dict.fromkeys(n for s in steps for n in s.notes))
     empty = [i for i, c in enumerate(kept_counts) if c == 0]
     if empty:

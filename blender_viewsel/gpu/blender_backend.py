@@ -25,10 +25,10 @@ from .base import ViewSummary, VisibilityBackend
 from .common import (
     DEFAULT_MEMORY_BUDGET,
     VolumeTooLargeForGPU,
+    begin_open,
     is_software_renderer,
     js_from_partials,
     largest_cube,
-    log_transmit,
     summaries_from_atoms,
     view_parameters,
 )
@@ -230,19 +230,7 @@ class BlenderGPUBackend(VisibilityBackend):
 
         self._ready()
         self.close_volume()
-        self.shape = tuple(int(n) for n in opacity.shape)
-        self.spacing = tuple(float(s) for s in spacing)
-        self.block = int(block)
-        self.has_weights = inverse_weight is not None
-        if not self._fits(self.shape, self.block):
-            edge = self.max_resolution(self.block)
-            raise VolumeTooLargeForGPU(
-                f"volume {'x'.join(map(str, self.shape))} does not fit the GPU ({self.renderer}); "
-                f"the largest it takes is {edge}^3",
-                edge,
-            )
-        weights = np.zeros(self.shape, np.float32) if inverse_weight is None else inverse_weight
-        fields = np.stack([log_transmit(opacity), np.asarray(weights, dtype=np.float32)], axis=-1)
+        fields = begin_open(self, opacity, spacing, inverse_weight, block)
         x, y, z = self.shape
         self._volume = gpu.types.GPUTexture((z, y, x), format="RG32F", data=_float_buffer(fields))
 

@@ -42,6 +42,24 @@ def log_transmit(opacity: np.ndarray) -> np.ndarray:
     return out
 
 
+def begin_open(backend, opacity: np.ndarray, spacing, inverse_weight: np.ndarray | None, block: int) -> np.ndarray:
+    """What every GL backend's ``open`` does first: record the geometry, refuse a volume too large for the GPU,
+    and pack (log transmittance, 1/W) as a two-channel float32 [x, y, z] array for one 3D texture."""
+    backend.shape = tuple(int(n) for n in opacity.shape)
+    backend.spacing = tuple(float(s) for s in spacing)
+    backend.block = int(block)
+    backend.has_weights = inverse_weight is not None
+    if not backend._fits(backend.shape, backend.block):
+        edge = backend.max_resolution(backend.block)
+        raise VolumeTooLargeForGPU(
+            f"volume {'x'.join(map(str, backend.shape))} does not fit the GPU ({backend.renderer}); "
+            f"the largest it takes is {edge}^3",
+            edge,
+        )
+    weights = np.zeros(backend.shape, np.float32) if inverse_weight is None else inverse_weight
+    return np.stack([log_transmit(opacity), np.asarray(weights, dtype=np.float32)], axis=-1)
+
+
 def view_parameters(direction, spacing) -> tuple[int, bool, tuple[int, int], tuple[float, float], float]:
     """(axis, reverse, floor of the look-back offset, its fraction, exponent), rounded as the numpy reference."""
     g = sweep_geometry(direction, spacing)

@@ -19,12 +19,11 @@ from . import shaders
 from .base import ViewSummary, VisibilityBackend
 from .common import (
     DEFAULT_MEMORY_BUDGET,
-    VolumeTooLargeForGPU,
     atom_count,
+    begin_open,
     is_software_renderer,
     js_from_partials,
     largest_cube,
-    log_transmit,
     slice_texels,
     summaries_from_atoms,
     view_parameters,
@@ -131,19 +130,7 @@ class ModernGLBackend(VisibilityBackend):
         import moderngl
 
         self.close_volume()
-        self.shape = tuple(int(n) for n in opacity.shape)
-        self.spacing = tuple(float(s) for s in spacing)
-        self.block = int(block)
-        self.has_weights = inverse_weight is not None
-        if not self._fits(self.shape, self.block):
-            edge = self.max_resolution(self.block)
-            raise VolumeTooLargeForGPU(
-                f"volume {'x'.join(map(str, self.shape))} does not fit the GPU ({self.renderer}); "
-                f"the largest it takes is {edge}^3",
-                edge,
-            )
-        weights = np.zeros(self.shape, np.float32) if inverse_weight is None else inverse_weight
-        fields = np.stack([log_transmit(opacity), np.asarray(weights, dtype=np.float32)], axis=-1)
+        fields = begin_open(self, opacity, spacing, inverse_weight, block)
         x, y, z = self.shape
         # numpy [x, y, z] in C order is GL (width, height, depth) = (z, y, x).
         self._volume = self.ctx.texture3d((z, y, x), 2, np.ascontiguousarray(fields).tobytes(), dtype="f4")

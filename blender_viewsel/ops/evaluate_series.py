@@ -97,9 +97,9 @@ def import_series(context, source: str, grid: str | None):
 
     steps = series.read_series(source, grid=grid)
     first = Path(steps[0].source)
-    if readers._extension(first) == ".vdb" and all(s.source.lower().endswith(".vdb") for s in steps):
+    if readers.volume_extension(first) == ".vdb" and all(s.source.lower().endswith(".vdb") for s in steps):
         files = [Path(s.source) for s in steps]
-        grid_name = grid or readers._choose_grid(readers._read_metadata(first), grid, first).name
+        grid_name = grid or readers.chosen_grid(first, grid)
     else:
         folder, stored = scene_volume.volume_folder()
         folder.mkdir(parents=True, exist_ok=True)

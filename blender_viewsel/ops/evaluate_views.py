@@ -90,12 +90,12 @@ class VIEWSEL_OT_evaluate_views(bpy.types.Operator):
             context.workspace.status_text_set(None)
 
     def modal(self, context, event):
-        if event.type == "ESC":
+        if event.type == "ESC" and event.value == "PRESS":
             self._job.close()
             self._end(context)
             self.report({"INFO"}, "Evaluation cancelled; nothing changed")
             return {"CANCELLED"}
-        if event.type != "TIMER" or event.timer is not self._timer:
+        if event.type != "TIMER":
             return {"PASS_THROUGH"}
         deadline = time.perf_counter() + _STEP_SECONDS
         try:

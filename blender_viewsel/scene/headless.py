@@ -83,9 +83,14 @@ def _build(args, result, log) -> None:
 
 
 def _save(path: Path) -> None:
+    paths = bpy.context.preferences.filepaths
+    versions = paths.save_version
+    paths.save_version = 0  # the file is saved twice (first to place the .vdb): no .blend1 beside it
     try:
         result = bpy.ops.wm.save_as_mainfile(filepath=str(path), check_existing=False)
     except RuntimeError as error:
         raise ViewselError(f"cannot save the .blend ({str(error).strip().splitlines()[-1]})", path) from None
+    finally:
+        paths.save_version = versions
     if "FINISHED" not in result:
         raise ViewselError("cannot save the .blend", path)

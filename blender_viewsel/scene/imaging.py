@@ -8,12 +8,11 @@ font file or text object to render.
 
 from __future__ import annotations
 
-import struct
-import zlib
 from pathlib import Path
 
 import numpy as np
 
+from ..core import png
 from ..core.errors import ViewselError
 
 # 5 x 7 glyphs, one string of 7 rows per character ("#" pixel on).
@@ -93,26 +92,18 @@ def draw_text(image: np.ndarray, text: str, row: int, col: int, colour=(1.0, 1.0
 
 
 def write_png(path, image: np.ndarray) -> Path:
-    """Write a float [0, 1] RGB or RGBA image as an 8-bit PNG."""
+    """Write a float [0, 1] RGB or RGBA image as an 8-bit PNG (``core.png`` encodes it)."""
     path = Path(path)
     array = np.asarray(image)
     if array.ndim != 3 or array.shape[2] not in (3, 4):
         raise ValueError(f"expected an (H, W, 3|4) image, got {array.shape}")
-    pixels = (np.clip(array, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
-    height, width, channels = pixels.shape
-    raw = b"".join(b"\x00" + pixels[r].tobytes() for r in range(height))
-
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
-
-    header = struct.pack(">IIBBBBB", width, height, 8, 6 if channels == 4 else 2, 0, 0, 0)
+    pixels = np.full(array.shape[:2] + (4,), 255, dtype=np.uint8)
+    pixels[..., : array.shape[2]] = (np.clip(array, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_bytes(
-            b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b"")
-        )
     except OSError as error:
-        raise ViewselError(f"cannot write image ({error.strerror})", path) from None
+        raise ViewselError(f"cannot make the image's folder ({error.strerror})", path.parent) from None
+    png.write_png(path, pixels)
     return path
 
 

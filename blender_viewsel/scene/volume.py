@@ -70,7 +70,7 @@ def import_volume(context, path: str, *, grid: str | None = None, **read_options
     if path.lower().endswith(".vdb"):
         vdb_path = path
         # NOTE: the reader's own grid choice, so the material shows the grid that was read.
-        grid_name = readers._choose_grid(readers._read_metadata(Path(path)), grid, Path(path)).name
+        grid_name = readers.chosen_grid(path, grid)
     else:
         folder, stored = volume_folder()
         try:

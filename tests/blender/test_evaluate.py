@@ -114,3 +114,33 @@ def test_operators_that_change_the_file_take_part_in_undo():
                  "set_active_camera"):  # fmt: skip
         op = getattr(bpy.types, f"VIEWSEL_OT_{name}")
         assert "UNDO" in op.bl_options, name
+
+
+def test_invoke_without_a_window_runs_to_the_end(ball_npy, fast_settings):
+    """With no window (background) there is no timer: invoke does the work at once."""
+    bpy.ops.viewsel.import_volume(filepath=str(ball_npy))
+    assert "FINISHED" in bpy.ops.viewsel.evaluate_views("INVOKE_DEFAULT")
+    assert len(bpy.context.scene.viewsel.views) == 32
+
+
+@pytest.mark.parametrize("key", ["RANK", "ENTROPY", "LIKELIHOOD", "INSTABILITY", "REGION"])
+def test_views_list_sorts_by_each_measure(scored, key):
+    from types import SimpleNamespace
+
+    from blender_viewsel.ui.lists import VIEWSEL_UL_views
+
+    props = bpy.context.scene.viewsel
+    stand_in = SimpleNamespace(sort_key=key, only_representatives=False, bitflag_filter_item=1 << 30)
+    flags, order = VIEWSEL_UL_views.filter_items(stand_in, bpy.context, props, "views")
+    shown = sorted(range(len(props.views)), key=lambda i: order[i])  # list position -> item
+    views = [props.views[i] for i in shown]
+    if key == "RANK":
+        assert [v.rank for v in views[:3]] == [1, 2, 3]
+    elif key == "REGION":
+        assert [v.region for v in views] == sorted(v.region for v in views)
+    else:
+        values = [getattr(v, key.lower()) for v in views]
+        assert values == sorted(values, reverse=True)  # highest first: the most unstable lead
+    stand_in.only_representatives = True
+    flags, _ = VIEWSEL_UL_views.filter_items(stand_in, bpy.context, props, "views")
+    assert sum(1 for f in flags if f) == 3

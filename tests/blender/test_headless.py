@@ -30,6 +30,7 @@ def test_headless_end_to_end(tmp_path):
     assert (out / "contact_sheet.png").stat().st_size > 0
     assert (out / "view_sphere.png").stat().st_size > 0
     assert (out / "viewsel_volumes" / "ball.vdb").is_file()  # beside the .blend
+    assert not (out / "demo.blend1").exists()
 
     bpy.ops.wm.open_mainfile(filepath=str(out / "demo.blend"))
     scene = bpy.context.scene

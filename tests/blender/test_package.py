@@ -116,3 +116,56 @@ def test_filled_manifest_lists_wheels_and_platforms():
     assert filled["platforms"] == ["windows-x64"]
     assert filled["permissions"] == tomllib.loads(text)["permissions"]
     assert not any(w.startswith("./wheels/numpy") for w in filled["wheels"])
+
+
+class _Layout:
+    """A stand-in for UILayout that records what a panel draws (panels cannot draw in background mode)."""
+
+    def __init__(self, log):
+        self.log = log
+        self.use_property_split = False
+
+    def _child(self, *args, **kwargs):
+        return _Layout(self.log)
+
+    row = column = box = split = _child
+
+    def prop(self, data, name, **kwargs):
+        assert name in data.bl_rna.properties or name in data.keys(), name
+        self.log.append(("prop", name))
+
+    def operator(self, idname, **kwargs):
+        category, name = idname.split(".")
+        assert getattr(getattr(bpy.ops, category), name).idname() in dir(bpy.types), idname
+        self.log.append(("operator", idname))
+        from types import SimpleNamespace
+
+        return SimpleNamespace()
+
+    def label(self, **kwargs):
+        self.log.append(("label", kwargs.get("text")))
+
+    def template_list(self, list_type, list_id, data, propname, active_data, active_propname, **kwargs):
+        assert hasattr(bpy.types, list_type) and propname in data.bl_rna.properties
+        self.log.append(("list", propname))
+
+    def template_color_ramp(self, data, name, **kwargs):
+        self.log.append(("ramp", name))
+
+
+def test_panels_draw_before_and_after_a_run(scored):
+    from types import SimpleNamespace
+
+    from blender_viewsel.ui import panels
+
+    bpy.ops.viewsel.create_cameras()
+    for cls in panels.classes:
+        log = []
+        stand_in = SimpleNamespace(layout=_Layout(log))
+        if hasattr(cls, "poll") and not cls.poll(bpy.context):
+            continue
+        cls.draw(stand_in, bpy.context)
+        assert log, cls.__name__
+    log = []
+    panels.VIEWSEL_PT_results.draw(SimpleNamespace(layout=_Layout(log)), bpy.context)
+    assert ("list", "views") in log

@@ -368,3 +368,38 @@ def test_nan_voxels_read_with_nan_as_zero_get_zero_opacity(tmp_path):
     opacity, inverse = pipeline.prepare_fields(volume, tf, Settings())
     assert np.all(opacity[holes] == 0), f"NaN voxels got opacity {np.unique(opacity[holes])}"
     assert np.all(inverse[holes] == 0)
+
+
+def _js(data, plan, directions, tf):
+    opacity, inverse = pipeline.prepare_fields(VolumeData(data), tf, Settings())
+    with NumpyBackend(threads=2) as backend:
+        backend.open(opacity, (1.0, 1.0, 1.0), inverse, plan.block, plan.samples)
+        summaries = list(backend.summaries(directions))
+    scale = np.array([1.0 / s.sigma for s in summaries])[:, None]
+    masses = np.stack([s.atom_mass[plan.kept_blocks] for s in summaries]) * scale
+    samples = None if plan.samples is None else np.stack([s.sample_mass for s in summaries]) * scale
+    return pipeline.js_for_plan(masses, samples, plan)
+
+
+def test_sampled_merging_loss_brings_block_js_close_to_exact():
+    """Blocks alone lose JS; the lattice of sampled blocks puts a good part of it back.
+
+    This synthetic case concentrates the loss at one lump's rim, the hard case for a regular lattice;
+    bench/bench_pipeline.py measures the error on a real CT volume.
+    """
+    data = lopsided(48)
+    tf = parse_transfer_function("0.02:0,0.3:0.3,1:0.9")
+    directions = parse_sphere("octahedron:1").directions
+    _, inverse = pipeline.prepare_fields(VolumeData(data), tf, Settings())
+    kept = int((inverse > 0).sum())
+    exact_plan = pipeline.plan_atoms(inverse, kept)
+    corrected_plan = pipeline.plan_atoms(inverse, kept // 4)
+    blocks_plan = pipeline.plan_atoms(inverse, kept // 4, samples=False)
+    assert exact_plan.method == "exact"
+    assert corrected_plan.block > 1 and corrected_plan.period is not None
+    assert corrected_plan.atoms <= kept // 4
+    exact = _js(data, exact_plan, directions, tf)
+    corrected = np.abs(_js(data, corrected_plan, directions, tf) - exact).max()
+    blocks = np.abs(_js(data, blocks_plan, directions, tf) - exact).max()
+    assert blocks > 5e-3  # the case is one where merging matters
+    assert corrected < blocks / 3, (corrected, blocks)
