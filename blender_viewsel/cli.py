@@ -166,6 +166,8 @@ def _evaluate_series(args, tf, sphere, settings, log) -> int:
     from .core import series, timevarying
     from .gpu import select_backend
 
+    if args.importance:
+        raise ViewselError("--importance is for a single volume; a time series weighs voxels by their change")
     steps = series.read_series(args.volume, **read_kwargs(args))
     backend, reason = select_backend(args.backend, log=lambda m: log(m, file=sys.stderr))
     log(f"backend: {reason}", file=sys.stderr)

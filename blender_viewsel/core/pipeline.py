@@ -337,13 +337,13 @@ def evaluate(
         extra = {} if plan.samples is None else {"samples": plan.samples}
         backend.open(opacity, volume.spacing, inverse, plan.block, **extra)
         entropy, masses, sample_masses = yield from _stream_views(backend, sphere, plan)
-        backend_name = backend.name
-        js_on_backend = getattr(backend, "js_matrix", None)
         timings["visibility"] = time.perf_counter() - clock
 
         clock = time.perf_counter()
         yield Progress(0.9, "view distances")
-        js = js_for_plan(masses, sample_masses, plan, js_on_backend or measures.js_matrix)
+        js = js_for_plan(masses, sample_masses, plan, getattr(backend, "js_matrix", None) or measures.js_matrix)
+        backend_name = backend.name  # after the JS matrix: a GPU backend may have fallen back by then
+        failure = getattr(backend, "failure", None)
     timings["js_matrix"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
@@ -387,7 +387,7 @@ def evaluate(
         best=int(np.argmax(entropy)),
         timings=timings,
         scored_shape=list(volume.shape) if volume is not original else None,
-        notes=list(volume.notes),
+        notes=list(volume.notes) + ([f"the GPU backend failed, numpy finished the run: {failure}"] if failure else []),
         center=[float(c) for c in original.center],
         extent=[float(e) for e in original.extent],
     )

@@ -23,33 +23,20 @@ def settings_from_props(props):
     )
 
 
-class EvaluationJob:
-    """The pipeline generator for one volume object, stepped by the operator.
+class Job:
+    """A pipeline generator (``pipeline.evaluate``, ``timevarying.evaluate_series``) stepped to its result.
 
-    Nothing touches the scene until ``store()``: cancelling (``close()``) leaves it as it was.
+    ``store(scene, obj, result)`` writes the result; nothing touches the scene until ``store()``, so
+    cancelling (``close()``) leaves it as it was. ``warnings`` and ``reason`` come from choosing the backend.
     """
 
-    def __init__(self, context, obj=None, log=print):
-        from ..core.pipeline import evaluate
-        from ..core.readers import read_importance
-        from ..core.view_sphere import parse_sphere
-        from ..gpu import select_backend
-
-        props = context.scene.viewsel
-        self.obj = obj or volume.active_volume(context)
-        self.object_name = self.obj.name
-        tf = material.transfer_function(self.obj)
-        data = volume.read_object_volume(self.obj)
-        importance = None
-        if props.importance_path:
-            importance = read_importance(bpy.path.abspath(props.importance_path), data)
-        sphere = parse_sphere(props.sphere)
-        settings = settings_from_props(props)
-        if settings.partitions > sphere.count:
-            raise ViewselError(f"{settings.partitions} regions is more than the {sphere.count} views")
-        self.warnings: list[str] = []
-        backend, self.reason = select_backend(props.backend, log=self.warnings.append)
-        self._generator = evaluate(data, tf, sphere, backend, settings, importance)
+    def __init__(self, generator, store, obj, warnings: list[str], reason=None):
+        self._generator = generator
+        self._store = store
+        self.obj = obj
+        self.object_name = obj.name
+        self.warnings = warnings
+        self.reason = reason
         self.fraction = 0.0
         self.message = "starting"
         self.result = None
@@ -75,7 +62,33 @@ class EvaluationJob:
         self._generator.close()
 
     def store(self, scene) -> None:
-        store_result(scene, self.obj, self.result)
+        self._store(scene, self.obj, self.result)
+
+
+class EvaluationJob(Job):
+    """``pipeline.evaluate`` for one volume object (the active one unless given), with the panel's settings."""
+
+    def __init__(self, context, obj=None, log=print):
+        from ..core.pipeline import evaluate
+        from ..core.readers import read_importance
+        from ..core.view_sphere import parse_sphere
+        from ..gpu import select_backend
+
+        props = context.scene.viewsel
+        obj = obj or volume.active_volume(context)
+        tf = material.transfer_function(obj)
+        data = volume.read_object_volume(obj)
+        importance = None
+        if props.importance_path:
+            importance = read_importance(bpy.path.abspath(props.importance_path), data)
+        sphere = parse_sphere(props.sphere)
+        settings = settings_from_props(props)
+        if settings.partitions > sphere.count:
+            raise ViewselError(f"{settings.partitions} regions is more than the {sphere.count} views")
+        warnings: list[str] = []
+        backend, reason = select_backend(props.backend, log=warnings.append)
+        generator = evaluate(data, tf, sphere, backend, settings, importance)
+        super().__init__(generator, store_result, obj, warnings, reason)
 
 
 def store_result(scene, obj, result) -> None:
@@ -111,7 +124,13 @@ def stored_result(scene):
 
 
 def result_object(scene):
+    """The volume the scene's last Result scored, or a clear error when it has left the scene."""
     obj = scene.viewsel.result_object
     if obj is None or scene.objects.get(obj.name) is None:
         raise ViewselError("the scored volume is no longer in the scene: run Evaluate Views again")
     return obj
+
+
+def scored_volume(scene):
+    """(the scene's last Result, the volume it scored), or a clear error when either is gone."""
+    return stored_result(scene), result_object(scene)

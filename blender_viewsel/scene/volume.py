@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Volume objects and their .vdb files: import, and read back for scoring."""
+"""Volume objects and their .vdb files: import (one volume or a series), and read back for scoring."""
 
 from __future__ import annotations
 
@@ -63,7 +63,6 @@ def import_volume(context, path: str, *, grid: str | None = None, **read_options
     failure leaves the file as it was.
     """
     from ..core import readers
-    from . import material
 
     path = os.fspath(path)
     volume = readers.read_volume(path, grid=grid, **read_options)
@@ -81,21 +80,70 @@ def import_volume(context, path: str, *, grid: str | None = None, **read_options
         readers.write_vdb(volume, folder / name)
         vdb_path = stored.rstrip("/\\") + "/" + name if stored.startswith("//") else str(folder / name)
         grid_name = "density"
-    lo, hi = float(volume.data.min()), float(volume.data.max())
-
     data = bpy.data.volumes.new(volume.name)
     data.filepath = vdb_path
-    obj = bpy.data.objects.new(volume.name, data)
-    obj[PROP_RANGE] = (lo, hi if hi > lo else lo + 1.0)
+    return _link_volume_object(context, volume.name, data, [volume], grid_name, path)
+
+
+def _value_range(volumes) -> tuple[float, float]:
+    """The data range over ``volumes`` (widened to one unit when the data are constant)."""
+    lo, hi = min(float(v.data.min()) for v in volumes), max(float(v.data.max()) for v in volumes)
+    return lo, hi if hi > lo else lo + 1.0
+
+
+def _link_volume_object(context, name: str, data, volumes, grid_name: str, source) -> bpy.types.Object:
+    """Make object ``name`` of volume ``data`` (read from ``volumes``) with the TF material, linked and active."""
+    from . import material
+
+    obj = bpy.data.objects.new(name, data)
+    value_range = _value_range(volumes)
+    obj[PROP_RANGE] = value_range
     obj[PROP_GRID] = grid_name
-    obj[PROP_SOURCE] = str(path)
+    obj[PROP_SOURCE] = str(source)
     context.collection.objects.link(obj)
-    material.assign(obj, grid_name, obj[PROP_RANGE], min(volume.spacing))
+    material.assign(obj, grid_name, value_range, min(volumes[0].spacing))
     for other in context.view_layer.objects.selected:
         other.select_set(False)
     obj.select_set(True)
     context.view_layer.objects.active = obj
     return obj
+
+
+def _free_stem(folder: Path, stem: str) -> str:
+    candidate, n = stem, 1
+    while any(folder.glob(f"{candidate}_[0-9][0-9][0-9][0-9].vdb")):
+        n += 1
+        candidate = f"{stem}.{n:03d}"
+    return candidate
+
+
+def import_series(context, source: str, grid: str | None):
+    """Read a series and link it as a volume sequence object with the transfer-function material.
+
+    A VDB series is used as it is; any other is written as numbered .vdb files first.
+    Returns (object, steps). The object shows step i at frame ``scene.frame_start + i``.
+    """
+    from ..core import readers, series
+
+    steps = series.read_series(source, grid=grid)
+    first = Path(steps[0].source)
+    if readers.volume_extension(first) == ".vdb" and all(s.source.lower().endswith(".vdb") for s in steps):
+        files = [Path(s.source) for s in steps]
+        grid_name = grid or readers.chosen_grid(first, grid)
+    else:
+        folder, stored = volume_folder()
+        folder.mkdir(parents=True, exist_ok=True)
+        stem = _free_stem(folder, steps[0].name.rstrip("0123456789_-.") or "series")
+        files = [readers.write_vdb(s, folder / f"{stem}_{i + 1:04d}.vdb") for i, s in enumerate(steps)]
+        grid_name = "density"
+    data = bpy.data.volumes.new(first.stem)
+    data.filepath = str(files[0])
+    data.is_sequence = True
+    data.frame_duration = len(files)
+    data.frame_start = context.scene.frame_start
+    # Blender shows file number n at frame n - 1 - offset + start: the first file at frame_start.
+    data.frame_offset = (series.frame_number(files[0]) or 1) - 1
+    return _link_volume_object(context, data.name, data, steps, grid_name, source), steps
 
 
 def active_volume(context) -> bpy.types.Object:
@@ -120,3 +168,23 @@ def read_object_volume(obj):
     grid = obj.get(PROP_GRID) or None
     volume = read_volume(path, grid=grid)
     return volume
+
+
+def is_sequence(obj) -> bool:
+    """Whether ``obj`` is a volume sequence object."""
+    return obj is not None and obj.type == "VOLUME" and obj.data.is_sequence
+
+
+def sequence_steps(obj):
+    """The steps of a volume sequence object, in frame order (as many as the sequence shows)."""
+    from ..core import series
+
+    files = series.sequence_files(vdb_path(obj))
+    # Blender shows file number 1 + frame_offset at frame_start, then frame_duration files (0: all).
+    volume = obj.data
+    lo = 1 + volume.frame_offset
+    hi = volume.frame_offset + volume.frame_duration if volume.frame_duration else float("inf")
+    shown = [f for f in files if lo <= (series.frame_number(f) or 0) <= hi]
+    if not shown:
+        raise ViewselError(f"volume {obj.name!r} shows files {lo} on, but its sequence has no such file", files[0])
+    return series.read_series([str(f) for f in shown], grid=obj.get(PROP_GRID) or None)

@@ -279,3 +279,13 @@ def test_python_m_subprocess(tmp_path):
     assert len(lines) == 1, proc.stderr
     assert lines[0].startswith("error: ") and "missing.npy" in lines[0]
     assert proc.stdout == ""
+
+
+def test_importance_with_a_series_is_refused(capsys, tmp_path):
+    paths = []
+    for step in range(2):
+        paths.append(tmp_path / f"t{step}.npy")
+        np.save(paths[-1], np.random.default_rng(step).random((8, 8, 8)).astype(np.float32))
+    code = cli.main(["evaluate", *map(str, paths), "--importance", str(paths[0]), *FAST])
+    assert code == 2
+    assert "--importance" in capsys.readouterr().err

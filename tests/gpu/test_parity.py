@@ -263,3 +263,17 @@ def test_blender_atom_atlas_wraps_into_columns(blender_gpu):
             assert abs(g.entropy - w.entropy) <= 1e-4
     finally:
         backend.close()
+
+
+def test_a_run_that_falls_back_records_numpy_and_why():
+    from blender_viewsel.core.pipeline import Settings, evaluate, run
+    from blender_viewsel.core.transfer_function import parse_transfer_function
+    from blender_viewsel.core.view_sphere import tessellate
+    from blender_viewsel.core.volume import VolumeData
+
+    data = np.random.default_rng(3).random((12, 12, 12)).astype(np.float32)
+    backend = FallbackBackend(_Flaky(good=3), log=lambda message: None)
+    result = run(evaluate(VolumeData(data), parse_transfer_function("ramp"), tessellate("octahedron", 0), backend,
+                          Settings(partitions=2)))  # fmt: skip
+    assert result.backend == "numpy"
+    assert any("numpy finished the run" in note for note in result.notes)
