@@ -280,6 +280,38 @@ def view_measures(js: np.ndarray, sphere: ViewSphere, score: np.ndarray, setting
     return ViewMeasures(threshold, separation, likely, measures.instability(js, sphere.neighbours()), partition)
 
 
+def resolved_settings(
+    settings: Settings, sphere: ViewSphere, tf: TransferFunction, value_range, found: ViewMeasures, block, atoms
+) -> dict:
+    """Every option of a run as it was resolved, for the Result's ``settings``."""
+    return asdict(settings) | {
+        "sphere": sphere.spec,
+        "views": sphere.count,
+        "transfer_function": tf.spec or ",".join(f"{p:g}:{a:g}" for p, a in tf.points),
+        "tf_points": [list(p) for p in tf.points],
+        "tf_range": list(value_range),
+        "likelihood_threshold": found.likelihood_threshold,
+        "separation": found.separation,
+        "atom_block": block,
+        "atoms": atoms,
+    }
+
+
+def view_records(sphere: ViewSphere, entropy: np.ndarray, found: ViewMeasures, extras=None) -> list[ViewRecord]:
+    """One ViewRecord per view; ``extras[v]``, if given, rides along in view v's JSON."""
+    return [
+        ViewRecord(
+            direction=[float(c) for c in sphere.directions[v]],
+            entropy=float(entropy[v]),
+            likelihood=float(found.likelihood[v]),
+            instability=None if np.isnan(found.instability[v]) else float(found.instability[v]),
+            partition=int(found.partition.labels[v]),
+            extra={} if extras is None else extras[v],
+        )
+        for v in range(sphere.count)
+    ]
+
+
 def _stream_views(backend, sphere: ViewSphere, plan: AtomPlan):
     """Stream the backend's summaries into entropies and per-view normalised masses (a sub-generator)."""
     entropy = np.empty(sphere.count)
@@ -351,29 +383,11 @@ def evaluate(
     found = view_measures(js, sphere, entropy, settings)
     timings["regions"] = time.perf_counter() - clock
 
-    resolved = asdict(settings) | {
-        "sphere": sphere.spec,
-        "views": sphere.count,
-        "transfer_function": tf.spec or ",".join(f"{p:g}:{a:g}" for p, a in tf.points),
-        "tf_points": [list(p) for p in tf.points],
-        "tf_range": list(value_range),
-        "likelihood_threshold": found.likelihood_threshold,
-        "separation": found.separation,
-        "atom_block": plan.block,
-        "atoms": plan.atoms,
+    resolved = resolved_settings(settings, sphere, tf, value_range, found, plan.block, plan.atoms) | {
         "js_method": plan.method,
         "importance": importance.source if importance is not None else None,
     }
-    views = [
-        ViewRecord(
-            direction=[float(c) for c in sphere.directions[i]],
-            entropy=float(entropy[i]),
-            likelihood=float(found.likelihood[i]),
-            instability=None if np.isnan(found.instability[i]) else float(found.instability[i]),
-            partition=int(found.partition.labels[i]),
-        )
-        for i in range(sphere.count)
-    ]
+    views = view_records(sphere, entropy, found)
     representatives = found.partition.representatives.tolist()  # region order: ranked by the representative kind
     timings["total"] = sum(timings.values())
     return Result(

@@ -21,15 +21,24 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Generator
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
 from . import measures
 from .errors import ViewselError
 from .noteworthiness import inverse_noteworthiness, noteworthiness, value_information
-from .pipeline import Progress, Settings, check_memory, plan_atoms, scoring_limit, view_measures
-from .result import Result, ViewRecord
+from .pipeline import (
+    Progress,
+    Settings,
+    check_memory,
+    plan_atoms,
+    resolved_settings,
+    scoring_limit,
+    view_measures,
+    view_records,
+)
+from .result import Result
 from .series import check_steps, frame_number
 from .transfer_function import TransferFunction
 from .view_sphere import ViewSphere
@@ -281,16 +290,8 @@ def evaluate_series(
     def direction(v: int) -> list[float]:
         return [float(c) for c in sphere.directions[v]]
 
-    resolved = asdict(settings) | {
-        "sphere": sphere.spec,
-        "views": sphere.count,
-        "transfer_function": tf.spec or ",".join(f"{p:g}:{a:g}" for p, a in tf.points),
-        "tf_points": [list(p) for p in tf.points],
-        "tf_range": list(value_range),
-        "likelihood_threshold": found.likelihood_threshold,
-        "separation": found.separation,
-        "atom_block": block,
-        "atoms": int(probabilities.shape[1]),
+    resolved = resolved_settings(settings, sphere, tf, value_range, found, block, int(probabilities.shape[1])) | {
+        "js_method": "exact" if block == 1 else f"{block}^3-voxel blocks of the time-averaged q",
         "importance": None,
         "k": options.k,
         "segments": options.segments,
@@ -299,18 +300,10 @@ def evaluate_series(
         "change_threshold": change_threshold,
         "atom_budget": min(settings.atom_budget, options.atom_budget),
     }
-    records = [
-        # A series view's ``entropy`` is its total; the per-step conditional entropies ride along.
-        ViewRecord(
-            direction=direction(v),
-            entropy=float(total[v]),
-            likelihood=float(found.likelihood[v]),
-            instability=None if np.isnan(found.instability[v]) else float(found.instability[v]),
-            partition=int(found.partition.labels[v]),
-            extra={"conditional_entropy": [float(h) for h in entropy[:, v]], "total_entropy": float(total[v])},
-        )
-        for v in range(views)
-    ]
+    # A series view's ``entropy`` is its total; the per-step conditional entropies ride along.
+    per_view = [{"conditional_entropy": [float(h) for h in entropy[:, v]], "total_entropy": float(total[v])}
+                for v in range(views)]  # fmt: skip
+    records = view_records(sphere, total, found, per_view)
     moves = [0.0] + [float(angles[a, b]) for a, b in zip(path[:-1], path[1:], strict=True)]
     extra = {
         "steps": [

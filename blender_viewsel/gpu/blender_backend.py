@@ -21,11 +21,11 @@ import numpy as np
 
 from ..core.visibility import block_shape
 from . import shaders
-from .base import ViewSummary, VisibilityBackend
+from .base import ViewSummary
 from .common import (
     DEFAULT_MEMORY_BUDGET,
+    GLBackend,
     VolumeTooLargeForGPU,
-    begin_open,
     is_software_renderer,
     js_from_partials,
     largest_cube,
@@ -102,7 +102,7 @@ def _float_buffer(array: np.ndarray):
     return gpu.types.Buffer("FLOAT", flat.size, flat)
 
 
-class BlenderGPUBackend(VisibilityBackend):
+class BlenderGPUBackend(GLBackend):
     """Fragment-pass backend on Blender's ``gpu`` module (import bpy/gpu happen inside methods)."""
 
     name = "blender"
@@ -230,7 +230,7 @@ class BlenderGPUBackend(VisibilityBackend):
 
         self._ready()
         self.close_volume()
-        fields = begin_open(self, opacity, spacing, inverse_weight, block)
+        fields = self.begin_open(opacity, spacing, inverse_weight, block)
         x, y, z = self.shape
         self._volume = gpu.types.GPUTexture((z, y, x), format="RG32F", data=_float_buffer(fields))
 
@@ -253,12 +253,8 @@ class BlenderGPUBackend(VisibilityBackend):
         self._sweep([direction], on_slice=keep)
         return np.moveaxis(out, 0, axis)
 
-    def summary(self, direction) -> ViewSummary:
-        return next(iter(self.summaries([direction])))
-
     def summaries(self, directions: Iterable) -> Iterator[ViewSummary]:
-        if not self.has_weights:
-            raise RuntimeError("open() the backend with inverse_weight to get summaries")
+        self.require_weights()
         directions = list(directions)
         for start in range(0, len(directions), _CHUNK_VIEWS):
             chunk = directions[start : start + _CHUNK_VIEWS]

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..core.errors import ViewselError
 from ..core.visibility import block_shape, sweep_geometry
-from .base import ViewSummary
+from .base import ViewSummary, VisibilityBackend
 
 # Renderer strings of CPU rasterisers: GL there is slower than numpy (DESIGN.md section 5).
 SOFTWARE_RENDERERS = ("llvmpipe", "softpipe", "swrast", "software", "lavapipe", "swiftshader", "microsoft basic")
@@ -42,22 +42,32 @@ def log_transmit(opacity: np.ndarray) -> np.ndarray:
     return out
 
 
-def begin_open(backend, opacity: np.ndarray, spacing, inverse_weight: np.ndarray | None, block: int) -> np.ndarray:
-    """What every GL backend's ``open`` does first: record the geometry, refuse a volume too large for the GPU,
-    and pack (log transmittance, 1/W) as a two-channel float32 [x, y, z] array for one 3D texture."""
-    backend.shape = tuple(int(n) for n in opacity.shape)
-    backend.spacing = tuple(float(s) for s in spacing)
-    backend.block = int(block)
-    backend.has_weights = inverse_weight is not None
-    if not backend._fits(backend.shape, backend.block):
-        edge = backend.max_resolution(backend.block)
-        raise VolumeTooLargeForGPU(
-            f"volume {'x'.join(map(str, backend.shape))} does not fit the GPU ({backend.renderer}); "
-            f"the largest it takes is {edge}^3",
-            edge,
-        )
-    weights = np.zeros(backend.shape, np.float32) if inverse_weight is None else inverse_weight
-    return np.stack([log_transmit(opacity), np.asarray(weights, dtype=np.float32)], axis=-1)
+class GLBackend(VisibilityBackend):
+    """What the two GL backends share: how ``open`` starts, and one view's summary as a batch of one."""
+
+    def begin_open(self, opacity: np.ndarray, spacing, inverse_weight: np.ndarray | None, block: int) -> np.ndarray:
+        """Record the geometry, refuse a volume too large for the GPU, and pack (log transmittance, 1/W)
+        as a two-channel float32 [x, y, z] array for one 3D texture."""
+        self.shape = tuple(int(n) for n in opacity.shape)
+        self.spacing = tuple(float(s) for s in spacing)
+        self.block = int(block)
+        self.has_weights = inverse_weight is not None
+        if not self._fits(self.shape, self.block):
+            edge = self.max_resolution(self.block)
+            raise VolumeTooLargeForGPU(
+                f"volume {'x'.join(map(str, self.shape))} does not fit the GPU ({self.renderer}); "
+                f"the largest it takes is {edge}^3",
+                edge,
+            )
+        weights = np.zeros(self.shape, np.float32) if inverse_weight is None else inverse_weight
+        return np.stack([log_transmit(opacity), np.asarray(weights, dtype=np.float32)], axis=-1)
+
+    def summary(self, direction) -> ViewSummary:
+        return next(iter(self.summaries([direction])))
+
+    def require_weights(self) -> None:
+        if not self.has_weights:
+            raise RuntimeError("open() the backend with inverse_weight to get summaries")
 
 
 def view_parameters(direction, spacing) -> tuple[int, bool, tuple[int, int], tuple[float, float], float]:

@@ -16,11 +16,11 @@ import numpy as np
 
 from ..core.visibility import block_shape
 from . import shaders
-from .base import ViewSummary, VisibilityBackend
+from .base import ViewSummary
 from .common import (
     DEFAULT_MEMORY_BUDGET,
+    GLBackend,
     atom_count,
-    begin_open,
     is_software_renderer,
     js_from_partials,
     largest_cube,
@@ -43,7 +43,7 @@ def create_context():
         return moderngl.create_standalone_context(require=430)
 
 
-class ModernGLBackend(VisibilityBackend):
+class ModernGLBackend(GLBackend):
     """GL compute backend on its own context; ``ctx`` may be shared, else one is created on first use."""
 
     name = "moderngl"
@@ -130,7 +130,7 @@ class ModernGLBackend(VisibilityBackend):
         import moderngl
 
         self.close_volume()
-        fields = begin_open(self, opacity, spacing, inverse_weight, block)
+        fields = self.begin_open(opacity, spacing, inverse_weight, block)
         x, y, z = self.shape
         # numpy [x, y, z] in C order is GL (width, height, depth) = (z, y, x).
         self._volume = self.ctx.texture3d((z, y, x), 2, np.ascontiguousarray(fields).tobytes(), dtype="f4")
@@ -155,12 +155,8 @@ class ModernGLBackend(VisibilityBackend):
         (out,) = self._run([direction], mode=1)
         return out.reshape(self.shape)
 
-    def summary(self, direction) -> ViewSummary:
-        return next(iter(self.summaries([direction])))
-
     def summaries(self, directions: Iterable) -> Iterator[ViewSummary]:
-        if not self.has_weights:
-            raise RuntimeError("open() the backend with inverse_weight to get summaries")
+        self.require_weights()
         directions = list(directions)
         batch = self._batch_size(mode=0)
         for start in range(0, len(directions), batch):

@@ -4,8 +4,8 @@
 import bpy
 from bpy.props import EnumProperty, FloatProperty
 
-from ..core.errors import ViewselError
 from ..scene.properties import PRESET_ITEMS
+from .common import reports_errors
 
 
 class VIEWSEL_OT_apply_preset(bpy.types.Operator):
@@ -27,14 +27,11 @@ class VIEWSEL_OT_apply_preset(bpy.types.Operator):
         self.preset, self.parameter = props.preset, props.preset_parameter
         return self.execute(context)
 
+    @reports_errors
     def execute(self, context):
         from ..scene import material, volume
 
-        try:
-            material.apply_preset(volume.active_volume(context), self.preset, self.parameter)
-        except ViewselError as error:
-            self.report({"ERROR"}, str(error))
-            return {"CANCELLED"}
+        material.apply_preset(volume.active_volume(context), self.preset, self.parameter)
         return {"FINISHED"}
 
 

@@ -4,6 +4,7 @@
 import bpy
 
 from ..core.errors import ViewselError
+from .common import reports_errors
 
 
 class VIEWSEL_OT_create_camera_path(bpy.types.Operator):
@@ -18,22 +19,19 @@ class VIEWSEL_OT_create_camera_path(bpy.types.Operator):
         props = getattr(context.scene, "viewsel_series", None)
         return props is not None and bool(props.result_json)
 
+    @reports_errors
     def execute(self, context):
         from ..scene import camera_path
         from .evaluate_series import stored_series_result
 
         props = context.scene.viewsel_series
-        try:
-            result = stored_series_result(context.scene)
-            obj = props.result_object
-            if obj is not None and context.scene.objects.get(obj.name) is None:
-                raise ViewselError("the scored series is no longer in the scene: run Evaluate Series again")
-            empty, camera = camera_path.create_camera_path(
-                result, obj, context.scene, frames_per_step=props.frames_per_step
-            )
-        except ViewselError as error:
-            self.report({"ERROR"}, str(error))
-            return {"CANCELLED"}
+        result = stored_series_result(context.scene)
+        obj = props.result_object
+        if obj is not None and context.scene.objects.get(obj.name) is None:
+            raise ViewselError("the scored series is no longer in the scene: run Evaluate Series again")
+        empty, camera = camera_path.create_camera_path(
+            result, obj, context.scene, frames_per_step=props.frames_per_step
+        )
         frames = list(empty["viewsel_frames"])
         self.report({"INFO"}, f"Keyed {camera.name!r} on {len(frames)} steps, frames {frames[0]}..{frames[-1]}")
         return {"FINISHED"}

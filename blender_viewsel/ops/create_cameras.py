@@ -3,7 +3,7 @@
 
 import bpy
 
-from ..core.errors import ViewselError
+from .common import reports_errors
 
 
 class VIEWSEL_OT_create_cameras(bpy.types.Operator):
@@ -13,15 +13,11 @@ class VIEWSEL_OT_create_cameras(bpy.types.Operator):
     bl_label = "Create Cameras"
     bl_options = {"REGISTER", "UNDO"}
 
+    @reports_errors
     def execute(self, context):
         from ..scene import cameras, evaluation
 
-        try:
-            result = evaluation.stored_result(context.scene)
-            obj = evaluation.result_object(context.scene)
-        except ViewselError as error:
-            self.report({"ERROR"}, str(error))
-            return {"CANCELLED"}
+        result, obj = evaluation.scored_volume(context.scene)
         made = cameras.create_cameras(context.scene, obj, result)
         self.report({"INFO"}, f"Made {len(made)} cameras in '{cameras.COLLECTION}'")
         return {"FINISHED"}

@@ -11,15 +11,14 @@ NOTE: no ``from __future__ import annotations``: bpy reads the property annotati
 """
 
 import os
-import time
-from pathlib import Path
 
 import bpy
 from bpy.props import FloatProperty, IntProperty, PointerProperty, StringProperty
 
 from ..core.errors import ViewselError
+from ..scene.evaluation import Job
+from .common import JobOperatorMixin
 
-_STEP_SECONDS = 0.08  # work per timer tick: the UI stays responsive and Esc is seen quickly
 PLOT_IMAGE = "Viewsel Entropy Plot"
 
 
@@ -66,141 +65,45 @@ class VIEWSEL_PG_series(bpy.types.PropertyGroup):
         del bpy.types.Scene.viewsel_series
 
 
-# ----------------------------------------------------------------------------- bringing a series in
-
-
-def _is_sequence(obj) -> bool:
-    return obj is not None and obj.type == "VOLUME" and obj.data.is_sequence
-
-
-def _series_value_range(steps) -> tuple[float, float]:
-    lo, hi = min(float(s.data.min()) for s in steps), max(float(s.data.max()) for s in steps)
-    return lo, hi if hi > lo else lo + 1.0
-
-
-def _free_stem(folder: Path, stem: str) -> str:
-    candidate, n = stem, 1
-    while any(folder.glob(f"{candidate}_[0-9][0-9][0-9][0-9].vdb")):
-        n += 1
-        candidate = f"{stem}.{n:03d}"
-    return candidate
-
-
-def import_series(context, source: str, grid: str | None):
-    """Read a series and link it as a volume sequence object with the transfer-function material.
-
-    Returns (object, steps). The object shows step i at frame ``scene.frame_start + i``.
-    """
-    from ..core import readers, series
-    from ..scene import material
-    from ..scene import volume as scene_volume
-
-    steps = series.read_series(source, grid=grid)
-    first = Path(steps[0].source)
-    if readers.volume_extension(first) == ".vdb" and all(s.source.lower().endswith(".vdb") for s in steps):
-        files = [Path(s.source) for s in steps]
-        grid_name = grid or readers.chosen_grid(first, grid)
-    else:
-        folder, stored = scene_volume.volume_folder()
-        folder.mkdir(parents=True, exist_ok=True)
-        stem = _free_stem(folder, steps[0].name.rstrip("0123456789_-.") or "series")
-        files = [readers.write_vdb(s, folder / f"{stem}_{i + 1:04d}.vdb") for i, s in enumerate(steps)]
-        grid_name = "density"
-    data = bpy.data.volumes.new(first.stem)
-    data.filepath = str(files[0])
-    data.is_sequence = True
-    data.frame_duration = len(files)
-    data.frame_start = context.scene.frame_start
-    # Blender shows file number n at frame n - 1 - offset + start: the first file at frame_start.
-    data.frame_offset = (series.frame_number(files[0]) or 1) - 1
-    obj = bpy.data.objects.new(data.name, data)
-    value_range = _series_value_range(steps)
-    obj[scene_volume.PROP_RANGE] = value_range
-    obj[scene_volume.PROP_GRID] = grid_name
-    obj[scene_volume.PROP_SOURCE] = str(source)
-    context.collection.objects.link(obj)
-    material.assign(obj, grid_name, value_range, min(steps[0].spacing))
-    for other in context.view_layer.objects.selected:
-        other.select_set(False)
-    obj.select_set(True)
-    context.view_layer.objects.active = obj
-    return obj, steps
-
-
-def sequence_steps(obj):
-    """The steps of a volume sequence object, in frame order (as many as the sequence shows)."""
-    from ..core import series
-    from ..scene import volume as scene_volume
-
-    files = series.sequence_files(scene_volume.vdb_path(obj))
-    # Blender shows file number 1 + frame_offset at frame_start, then frame_duration files (0: all).
-    volume = obj.data
-    lo = 1 + volume.frame_offset
-    hi = volume.frame_offset + volume.frame_duration if volume.frame_duration else float("inf")
-    shown = [f for f in files if lo <= (series.frame_number(f) or 0) <= hi]
-    if not shown:
-        raise ViewselError(f"volume {obj.name!r} shows files {lo} on, but its sequence has no such file", files[0])
-    return series.read_series([str(f) for f in shown], grid=obj.get(scene_volume.PROP_GRID) or None)
-
-
 # ----------------------------------------------------------------------------- the job
 
 
-class SeriesJob:
-    """The series generator for one volume sequence object, stepped by the operator."""
+class SeriesJob(Job):
+    """``timevarying.evaluate_series`` for a volume sequence object: the active one, or the panel's Series path.
+
+    Bringing the Series path in (``scene.volume.import_series``) makes the object at once; the result
+    is stored as the other jobs' are, by ``store()``.
+    """
 
     def __init__(self, context, log=print):
         from ..core import timevarying
         from ..core.pipeline import Settings
         from ..core.view_sphere import parse_sphere
         from ..gpu import select_backend
-        from ..scene import material
+        from ..scene import material, volume
+        from ..scene.evaluation import settings_from_props
 
         props = context.scene.viewsel_series
         obj = context.active_object
-        if props.source and not _is_sequence(obj):
-            obj, steps = import_series(context, bpy.path.abspath(props.source), props.grid or None)
-        elif _is_sequence(obj):
-            steps = sequence_steps(obj)
+        if props.source and not volume.is_sequence(obj):
+            obj, steps = volume.import_series(context, bpy.path.abspath(props.source), props.grid or None)
+        elif volume.is_sequence(obj):
+            steps = volume.sequence_steps(obj)
         else:
             raise ViewselError("select a volume sequence object, or set the Series path in the Time Series panel")
-        self.obj = obj
         main = getattr(context.scene, "viewsel", None)
         if main is not None:
-            from ..scene.evaluation import settings_from_props
-
             settings, sphere, backend_name = settings_from_props(main), parse_sphere(main.sphere), main.backend
         else:
             settings, sphere, backend_name = Settings(), parse_sphere("octahedron:2"), "auto"
         options = timevarying.SeriesOptions(
             k=props.k, segments=props.segments or None, path_penalty=props.path_penalty, max_turn=props.max_turn
         )
-        self.warnings: list[str] = []
-        backend, self.reason = select_backend(backend_name, log=self.warnings.append)
+        warnings: list[str] = []
+        backend, reason = select_backend(backend_name, log=warnings.append)
         tf = material.transfer_function(obj)
-        self._generator = timevarying.evaluate_series(steps, tf, sphere, backend, settings, options)
-        self.fraction, self.message, self.result = 0.0, "starting", None
-
-    def step(self) -> bool:
-        try:
-            progress = next(self._generator)
-        except StopIteration as stop:
-            self.result = stop.value
-            self.fraction, self.message = 1.0, "done"
-            return True
-        self.fraction, self.message = progress.fraction, progress.message
-        return False
-
-    def run(self):
-        while not self.step():
-            pass
-        return self.result
-
-    def close(self) -> None:
-        self._generator.close()
-
-    def store(self, scene) -> None:
-        store_series_result(scene, self.obj, self.result)
+        generator = timevarying.evaluate_series(steps, tf, sphere, backend, settings, options)
+        super().__init__(generator, store_series_result, obj, warnings, reason)
 
 
 def store_series_result(scene, obj, result) -> None:
@@ -236,36 +139,23 @@ def stored_series_result(scene) -> dict:
 # ----------------------------------------------------------------------------- the operator
 
 
-class VIEWSEL_OT_evaluate_series(bpy.types.Operator):
+class VIEWSEL_OT_evaluate_series(JobOperatorMixin, bpy.types.Operator):
     """Score every view at every step of a time series: best fixed view, segments and a camera path"""
 
     bl_idname = "viewsel.evaluate_series"
     bl_label = "Evaluate Series"
     bl_options = {"REGISTER", "UNDO"}
 
-    _job = None
-    _timer = None
+    cancelled_report = ({"WARNING"}, "Evaluate Series cancelled")
 
     @classmethod
     def poll(cls, context):
         return context.scene is not None and hasattr(context.scene, "viewsel_series")
 
-    def _start(self, context):
-        try:
-            self._job = SeriesJob(context)
-        except ViewselError as error:
-            self.report({"ERROR"}, str(error))
-            return False
-        for warning in self._job.warnings:
-            self.report({"WARNING"}, warning)
-        return True
+    def make_job(self, context):
+        return SeriesJob(context)
 
-    def _finish(self, context):
-        job = self._job
-        job.store(context.scene)
-        result = job.result
-        for note in result.notes:
-            self.report({"INFO"}, note)
+    def job_finished(self, context, result):
         fixed = result.extra["best_fixed"]
         self.report(
             {"INFO"},
@@ -273,62 +163,6 @@ class VIEWSEL_OT_evaluate_series(bpy.types.Operator):
             f"view {fixed['view']} ({fixed['total_entropy']:.3f} bits), {len(result.extra['segments'])} segments",
         )
         return {"FINISHED"}
-
-    def execute(self, context):
-        # The background path (scripts, tests): timers do not run there, so the work runs here.
-        if not self._start(context):
-            return {"CANCELLED"}
-        try:
-            self._job.run()
-        except ViewselError as error:
-            self.report({"ERROR"}, str(error))
-            return {"CANCELLED"}
-        return self._finish(context)
-
-    def invoke(self, context, event):
-        if context.window is None:
-            return self.execute(context)
-        if not self._start(context):
-            return {"CANCELLED"}
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(0.01, window=context.window)
-        wm.progress_begin(0, 100)
-        wm.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
-
-    def modal(self, context, event):
-        if event.type == "ESC":
-            self._job.close()
-            self._end(context)
-            self.report({"WARNING"}, "Evaluate Series cancelled")
-            return {"CANCELLED"}
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}
-        deadline = time.perf_counter() + _STEP_SECONDS
-        try:
-            while time.perf_counter() < deadline:
-                if self._job.step():
-                    self._end(context)
-                    return self._finish(context)
-        except ViewselError as error:
-            self._end(context)
-            self.report({"ERROR"}, str(error))
-            return {"CANCELLED"}
-        context.window_manager.progress_update(int(100 * self._job.fraction))
-        if context.workspace is not None:
-            context.workspace.status_text_set(
-                f"ViewSel: {self._job.message}  {100 * self._job.fraction:.0f}%  (Esc to cancel)"
-            )
-        return {"RUNNING_MODAL"}
-
-    def _end(self, context):
-        wm = context.window_manager
-        if self._timer is not None:
-            wm.event_timer_remove(self._timer)
-            self._timer = None
-        wm.progress_end()
-        if context.workspace is not None:
-            context.workspace.status_text_set(None)
 
 
 classes = (VIEWSEL_PG_series, VIEWSEL_OT_evaluate_series)

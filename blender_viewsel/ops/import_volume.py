@@ -5,7 +5,7 @@ import bpy
 from bpy.props import BoolProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
-from ..core.errors import ViewselError
+from .common import reports_errors
 
 
 class VIEWSEL_OT_import_volume(bpy.types.Operator, ImportHelper):
@@ -21,19 +21,16 @@ class VIEWSEL_OT_import_volume(bpy.types.Operator, ImportHelper):
     dtype: StringProperty(name="Raw Type", description="Element type of a .raw file (uint8, <u2, float32, ...)")
     nan_as_zero: BoolProperty(name="NaN as Empty", description="Treat NaN/Inf voxels as empty")
 
+    @reports_errors
     def execute(self, context):
         from ..scene import material, volume
 
-        try:
-            obj = volume.import_volume(
-                context, self.filepath, grid=self.grid or None, shape=self.shape or None,
-                dtype=self.dtype or None, nan_as_zero=self.nan_as_zero,
-            )  # fmt: skip
-            props = context.scene.viewsel
-            material.apply_preset(obj, props.preset, props.preset_parameter)
-        except ViewselError as error:
-            self.report({"ERROR"}, str(error))
-            return {"CANCELLED"}
+        obj = volume.import_volume(
+            context, self.filepath, grid=self.grid or None, shape=self.shape or None,
+            dtype=self.dtype or None, nan_as_zero=self.nan_as_zero,
+        )  # fmt: skip
+        props = context.scene.viewsel
+        material.apply_preset(obj, props.preset, props.preset_parameter)
         self.report({"INFO"}, f"Imported {obj.name} ({obj.data.filepath})")
         return {"FINISHED"}
 

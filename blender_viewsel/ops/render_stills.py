@@ -6,7 +6,7 @@ import os
 import bpy
 from bpy.props import StringProperty
 
-from ..core.errors import ViewselError
+from .common import reports_errors
 
 
 class VIEWSEL_OT_render_stills(bpy.types.Operator):
@@ -18,6 +18,7 @@ class VIEWSEL_OT_render_stills(bpy.types.Operator):
 
     directory: StringProperty(name="Folder", subtype="DIR_PATH", description="Empty: the panel's folder")
 
+    @reports_errors
     def execute(self, context):
         from ..scene import stills
 
@@ -26,14 +27,10 @@ class VIEWSEL_OT_render_stills(bpy.types.Operator):
         if folder.startswith("//") or not folder:
             self.report({"ERROR"}, "save the .blend first, or choose an absolute stills folder")
             return {"CANCELLED"}
-        try:
-            written = stills.render_stills(
-                context.scene, folder, props.resolution, props.samples, props.engine, log=lambda m: None
-            )
-            sheet = stills.write_contact_sheet(written, os.path.join(folder, "contact_sheet.png"))
-        except ViewselError as error:
-            self.report({"ERROR"}, str(error))
-            return {"CANCELLED"}
+        written = stills.render_stills(
+            context.scene, folder, props.resolution, props.samples, props.engine, log=lambda m: None
+        )
+        sheet = stills.write_contact_sheet(written, os.path.join(folder, "contact_sheet.png"))
         self.report({"INFO"}, f"Wrote {len(written)} stills and {sheet}")
         return {"FINISHED"}
 

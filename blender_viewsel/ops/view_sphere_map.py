@@ -5,7 +5,7 @@ import bpy
 from bpy.props import EnumProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper
 
-from ..core.errors import ViewselError
+from .common import reports_errors
 
 _COLOUR_ITEMS = (("entropy", "Entropy", "Colour by view entropy"), ("region", "Region", "Colour by view region"))
 
@@ -23,15 +23,11 @@ class VIEWSEL_OT_view_sphere_map(bpy.types.Operator):
         self.colour_by = context.scene.viewsel.map_colour
         return self.execute(context)
 
+    @reports_errors
     def execute(self, context):
         from ..scene import evaluation, sphere_map
 
-        try:
-            result = evaluation.stored_result(context.scene)
-            obj = evaluation.result_object(context.scene)
-        except ViewselError as error:
-            self.report({"ERROR"}, str(error))
-            return {"CANCELLED"}
+        result, obj = evaluation.scored_volume(context.scene)
         sphere_map.create_map(context.scene, obj, result, self.colour_by)
         return {"FINISHED"}
 
@@ -47,15 +43,12 @@ class VIEWSEL_OT_save_view_sphere_png(bpy.types.Operator, ExportHelper):
     filter_glob: StringProperty(default="*.png", options={"HIDDEN"})
     colour_by: EnumProperty(name="Colour By", items=_COLOUR_ITEMS, default="entropy")
 
+    @reports_errors
     def execute(self, context):
         from ..scene import evaluation, sphere_map
 
-        try:
-            result = evaluation.stored_result(context.scene)
-            path = sphere_map.write_png(result, bpy.path.abspath(self.filepath), self.colour_by)
-        except ViewselError as error:
-            self.report({"ERROR"}, str(error))
-            return {"CANCELLED"}
+        result = evaluation.stored_result(context.scene)
+        path = sphere_map.write_png(result, bpy.path.abspath(self.filepath), self.colour_by)
         self.report({"INFO"}, f"Wrote {path}")
         return {"FINISHED"}
 

@@ -1,0 +1,131 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""What several operators share: ViewselError as an error report, and a modal operator that steps a job.
+
+Nothing here is registered: the operators in the other modules use these.
+"""
+
+import functools
+import time
+
+from ..core.errors import ViewselError
+
+_STEP_SECONDS = 0.08  # work per timer tick: the UI stays responsive and Esc is seen quickly
+
+
+def reports_errors(execute):
+    """Decorate an operator's ``execute``: a ViewselError becomes an error report and ``{"CANCELLED"}``."""
+
+    @functools.wraps(execute)
+    def wrapper(self, context):  # NOTE: exactly (self, context): Blender checks the argument count
+        try:
+            return execute(self, context)
+        except ViewselError as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+
+    return wrapper
+
+
+class JobOperatorMixin:
+    """Run a steppable job (``scene.evaluation.Job``): in ``execute`` at once, or modal from ``invoke``.
+
+    Modal, each timer tick steps the job for a short while and shows its progress in the status bar
+    and the cursor; Esc (or Blender cancelling the operator) closes the job, so nothing is stored.
+    Mix in before ``bpy.types.Operator`` and define:
+
+    - ``make_job(context)``: the job (raises ViewselError for bad input);
+    - ``job_finished(context, result)``: the summary report once the result is stored (and its notes
+      reported); returns ``{"FINISHED"}``;
+    - ``cancelled_report``: (report type, message) for Esc.
+    """
+
+    cancelled_report = ({"INFO"}, "Cancelled")
+    _job = None
+    _timer = None
+
+    def make_job(self, context):
+        raise NotImplementedError
+
+    def job_finished(self, context, result):
+        return {"FINISHED"}
+
+    def _start(self, context) -> bool:
+        try:
+            self._job = self.make_job(context)
+        except ViewselError as error:
+            self.report({"ERROR"}, str(error))
+            return False
+        for warning in self._job.warnings:
+            self.report({"WARNING"}, warning)
+        return True
+
+    def _finish(self, context):
+        self._job.store(context.scene)
+        result = self._job.result
+        for note in result.notes:
+            self.report({"INFO"}, note)
+        return self.job_finished(context, result)
+
+    def execute(self, context):
+        # The background path (scripts, tests): timers do not run there, so the work runs here.
+        if not self._start(context):
+            return {"CANCELLED"}
+        try:
+            self._job.run()
+        except ViewselError as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        return self._finish(context)
+
+    def invoke(self, context, event):
+        if context.window is None:
+            return self.execute(context)
+        if not self._start(context):
+            return {"CANCELLED"}
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.01, window=context.window)
+        wm.progress_begin(0, 100)
+        wm.modal_handler_add(self)
+        self._status(context)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        if event.type == "ESC" and event.value == "PRESS":
+            self.cancel(context)
+            self.report(*self.cancelled_report)
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        deadline = time.perf_counter() + _STEP_SECONDS
+        try:
+            while time.perf_counter() < deadline:
+                if self._job.step():
+                    self._end(context)
+                    return self._finish(context)
+        except ViewselError as error:
+            self._end(context)
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        self._status(context)
+        return {"RUNNING_MODAL"}
+
+    def cancel(self, context):
+        """Esc, or Blender ending the modal operator (a file load, the window closing): stop, store nothing."""
+        if self._job is not None:
+            self._job.close()
+        self._end(context)
+
+    def _status(self, context):
+        job = self._job
+        if context.workspace is not None:
+            context.workspace.status_text_set(f"ViewSel: {job.message}  {100 * job.fraction:.0f}%  (Esc to cancel)")
+        context.window_manager.progress_update(int(100 * job.fraction))
+
+    def _end(self, context):
+        wm = context.window_manager
+        if self._timer is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+        wm.progress_end()
+        if context.workspace is not None:
+            context.workspace.status_text_set(None)
