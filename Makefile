@@ -43,7 +43,7 @@ test-blender: venv
 
 demo: venv
 	mkdir -p out
-	$(PY) -m blender_viewsel evaluate data/tooth.nrrd --tf 0.3:0,0.5:0.6,1:0.9 --partitions 5 \
+	$(PY) -m blender_viewsel evaluate data/tooth.nrrd --tf 0.4:0,0.6:0.6,1:0.9 --partitions 5 \
 		--json out/result.json --blend out/demo.blend --render out/stills --map out/view_sphere.png \
 		--resolution 128 --samples 8
 

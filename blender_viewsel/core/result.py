@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import asdict, dataclass, field
 
 from .errors import ViewselError
@@ -73,6 +74,7 @@ class Result:
 
     def write(self, path: str, timings: bool = True) -> None:
         try:
+            os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
             with open(path, "w", encoding="utf-8") as handle:
                 handle.write(self.to_json(timings))
         except OSError as error:

@@ -289,3 +289,9 @@ def test_importance_with_a_series_is_refused(capsys, tmp_path):
     code = cli.main(["evaluate", *map(str, paths), "--importance", str(paths[0]), *FAST])
     assert code == 2
     assert "--importance" in capsys.readouterr().err
+
+
+def test_json_into_a_new_folder(capsys, volume, tmp_path):
+    out = tmp_path / "new" / "folder" / "result.json"
+    code, _, _ = evaluate(capsys, volume, "--sphere", "octahedron:0", "--partitions", "2", "--json", str(out), *FAST)
+    assert code == 0 and json.loads(out.read_text())["schema"] == "blender_viewsel.result/1"
