@@ -14,7 +14,7 @@ import math
 import os
 import time
 from collections.abc import Generator
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
 
@@ -248,13 +248,15 @@ def _nothing_to_score(volume: VolumeData, tf: TransferFunction, threshold: float
     )
 
 
-def scoring_limit(volume: VolumeData, settings: Settings, backend) -> int | None:
-    """The longest axis to score at: the user's --max-resolution, lowered to what the backend can hold."""
+def scored_copy(volume: VolumeData, settings: Settings, backend) -> VolumeData:
+    """The volume to score: downsampled to --max-resolution, and further to what the backend can hold."""
     limit = settings.max_resolution
     backend_limit = getattr(backend, "max_resolution", lambda: None)()
-    if backend_limit is not None and max(volume.shape) > backend_limit:
-        limit = backend_limit if limit is None else min(limit, backend_limit)
-    return limit
+    if backend_limit is not None and max(volume.shape) > backend_limit and (limit is None or limit > backend_limit):
+        scored = downsample(volume, backend_limit)
+        note = f"the {backend.name} backend holds at most {backend_limit} voxels along an axis"
+        return replace(scored, notes=scored.notes + (note,))
+    return volume if limit is None else downsample(volume, limit)
 
 
 @dataclass(frozen=True)
@@ -348,11 +350,9 @@ def evaluate(
     clock = time.perf_counter()
     original = volume
     settings.check(sphere.count)
-    limit = scoring_limit(volume, settings, backend)
-    if limit is not None:
-        volume = downsample(volume, limit)
-        if importance is not None:
-            importance = downsample(importance, limit)
+    volume = scored_copy(volume, settings, backend)
+    if importance is not None and volume is not original:
+        importance = downsample(importance, max(volume.shape))
     check_memory(volume.shape, sphere.count, settings.atom_budget, volume.source)
     yield Progress(0.0, "transfer function and noteworthiness")
     value_range = tf.resolved_range(original.data)

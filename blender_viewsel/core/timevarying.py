@@ -34,7 +34,7 @@ from .pipeline import (
     check_memory,
     plan_atoms,
     resolved_settings,
-    scoring_limit,
+    scored_copy,
     view_measures,
     view_records,
 )
@@ -42,7 +42,7 @@ from .result import Result
 from .series import check_steps, frame_number
 from .transfer_function import TransferFunction
 from .view_sphere import ViewSphere
-from .volume import VolumeData, downsample
+from .volume import VolumeData
 
 # Angles within this of --max-turn count as allowed: sample spacings are computed in floating point.
 _ANGLE_SLACK = 1e-9
@@ -212,9 +212,7 @@ def evaluate_series(
     timings: dict[str, float] = {}
     clock = time.perf_counter()
     originals = steps
-    limit = scoring_limit(steps[0], settings, backend)
-    if limit is not None:
-        steps = [downsample(s, limit) for s in steps]
+    steps = [scored_copy(s, settings, backend) for s in steps]
     check_memory(steps[0].shape, sphere.count, min(settings.atom_budget, options.atom_budget), steps[0].source)
     value_range = series_value_range(originals, tf)
     threshold = settings.opacity_threshold

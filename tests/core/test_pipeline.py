@@ -403,3 +403,14 @@ def test_sampled_merging_loss_brings_block_js_close_to_exact():
     blocks = np.abs(_js(data, blocks_plan, directions, tf) - exact).max()
     assert blocks > 5e-3  # the case is one where merging matters
     assert corrected < blocks / 3, (corrected, blocks)
+
+
+def test_a_backend_too_small_for_the_volume_scores_a_copy_and_says_why():
+    class SmallBackend(NumpyBackend):
+        def max_resolution(self):
+            return 12
+
+    volume = VolumeData(lopsided(24), source="synthetic.npy")
+    result = run(evaluate(volume, RAMP, parse_sphere("octahedron:0"), SmallBackend(), Settings(partitions=2)))
+    assert result.scored_shape == [12, 12, 12] and result.shape == [24, 24, 24]
+    assert any("holds at most 12" in note for note in result.notes)
