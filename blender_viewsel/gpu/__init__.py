@@ -191,8 +191,7 @@ def select_backend(name: str = "auto", *, log: Callable[[str], None] = print) ->
         if not backend.is_software:
             return FallbackBackend(backend, log), f"{candidate}: a GPU is here ({renderer})"
         software.append(renderer)
-        if candidate == "moderngl":
-            backend.close()
+        backend.close()
     if software:
         return NumpyBackend(), f"numpy: the only GL here is {software[0]} (software), slower than numpy"
     return NumpyBackend(), f"numpy: no GPU backend could start ({'; '.join(notes)})"

@@ -2,11 +2,14 @@
 """The transfer function as a material: grid value -> Map Range -> Color Ramp -> Principled Volume.
 
 The ramp's alpha is the opacity of one voxel (what scoring uses); its colour is the colour. Density
-is alpha / voxel size, so a voxel of alpha a absorbs about a of the light crossing it, as in the
-scoring's model; emission follows the density, so the volume shows without lights.
+is -ln(1 - alpha) / voxel size, so light crossing one voxel keeps exactly 1 - alpha of itself and
+a longer path follows Beer-Lambert, as in the scoring's sweep; emission follows the density, so
+the volume shows without lights.
 """
 
 from __future__ import annotations
+
+import math
 
 import bpy
 
@@ -18,6 +21,7 @@ DENSITY = "ViewSel Density"
 ATTRIBUTE = "ViewSel Grid"
 LUT_POINTS = 256
 MAX_RAMP_POINTS = 32  # Blender's limit on Color Ramp elements
+MAX_ALPHA = 0.9999  # alpha 1 would be an infinite density
 
 
 def _colour(position: float) -> tuple[float, float, float, float]:
@@ -57,14 +61,20 @@ def build_material(name: str, grid: str, value_range, voxel_size: float) -> bpy.
     ramp = nodes.new("ShaderNodeValToRGB")
     ramp.name = ramp.label = RAMP
     ramp.location = (-250, 0)
-    density = nodes.new("ShaderNodeMath")
+    # density = -ln(1 - min(alpha, MAX_ALPHA)) / voxel size: the optical depth of one voxel per unit length.
+    capped = _math(nodes, "MINIMUM", (None, MAX_ALPHA), (0, -150))
+    transmitted = _math(nodes, "SUBTRACT", (1.0, None), (150, -150))
+    depth = _math(nodes, "LOGARITHM", (None, math.e), (300, -150))
+    density = _math(nodes, "MULTIPLY", (None, -1.0 / voxel_size), (450, -150))
     density.name = density.label = DENSITY
-    density.operation = "MULTIPLY"
-    density.inputs[1].default_value = 1.0 / voxel_size
-    density.location = (100, -150)
+    volume.location = (650, 0)
+    output.location = (900, 0)
     links.new(attribute.outputs["Fac"], map_range.inputs["Value"])
     links.new(map_range.outputs["Result"], ramp.inputs["Fac"])
-    links.new(ramp.outputs["Alpha"], density.inputs[0])
+    links.new(ramp.outputs["Alpha"], capped.inputs[0])
+    links.new(capped.outputs["Value"], transmitted.inputs[1])
+    links.new(transmitted.outputs["Value"], depth.inputs[0])
+    links.new(depth.outputs["Value"], density.inputs[0])
     links.new(density.outputs["Value"], volume.inputs["Density"])
     links.new(density.outputs["Value"], volume.inputs["Emission Strength"])
     links.new(ramp.outputs["Color"], volume.inputs["Color"])
@@ -72,6 +82,17 @@ def build_material(name: str, grid: str, value_range, voxel_size: float) -> bpy.
     links.new(volume.outputs["Volume"], output.inputs["Volume"])
     fill_ramp(ramp, ((0.0, 0.0), (1.0, 1.0)))
     return material
+
+
+def _math(nodes, operation: str, constants, location):
+    """A Math node; ``constants`` gives each of its two inputs a value, or None where a link goes."""
+    node = nodes.new("ShaderNodeMath")
+    node.operation = operation
+    for socket, value in zip(node.inputs, constants, strict=False):
+        if value is not None:
+            socket.default_value = value
+    node.location = location
+    return node
 
 
 def assign(obj, grid: str, value_range, voxel_size: float) -> bpy.types.Material:

@@ -72,11 +72,15 @@ def test_material_and_ramp(ball_npy):
     mat = obj.data.materials[0]
     ramp, map_range = material.find_nodes(obj)
     volume = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeVolumePrincipled")
-    # The ramp's alpha drives the density, through the density scale.
-    density_link = volume.inputs["Density"].links[0]
-    assert density_link.from_node.name == material.DENSITY
-    assert density_link.from_node.inputs[0].links[0].from_node == ramp
-    assert density_link.from_node.inputs[0].links[0].from_socket.name == "Alpha"
+    # The ramp's alpha drives the density, through -ln(1 - alpha) / voxel size.
+    node = volume.inputs["Density"].links[0].from_node
+    assert node.name == material.DENSITY
+    chain = []
+    while node != ramp:
+        chain.append(node.operation)
+        link = next(s.links[0] for s in node.inputs if s.links)
+        node = link.from_node
+    assert chain == ["MULTIPLY", "LOGARITHM", "SUBTRACT", "MINIMUM"] and link.from_socket.name == "Alpha"
     assert ramp.inputs["Fac"].links[0].from_node == map_range
     lo, hi = obj["viewsel_range"]
     assert map_range.inputs["From Min"].default_value == pytest.approx(lo)
