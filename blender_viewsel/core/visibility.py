@@ -37,10 +37,6 @@ class SweepGeometry:
     offset: tuple[float, float]
     exponent: float
 
-    @property
-    def other_axes(self) -> tuple[int, int]:
-        return tuple(a for a in range(3) if a != self.axis)
-
 
 def sweep_geometry(direction, spacing) -> SweepGeometry:
     d = np.asarray(direction, dtype=np.float64)

@@ -70,11 +70,6 @@ def view_colours(result, by: str = "entropy") -> np.ndarray:
     return colour_map((entropy - entropy.min()) / span if span > 0 else np.full_like(entropy, 0.5))
 
 
-def text_size(text: str, scale: int = 1) -> tuple[int, int]:
-    """(height, width) in pixels of ``text`` drawn at ``scale``."""
-    return 7 * scale, max(0, 6 * len(text) - 1) * scale
-
-
 def draw_text(image: np.ndarray, text: str, row: int, col: int, colour=(1.0, 1.0, 1.0), scale: int = 1) -> None:
     """Draw ``text`` with its top-left corner at (row, col), clipped to the image."""
     colour = np.asarray(colour, dtype=image.dtype)[: image.shape[2]]
