@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections import deque
 from collections.abc import Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 
@@ -222,8 +223,18 @@ class NumpyBackend(VisibilityBackend):
         if self.threads == 1 or len(directions) < 2:
             yield from map(self.summary, directions)
             return
-        with ThreadPoolExecutor(self.threads) as pool:
-            yield from pool.map(self.summary, directions)
+        # NOTE: a few views in flight, not all: closing this generator (Esc in Blender) then waits for
+        # at most one view per thread, and the views not started are dropped.
+        pool = ThreadPoolExecutor(self.threads)
+        try:
+            pending = deque(pool.submit(self.summary, d) for d in directions[: 2 * self.threads])
+            for d in directions[2 * self.threads :] + [None] * len(pending):
+                done = pending.popleft().result()
+                if d is not None:
+                    pending.append(pool.submit(self.summary, d))
+                yield done
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _lerp(a: np.ndarray, b: np.ndarray, weight: np.float32, out: np.ndarray) -> None:

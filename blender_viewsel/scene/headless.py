@@ -39,7 +39,7 @@ def _info(log, message: str) -> None:
 
 def _build(args, result, log) -> None:
     from ..core.transfer_function import parse_transfer_function
-    from . import cameras, evaluation, material, sphere_map, stills, volume
+    from . import camera_path, cameras, evaluation, material, sphere_map, stills, volume
 
     # NOTE: read_homefile, not read_factory_settings: factory settings would also reset the
     # preferences and so disable this add-on when it runs inside Blender.
@@ -52,9 +52,15 @@ def _build(args, result, log) -> None:
         blend.parent.mkdir(parents=True, exist_ok=True)
         # Saved first so that the converted .vdb goes beside it, with a relative path.
         _save(blend)
-    read_options = dict(step=args.step, shape=args.shape, dtype=args.dtype, nan_as_zero=args.nan_as_zero)
-    obj = volume.import_volume(context, args.volume[0], grid=args.grid, **read_options)
-    _info(log, f"imported {obj.name} ({obj.data.filepath})")
+    series = "path" in result.extra
+    if series:
+        source = args.volume if len(args.volume) > 1 else args.volume[0]
+        obj, steps = volume.import_series(context, source, args.grid)
+        _info(log, f"imported {obj.name}, a sequence of {len(steps)} steps ({obj.data.filepath})")
+    else:
+        read_options = dict(step=args.step, shape=args.shape, dtype=args.dtype, nan_as_zero=args.nan_as_zero)
+        obj = volume.import_volume(context, args.volume[0], grid=args.grid, **read_options)
+        _info(log, f"imported {obj.name} ({obj.data.filepath})")
 
     tf = parse_transfer_function(args.tf)
     ramp, map_range = material.find_nodes(obj)
@@ -65,6 +71,9 @@ def _build(args, result, log) -> None:
     evaluation.store_result(scene, obj, result)
     shots = cameras.create_cameras(scene, obj, result)
     _info(log, f"made {len(shots)} cameras in '{cameras.COLLECTION}'")
+    if series:
+        _, camera = camera_path.create_camera_path(result, obj, scene)
+        _info(log, f"keyed {camera.name} along the path, frames {scene.frame_start}-{scene.frame_end}")
     sphere_map.create_map(scene, obj, result, "entropy")
     if args.map:
         sphere_map.write_png(result, args.map)

@@ -73,3 +73,26 @@ def test_headless_in_plain_python_without_the_addon_registered(tmp_path):
         blender_viewsel.register()
     bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "a.blend"))
     assert len(bpy.context.scene.viewsel.views) == 8
+
+
+def test_headless_series_keys_the_camera_path(tmp_path):
+    from blender_viewsel import cli
+    from blender_viewsel.scene import camera_path
+
+    steps = []
+    for step in range(3):
+        data = sphere_volume(16) * (1.0 + 0.5 * step)
+        steps.append(tmp_path / f"blob_{step + 1:04d}.npy")
+        np.save(steps[-1], data.astype(np.float32))
+    out = tmp_path / "out"
+    argv = ["evaluate", *map(str, steps), "--sphere", "octahedron:1", "--partitions", "2", "--backend", "numpy",
+            "--quiet", "--json", str(out / "series.json"), "--blend", str(out / "series.blend")]  # fmt: skip
+    assert cli.main(argv, log=lambda *a, **k: None) == 0
+    path = json.loads((out / "series.json").read_text())["path"]
+    bpy.ops.wm.open_mainfile(filepath=str(out / "series.blend"))
+    obj = bpy.context.scene.viewsel.result_object
+    assert obj.data.is_sequence and obj.data.frame_duration == 3
+    rigs = [o for o in bpy.data.objects if o.type == "EMPTY" and o.animation_data and o.animation_data.action]
+    assert len(rigs) == 1
+    curves = camera_path.rotation_fcurves(rigs[0])
+    assert [len(c.keyframe_points) for c in curves] == [len(path)] * 4

@@ -307,3 +307,24 @@ def test_summary_entropy_of_a_fully_visible_uniform_volume_is_log2_of_the_kept_c
         s = backend.summary(np.array([0.0, 0.0, 1.0]))
     assert s.sigma == pytest.approx(64 * 2.0)
     assert s.entropy == pytest.approx(np.log2(64), abs=1e-6)
+
+
+def test_closing_the_summaries_early_stops_the_remaining_views():
+    """Esc in Blender closes the pipeline between views: the backend must not finish every view first."""
+    import time
+
+    from blender_viewsel.core.view_sphere import tessellate
+
+    opacity = np.full((64, 64, 64), 0.05, dtype=np.float32)
+    backend = NumpyBackend(threads=2)
+    backend.open(opacity, (1.0, 1.0, 1.0), np.ones_like(opacity), 4)
+    directions = tessellate("octahedron", 3).directions  # 512 views
+    stream = backend.summaries(directions)
+    next(stream)
+    start = time.perf_counter()
+    stream.close()
+    closing = time.perf_counter() - start
+    one_view = time.perf_counter()
+    backend.summary(directions[1])
+    one_view = time.perf_counter() - one_view
+    assert closing < 20 * one_view, (closing, one_view)
