@@ -19,6 +19,7 @@ import resource
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -28,11 +29,13 @@ sys.path.insert(0, str(ROOT))
 
 from blender_viewsel.core.pipeline import (  # noqa: E402
     Settings,
+    default_atom_budget,
     evaluate,
     js_for_plan,
     plan_atoms,
     prepare_fields,
     run,
+    stream_views,
 )
 from blender_viewsel.core.readers import read_volume  # noqa: E402
 from blender_viewsel.core.transfer_function import parse_transfer_function  # noqa: E402
@@ -70,11 +73,12 @@ def one_size(size: int) -> dict:
     }
 
 
-def accuracy(volume, budgets=(1 << 18, 1 << 17, 1 << 16)) -> dict:
-    """Max |JS - exact JS| over all pairs of 128 views, for the pipeline's atoms at a few budgets."""
+def accuracy(volume, budgets=None, every: int = 1) -> dict:
+    """Max |JS - exact JS| over all pairs of every ``every``-th of 128 views, for the pipeline's atoms."""
     tf = parse_transfer_function(TF)
     opacity, inverse = prepare_fields(volume, tf, Settings())
     sphere = tessellate("octahedron", 2)
+    sphere = replace(sphere, directions=sphere.directions[::every])
     exact_plan = plan_atoms(inverse, int((inverse > 0).sum()))
     exact, exact_seconds = _js_of_plan(volume, opacity, inverse, exact_plan, sphere)
     out = {
@@ -83,7 +87,7 @@ def accuracy(volume, budgets=(1 << 18, 1 << 17, 1 << 16)) -> dict:
         "js_median": float(np.median(exact[np.triu_indices(len(exact), 1)])),
     }
     rows = []
-    for budget in budgets:
+    for budget in budgets or (1 << 18, 1 << 17, 1 << 16):
         plan = plan_atoms(inverse, budget)
         corrected, seconds = _js_of_plan(volume, opacity, inverse, plan, sphere)
         plain, _ = _js_of_plan(volume, opacity, inverse, plan_atoms(inverse, budget, samples=False), sphere)
@@ -97,11 +101,7 @@ def _js_of_plan(volume, opacity, inverse, plan, sphere):
     """The pipeline's JS matrix for one atom plan, and the seconds it took (visibility excluded)."""
     with NumpyBackend() as backend:
         backend.open(opacity, volume.spacing, inverse, plan.block, plan.samples)
-        summaries = list(backend.summaries(sphere.directions))
-    scale = np.array([1.0 / s.sigma for s in summaries], dtype=np.float32)[:, None]
-    masses = np.stack([s.atom_mass[plan.kept_blocks].astype(np.float32) for s in summaries]) * scale
-    samples = None if plan.samples is None else np.stack([s.sample_mass for s in summaries]).astype(np.float32) * scale
-    del summaries
+        _, masses, samples = run(stream_views(backend, sphere, plan))
     start = time.perf_counter()
     js = js_for_plan(masses, samples, plan)
     return js, time.perf_counter() - start
@@ -132,12 +132,13 @@ def main() -> None:
             f"{row['atoms']:>8}  {row['js']}"
         )
     if not args.no_accuracy:
-        for volume in (read_volume(TOOTH), tooth_at(128)):
-            acc = accuracy(volume)
+        # At 256^3 the exact matrix of all 128 views would not fit: every 8th view, all 120 pairs of them.
+        for volume, every in ((read_volume(TOOTH), 1), (tooth_at(128), 1), (tooth_at(256), 8)):
+            default = default_atom_budget(int(np.prod(volume.shape)))
+            acc = accuracy(volume, every=every, budgets=(default,) if every > 1 else None)
             shape = "x".join(map(str, volume.shape))
-            print(
-                f"JS accuracy, tooth at {shape} ({acc['kept_voxels']} kept voxels, median JS {acc['js_median']:.3f}):"
-            )
+            print(f"JS accuracy, tooth at {shape}, {128 // every} views ({acc['kept_voxels']} kept voxels, "
+                  f"median JS {acc['js_median']:.3f}):")  # fmt: skip
             print(f"  exact (voxel atoms): {acc['exact_s']:.1f} s")
             for budget, method, err, seconds, plain in acc["rows"]:
                 print(f"  --atom-budget {budget}: {method}: max |dJS| {err:.2e} bits in {seconds:.1f} s")

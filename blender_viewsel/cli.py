@@ -19,7 +19,6 @@ EXIT_BAD_INPUT = 2
 def build_parser() -> argparse.ArgumentParser:
     from .core.noteworthiness import DEFAULT_BINS, DEFAULT_OPACITY_THRESHOLD, IMPORTANCE_MODES
     from .core.partition import REPRESENTATIVES
-    from .core.pipeline import Settings
     from .core.transfer_function import PRESET_HELP
     from .core.view_sphere import DEFAULT_SPHERE
     from .gpu import BACKENDS
@@ -62,7 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
     regions.add_argument("--separation", type=float, help="JS bits between representatives (default: as above)")
     regions.add_argument("--angular-weight", type=float, default=0.0, help="blend of angle into the distance")
     regions.add_argument(
-        "--atom-budget", type=int, default=Settings.atom_budget, help="most voxel blocks in the JS matrix"
+        "--atom-budget", type=int, help="most atoms in the JS matrix (default: 2^18, 2^19 past 2^24 voxels)"
     )
 
     series = ev.add_argument_group("time series")

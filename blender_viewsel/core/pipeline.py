@@ -54,7 +54,7 @@ class Settings:
     separation: float | None = None  # None: the likelihood threshold
     angular_weight: float = 0.0
     max_resolution: int | None = None
-    atom_budget: int = 1 << 18  # most atoms (voxel blocks) in the JS matrix; exact when the kept voxels fit
+    atom_budget: int | None = None  # most atoms in the JS matrix (None: ``default_atom_budget``)
 
     @classmethod
     def from_options(cls, options, zero_means_default: tuple[str, ...] = ()) -> Settings:
@@ -79,7 +79,7 @@ class Settings:
             raise ViewselError(f"--partitions {self.partitions} is more than the {views} views")
         if self.bins < 2:
             raise ViewselError(f"--bins must be at least 2, got {self.bins}")
-        if self.atom_budget < 1:
+        if self.atom_budget is not None and self.atom_budget < 1:
             raise ViewselError(f"--atom-budget must be at least 1, got {self.atom_budget}")
         if not 0.0 <= self.angular_weight <= 1.0:
             raise ViewselError(f"--angular-weight must be in [0, 1], got {self.angular_weight}")
@@ -90,6 +90,19 @@ class Settings:
                 raise ViewselError(f"{name} must be a number of bits >= 0, got {value}")
         if self.max_resolution is not None and self.max_resolution < 2:
             raise ViewselError(f"--max-resolution must be at least 2, got {self.max_resolution}")
+
+
+def default_atom_budget(voxels: int) -> int:
+    """Atoms for the JS matrix when the user names no budget: 2^18, up to 2^19 for volumes past 2^24 voxels.
+
+    Blocks stay about as small, next to the volume's features, as they are at 128^3, which keeps JS within
+    1e-3 bits of exact on the bench's CT volume at 128^3 and 256^3, in a few seconds and a few hundred MiB.
+    """
+    return min(MAX_DEFAULT_ATOMS, max(MIN_DEFAULT_ATOMS, voxels // 32))
+
+
+MIN_DEFAULT_ATOMS = 1 << 18
+MAX_DEFAULT_ATOMS = 1 << 19
 
 
 @dataclass(frozen=True)
@@ -314,7 +327,7 @@ def view_records(sphere: ViewSphere, entropy: np.ndarray, found: ViewMeasures, e
     ]
 
 
-def _stream_views(backend, sphere: ViewSphere, plan: AtomPlan):
+def stream_views(backend, sphere: ViewSphere, plan: AtomPlan):
     """Stream the backend's summaries into entropies and per-view normalised masses (a sub-generator)."""
     entropy = np.empty(sphere.count)
     masses = np.empty((sphere.count, len(plan.kept_blocks)), dtype=np.float32)
@@ -353,7 +366,8 @@ def evaluate(
     volume = scored_copy(volume, settings, backend)
     if importance is not None and volume is not original:
         importance = downsample(importance, max(volume.shape))
-    check_memory(volume.shape, sphere.count, settings.atom_budget, volume.source)
+    budget = settings.atom_budget or default_atom_budget(int(np.prod(volume.shape)))
+    check_memory(volume.shape, sphere.count, budget, volume.source)
     yield Progress(0.0, "transfer function and noteworthiness")
     value_range = tf.resolved_range(original.data)
     opacity, inverse = prepare_fields(
@@ -361,14 +375,14 @@ def evaluate(
     )
     if not inverse.any():
         raise _nothing_to_score(volume, tf, settings.opacity_threshold)
-    plan = plan_atoms(inverse, settings.atom_budget, getattr(backend, "supports_samples", False))
+    plan = plan_atoms(inverse, budget, getattr(backend, "supports_samples", False))
     timings["prepare"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
     with backend:
         extra = {} if plan.samples is None else {"samples": plan.samples}
         backend.open(opacity, volume.spacing, inverse, plan.block, **extra)
-        entropy, masses, sample_masses = yield from _stream_views(backend, sphere, plan)
+        entropy, masses, sample_masses = yield from stream_views(backend, sphere, plan)
         timings["visibility"] = time.perf_counter() - clock
 
         clock = time.perf_counter()
@@ -384,6 +398,7 @@ def evaluate(
     timings["regions"] = time.perf_counter() - clock
 
     resolved = resolved_settings(settings, sphere, tf, value_range, found, plan.block, plan.atoms) | {
+        "atom_budget": budget,
         "js_method": plan.method,
         "importance": importance.source if importance is not None else None,
     }

@@ -213,7 +213,8 @@ def evaluate_series(
     clock = time.perf_counter()
     originals = steps
     steps = [scored_copy(s, settings, backend) for s in steps]
-    check_memory(steps[0].shape, sphere.count, min(settings.atom_budget, options.atom_budget), steps[0].source)
+    budget = min(settings.atom_budget or options.atom_budget, options.atom_budget)
+    check_memory(steps[0].shape, sphere.count, budget, steps[0].source)
     value_range = series_value_range(originals, tf)
     threshold = settings.opacity_threshold
     change_threshold = threshold if options.change_threshold is None else options.change_threshold
@@ -245,7 +246,7 @@ def evaluate_series(
             originals[0].source or None,
         )
     # NOTE: blocks only (no sampled lattice): the JS here is between time-averaged distributions.
-    plan = plan_atoms(ever_kept, min(settings.atom_budget, options.atom_budget), samples=False)
+    plan = plan_atoms(ever_kept, budget, samples=False)
     block, occupied = plan.block, plan.kept_blocks
     del ever_kept
     timings["prepare"] = time.perf_counter() - clock
@@ -296,7 +297,7 @@ def evaluate_series(
         "path_penalty": options.path_penalty,
         "max_turn": options.max_turn,
         "change_threshold": change_threshold,
-        "atom_budget": min(settings.atom_budget, options.atom_budget),
+        "atom_budget": budget,
     }
     # A series view's ``entropy`` is its total; the per-step conditional entropies ride along.
     per_view = [{"conditional_entropy": [float(h) for h in entropy[:, v]], "total_entropy": float(total[v])}

@@ -339,16 +339,16 @@ def test_memory_advice_is_enough(monkeypatch):
     volume = VolumeData(lopsided(64), source="big.npy")
     monkeypatch.setattr(pipeline, "_available_memory", lambda: 20 << 20)
     with pytest.raises(ViewselError, match=r"--max-resolution \d+") as info:
-        pipeline.check_memory(volume.shape, 32, Settings.atom_budget, volume.source)
+        pipeline.check_memory(volume.shape, 32, pipeline.MIN_DEFAULT_ATOMS, volume.source)
     assert "big.npy" in str(info.value)
     suggested = int(re.search(r"--max-resolution (\d+)", str(info.value)).group(1))
     assert 2 <= suggested < 64
-    pipeline.check_memory(downsample(volume, suggested).shape, 32, Settings.atom_budget, volume.source)
+    pipeline.check_memory(downsample(volume, suggested).shape, 32, pipeline.MIN_DEFAULT_ATOMS, volume.source)
 
 
 def test_memory_check_passes_when_memory_is_unknown(monkeypatch):
     monkeypatch.setattr(pipeline, "_available_memory", lambda: None)
-    pipeline.check_memory((4096, 4096, 4096), 128, Settings.atom_budget, "huge.npy")
+    pipeline.check_memory((4096, 4096, 4096), 128, pipeline.MIN_DEFAULT_ATOMS, "huge.npy")
 
 
 def test_nan_voxels_read_with_nan_as_zero_get_zero_opacity(tmp_path):
@@ -414,3 +414,12 @@ def test_a_backend_too_small_for_the_volume_scores_a_copy_and_says_why():
     result = run(evaluate(volume, RAMP, parse_sphere("octahedron:0"), SmallBackend(), Settings(partitions=2)))
     assert result.scored_shape == [12, 12, 12] and result.shape == [24, 24, 24]
     assert any("holds at most 12" in note for note in result.notes)
+
+
+def test_default_atom_budget_grows_with_the_volume_within_bounds():
+    assert pipeline.default_atom_budget(64**3) == pipeline.MIN_DEFAULT_ATOMS
+    assert pipeline.default_atom_budget(128**3) == pipeline.MIN_DEFAULT_ATOMS
+    assert pipeline.default_atom_budget(256**3) == pipeline.MAX_DEFAULT_ATOMS
+    assert pipeline.default_atom_budget(1024**3) == pipeline.MAX_DEFAULT_ATOMS
+    result = score(lopsided(16), sphere="octahedron:0", partitions=2)
+    assert result.settings["atom_budget"] == pipeline.MIN_DEFAULT_ATOMS  # recorded as resolved
