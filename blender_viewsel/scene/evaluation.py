@@ -10,17 +10,10 @@ from . import material, volume
 
 
 def settings_from_props(props):
+    """The pipeline's Settings from the panel's (a 0 threshold or resolution means "automatic")."""
     from ..core.pipeline import Settings
 
-    return Settings(
-        bins=props.bins,
-        opacity_threshold=props.opacity_threshold,
-        importance_mode=props.importance_mode,
-        partitions=props.partitions,
-        representative=props.representative,
-        likelihood_threshold=props.likelihood_threshold or None,
-        max_resolution=props.max_resolution or None,
-    )
+    return Settings.from_options(props, zero_means_default=("likelihood_threshold", "max_resolution"))
 
 
 class Job:
@@ -83,8 +76,7 @@ class EvaluationJob(Job):
             importance = read_importance(bpy.path.abspath(props.importance_path), data)
         sphere = parse_sphere(props.sphere)
         settings = settings_from_props(props)
-        if settings.partitions > sphere.count:
-            raise ViewselError(f"{settings.partitions} regions is more than the {sphere.count} views")
+        settings.check(sphere.count)
         warnings: list[str] = []
         backend, reason = select_backend(props.backend, log=warnings.append)
         generator = evaluate(data, tf, sphere, backend, settings, importance)
