@@ -19,3 +19,9 @@ class ViewselError(Exception):
 
     def __str__(self) -> str:
         return f"{self.path}: {self.message}" if self.path else self.message
+
+
+def missing_package(error: ModuleNotFoundError) -> ViewselError:
+    """The one-line explanation for a package the core imports lazily (scipy, pynrrd, nibabel) not being there."""
+    package = {"nrrd": "pynrrd"}.get((error.name or "").split(".")[0], (error.name or "?").split(".")[0])
+    return ViewselError(f"this needs the Python package {package!r}, which is not installed (pip install {package})")

@@ -31,7 +31,7 @@ from .partition import Partition, partition_views
 from .result import Result, ViewRecord
 from .transfer_function import TransferFunction
 from .view_sphere import ViewSphere
-from .visibility import block_shape
+from .visibility import block_shape, rescaled_opacity
 from .volume import VolumeData, downsample
 
 # Bytes of working memory per voxel: the float32 fields (data, opacity,
@@ -381,7 +381,8 @@ def evaluate(
     clock = time.perf_counter()
     with backend:
         extra = {} if plan.samples is None else {"samples": plan.samples}
-        backend.open(opacity, volume.spacing, inverse, plan.block, **extra)
+        swept = rescaled_opacity(opacity, min(original.spacing), min(volume.spacing))
+        backend.open(swept, volume.spacing, inverse, plan.block, **extra)
         entropy, masses, sample_masses = yield from stream_views(backend, sphere, plan)
         timings["visibility"] = time.perf_counter() - clock
 

@@ -42,6 +42,7 @@ from .result import Result
 from .series import check_steps, frame_number
 from .transfer_function import TransferFunction
 from .view_sphere import ViewSphere
+from .visibility import rescaled_opacity
 from .volume import VolumeData
 
 # Angles within this of --max-turn count as allowed: sample spacings are computed in floating point.
@@ -257,7 +258,8 @@ def evaluate_series(
     mean_q = np.zeros((views, len(occupied)))  # per view, q summed over each atom, summed over the steps
     with backend:
         for i, (opacity, inverse) in enumerate(fields()):
-            backend.open(opacity, steps[i].spacing, inverse, block)
+            swept = rescaled_opacity(opacity, min(originals[i].spacing), min(steps[i].spacing))
+            backend.open(swept, steps[i].spacing, inverse, block)
             for j, summary in enumerate(backend.summaries(sphere.directions)):
                 entropy[i, j] = summary.entropy
                 if summary.sigma > 0:

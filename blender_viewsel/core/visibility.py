@@ -51,6 +51,19 @@ def sweep_geometry(direction, spacing) -> SweepGeometry:
     return SweepGeometry(axis, bool(d[axis] > 0), offset, float(step / s.min()))
 
 
+def rescaled_opacity(opacity: np.ndarray, opacity_length: float, voxel_length: float) -> np.ndarray:
+    """Opacity over ``voxel_length`` of material whose opacity over ``opacity_length`` is ``opacity``.
+
+    A downsampled copy has bigger voxels than the transfer function's opacity was defined for (the
+    original's smallest spacing): each of its voxels stands for several of the original's along a ray.
+    """
+    if voxel_length == opacity_length:
+        return opacity
+    with np.errstate(divide="ignore"):
+        rescaled = -np.expm1(np.log1p(-np.clip(opacity, 0.0, 1.0)) * (voxel_length / opacity_length))
+    return rescaled.astype(np.float32)
+
+
 def block_shape(shape, block: int) -> tuple[int, int, int]:
     """Shape of the grid of ``block``-edged cubes that covers ``shape``."""
     return tuple(-(-int(n) // block) for n in shape)

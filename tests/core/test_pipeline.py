@@ -423,3 +423,19 @@ def test_default_atom_budget_grows_with_the_volume_within_bounds():
     assert pipeline.default_atom_budget(1024**3) == pipeline.MAX_DEFAULT_ATOMS
     result = score(lopsided(16), sphere="octahedron:0", partitions=2)
     assert result.settings["atom_budget"] == pipeline.MIN_DEFAULT_ATOMS  # recorded as resolved
+
+
+def test_downsampled_scoring_sweeps_opacity_per_coarse_voxel():
+    class Spy(NumpyBackend):
+        def open(self, opacity, spacing, *args, **kwargs):
+            self.seen = (float(opacity.max()), tuple(spacing))
+            super().open(opacity, spacing, *args, **kwargs)
+
+    data = np.full((32, 32, 32), 0.5, dtype=np.float32)
+    data[16:] = 1.0  # two values, one opacity
+    tf = parse_transfer_function("0:0.1,1:0.1")
+    backend = Spy()
+    run(evaluate(VolumeData(data), tf, parse_sphere("octahedron:0"), backend, Settings(partitions=2, max_resolution=8)))
+    alpha, spacing = backend.seen
+    assert spacing == (4.0, 4.0, 4.0)
+    assert alpha == pytest.approx(1 - 0.9**4, rel=1e-5)

@@ -328,3 +328,14 @@ def test_closing_the_summaries_early_stops_the_remaining_views():
     backend.summary(directions[1])
     one_view = time.perf_counter() - one_view
     assert closing < 20 * one_view, (closing, one_view)
+
+
+def test_a_downsampled_copy_attenuates_like_the_original():
+    """Each voxel of a 4x coarser copy stands for four of the original's along a ray."""
+    from blender_viewsel.core.visibility import rescaled_opacity
+
+    a = np.full((4, 4, 4), 0.1, dtype=np.float32)
+    np.testing.assert_allclose(rescaled_opacity(a, 1.0, 4.0), 1 - 0.9**4, rtol=1e-6)
+    assert rescaled_opacity(a, 2.0, 2.0) is a
+    assert np.all(rescaled_opacity(np.ones_like(a), 1.0, 3.0) == 1.0)
+    assert np.all(rescaled_opacity(np.zeros_like(a), 1.0, 3.0) == 0.0)
