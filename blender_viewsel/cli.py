@@ -55,7 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
     views.add_argument("--backend", choices=BACKENDS, default="auto")
 
     regions = ev.add_argument_group("measures and regions")
-    regions.add_argument("--partitions", type=int, default=5, help="number of view regions K")
+    regions.add_argument("--partitions", type=int, help="number of view regions K (default 5, or one per view)")
     regions.add_argument("--representative", choices=REPRESENTATIVES, default="entropy")
     regions.add_argument("--likelihood-threshold", type=float, help="JS bits (default: 10th percentile)")
     regions.add_argument("--separation", type=float, help="JS bits between representatives (default: as above)")
@@ -138,7 +138,7 @@ def read_kwargs(args) -> dict:
 
 def evaluate_command(args, log=print) -> int:
     from .core.pipeline import Settings, evaluate
-    from .core.readers import read_importance, read_volume
+    from .core.readers import read_importance
     from .core.transfer_function import parse_transfer_function, parse_value_range
     from .gpu import select_backend
 
@@ -147,12 +147,28 @@ def evaluate_command(args, log=print) -> int:
     settings = Settings.from_options(args)
     if len(args.volume) > 1 or _is_series(args):
         return _evaluate_series(args, tf, sphere, settings, log)
-    volume = read_volume(args.volume[0], step=args.step, **read_kwargs(args))
+    volume = _read_one(args)
     importance = read_importance(args.importance, volume, **read_kwargs(args)) if args.importance else None
     backend, reason = select_backend(args.backend, log=lambda m: log(m, file=sys.stderr))
     log(f"backend: {reason}", file=sys.stderr)
     result = drain(evaluate(volume, tf, sphere, backend, settings, importance), ProgressBar(enabled=not args.quiet))
     return _finish(args, result, log)
+
+
+def _read_one(args):
+    """The volume to score: a file, or one --step of a 4D file or of a NetCDF variable."""
+    from pathlib import Path
+
+    from .core import series
+    from .core.readers import read_volume
+
+    path = args.volume[0]
+    if args.step is not None and series.volume_extension(Path(path)) in series.NETCDF_EXTENSIONS:
+        steps = series.read_series(path, **read_kwargs(args))
+        if not 0 <= args.step < len(steps):
+            raise ViewselError(f"--step {args.step} is out of range: the series has steps 0..{len(steps) - 1}", path)
+        return steps[args.step]
+    return read_volume(path, step=args.step, **read_kwargs(args))
 
 
 def _is_series(args) -> bool:

@@ -104,7 +104,7 @@ def corrected_block_js(
 
 def likelihood(js: np.ndarray, threshold: float) -> np.ndarray:
     """Fraction of all view samples (itself included) within ``threshold`` bits of each view."""
-    return (js < threshold).mean(axis=1)
+    return (js <= threshold).mean(axis=1)
 
 
 def instability(js: np.ndarray, neighbours: list[np.ndarray]) -> np.ndarray:

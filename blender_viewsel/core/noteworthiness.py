@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import ViewselError
+from .transfer_function import value_index
 
 DEFAULT_BINS = 256
 DEFAULT_OPACITY_THRESHOLD = 1e-3
@@ -25,10 +26,7 @@ def value_information(data: np.ndarray, bins: int = DEFAULT_BINS, empty: np.ndar
     lo, hi = float(np.min(valued)), float(np.max(valued))
     if hi <= lo:
         return np.zeros(data.shape, dtype=np.float32)
-    index = np.empty(data.shape, dtype=np.float32)
-    np.subtract(data, lo, out=index)
-    index *= bins / (hi - lo)
-    index = np.clip(index.astype(np.int32), 0, bins - 1)
+    index = value_index(data, lo, hi, bins, bins, np.floor)
     counts = np.bincount(index.ravel() if empty is None else index[~empty], minlength=bins)
     with np.errstate(divide="ignore"):
         information = -np.log2(counts / valued.size)

@@ -39,6 +39,12 @@ from .volume import VolumeData, downsample
 _BYTES_PER_VOXEL = 4 * 14
 # Per atom and view: the float32 masses and the JS matrix's float32 working copy.
 _BYTES_PER_ATOM_AND_VIEW = 4 * 2
+DEFAULT_PARTITIONS = 5
+MIN_ATOM_BUDGET = 64
+# Seconds per atom and pair of views of the numpy JS matrix on a slow CPU core, to refuse runs that
+# would take hours rather than start them.
+_JS_SECONDS_PER_ATOM_PAIR = 2e-9
+MAX_JS_SECONDS = 600  # ten minutes of view distances is the most a run may ask for
 
 
 @dataclass(frozen=True)
@@ -48,7 +54,7 @@ class Settings:
     bins: int = DEFAULT_BINS
     opacity_threshold: float = DEFAULT_OPACITY_THRESHOLD
     importance_mode: str = "multiply"
-    partitions: int = 5
+    partitions: int | None = None  # None: DEFAULT_PARTITIONS, or one per view when there are fewer
     representative: str = "entropy"
     likelihood_threshold: float | None = None  # None: the 10th percentile of the JS distances
     separation: float | None = None  # None: the likelihood threshold
@@ -71,16 +77,23 @@ class Settings:
                     values[f.name] = value
         return cls(**values)
 
+    def regions(self, views: int) -> int:
+        """How many regions to split ``views`` views into."""
+        return self.partitions if self.partitions is not None else min(DEFAULT_PARTITIONS, views)
+
     def check(self, views: int) -> None:
         """Refuse impossible settings before any work is done."""
-        if self.partitions < 1:
+        if self.partitions is not None and self.partitions < 1:
             raise ViewselError(f"--partitions must be at least 1, got {self.partitions}")
-        if self.partitions > views:
+        if self.partitions is not None and self.partitions > views:
             raise ViewselError(f"--partitions {self.partitions} is more than the {views} views")
         if self.bins < 2:
             raise ViewselError(f"--bins must be at least 2, got {self.bins}")
-        if self.atom_budget is not None and self.atom_budget < 1:
-            raise ViewselError(f"--atom-budget must be at least 1, got {self.atom_budget}")
+        if self.atom_budget is not None and self.atom_budget < MIN_ATOM_BUDGET:
+            raise ViewselError(
+                f"--atom-budget must be at least {MIN_ATOM_BUDGET} (fewer atoms cannot tell views apart), "
+                f"got {self.atom_budget}"
+            )
         if not 0.0 <= self.angular_weight <= 1.0:
             raise ViewselError(f"--angular-weight must be in [0, 1], got {self.angular_weight}")
         if not (math.isfinite(self.opacity_threshold) and 0.0 <= self.opacity_threshold <= 1.0):
@@ -214,6 +227,16 @@ def check_memory(shape: tuple[int, int, int], views: int, budget: int, source: s
     )
 
 
+def check_js_time(views: int, atoms: int) -> None:
+    """Refuse a JS matrix that would take over ten minutes: views^2 grows fast (20,480 views are 2e8 pairs)."""
+    seconds = views * (views - 1) / 2 * atoms * _JS_SECONDS_PER_ATOM_PAIR
+    if seconds > MAX_JS_SECONDS:
+        raise ViewselError(
+            f"the distances between {views} views over {atoms} atoms would take about {seconds / 60:.0f} minutes; "
+            "use fewer views (--views) or a smaller --atom-budget"
+        )
+
+
 def _size(count: float) -> str:
     return f"{count / 2**30:.1f} GiB" if count >= 2**30 else f"{count / 2**20:.0f} MiB"
 
@@ -289,7 +312,7 @@ def view_measures(js: np.ndarray, sphere: ViewSphere, score: np.ndarray, setting
     separation = threshold if settings.separation is None else settings.separation
     likely = measures.likelihood(js, threshold)
     partition = partition_views(
-        js, sphere.directions, score, likely, settings.partitions,
+        js, sphere.directions, score, likely, settings.regions(sphere.count),
         settings.representative, separation, settings.angular_weight,
     )  # fmt: skip
     return ViewMeasures(threshold, separation, likely, measures.instability(js, sphere.neighbours()), partition)
@@ -307,6 +330,7 @@ def resolved_settings(
         "tf_range": list(value_range),
         "likelihood_threshold": found.likelihood_threshold,
         "separation": found.separation,
+        "partitions": settings.regions(sphere.count),
         "atom_block": block,
         "atoms": atoms,
     }
@@ -374,8 +398,11 @@ def evaluate(
         volume, tf, settings, None if importance is None else importance.data, value_range
     )
     if not inverse.any():
+        if importance is not None and (opacity >= settings.opacity_threshold).any():
+            raise ViewselError("the importance is 0 on every voxel the transfer function shows", importance.source)
         raise _nothing_to_score(volume, tf, settings.opacity_threshold)
     plan = plan_atoms(inverse, budget, getattr(backend, "supports_samples", False))
+    check_js_time(sphere.count, plan.atoms)
     timings["prepare"] = time.perf_counter() - clock
 
     clock = time.perf_counter()

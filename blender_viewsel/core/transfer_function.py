@@ -25,6 +25,7 @@ PRESETS = {
     "high": lambda p=0.5: ((0.0, 0.0), (0.5 if p is None else p, 0.0), (1.0, 1.0)),
     "opaque": lambda p=None: ((0.0, 1.0), (1.0, 1.0)),
 }
+UNPARAMETERISED = ("ramp", "linear", "opaque")
 PRESET_HELP = "ramp, tent[:CENTRE], step[:THRESHOLD], high[:START], opaque"
 
 
@@ -75,13 +76,20 @@ class TransferFunction:
         """Per-voxel opacity in [0, 1] (float32, same shape as ``data``)."""
         lo, hi = value_range or self.resolved_range(data)
         lut = self.lut()
-        scale = (LUT_SIZE - 1) / (hi - lo) if hi > lo else 0.0
-        index = np.empty(data.shape, dtype=np.float32)
-        np.subtract(data, lo, out=index)
-        index *= scale
-        np.clip(index, 0, LUT_SIZE - 1, out=index)
-        np.rint(index, out=index)
-        return lut[index.astype(np.int32)]
+        return lut[value_index(data, lo, hi, LUT_SIZE - 1, LUT_SIZE, np.rint)]
+
+
+def value_index(data: np.ndarray, lo: float, hi: float, steps: int, count: int, rounding) -> np.ndarray:
+    """``rounding((x - lo) * steps / (hi - lo))`` for each value, clipped to 0..count-1 (a table or bin index).
+
+    NOTE: float64 arithmetic: in float32, data near the float32 limits overflows when ``lo`` is
+    subtracted, and a range wider than float32 makes the scale underflow.
+    """
+    index = np.subtract(data, lo, dtype=np.float64)
+    index *= steps / (hi - lo) if hi > lo else 0.0
+    index = rounding(index, out=index)
+    np.clip(index, 0, count - 1, out=index)
+    return index.astype(np.int32)
 
 
 def parse_transfer_function(spec: str, value_range: tuple[float, float] | None = None) -> TransferFunction:
@@ -97,6 +105,8 @@ def parse_transfer_function(spec: str, value_range: tuple[float, float] | None =
             raise ViewselError(f"--tf {spec!r}: preset parameter {argument!r} is not a number") from None
         if parameter is not None and not 0.0 <= parameter <= 1.0:
             raise ViewselError(f"--tf {spec!r}: preset parameter must be in [0, 1]")
+        if parameter is not None and name.lower() in UNPARAMETERISED:
+            raise ViewselError(f"--tf {spec!r}: the {name.lower()} preset takes no parameter")
         return TransferFunction(PRESETS[name.lower()](parameter), value_range, spec=text)
     points = []
     for item in text.split(","):

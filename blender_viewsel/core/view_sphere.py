@@ -152,7 +152,10 @@ def from_directions(directions: np.ndarray, source: str = "directions") -> ViewS
     """A user's (V, 3) directions; neighbours from their convex hull, none if they are flat."""
     from scipy.spatial import ConvexHull, QhullError
 
-    array = np.asarray(directions, dtype=np.float64)
+    try:
+        array = np.asarray(directions, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ViewselError(f"directions must be numbers, got {np.asarray(directions).dtype}", source) from None
     if array.ndim != 2 or array.shape[1] != 3 or len(array) < 1:
         raise ViewselError(f"directions must be a (V, 3) array, got shape {array.shape}", source)
     if not np.all(np.isfinite(array)):
@@ -186,6 +189,11 @@ def load_directions(path: str) -> ViewSphere:
         raise ViewselError("directions file not found", path)
     try:
         array = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as error:
-        raise ViewselError(f"not a readable .npy file ({error})", path) from None
+    except Exception as error:  # noqa: BLE001 - numpy raises many kinds (EOFError on an empty file)
+        raise ViewselError(
+            f"not a readable .npy file ({' '.join(str(error).split()) or type(error).__name__})", path
+        ) from None
+    if not isinstance(array, np.ndarray):
+        array.close()
+        raise ViewselError("expected one (V, 3) array, not an .npz archive", path)
     return from_directions(array, path)

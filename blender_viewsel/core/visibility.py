@@ -42,7 +42,9 @@ def sweep_geometry(direction, spacing) -> SweepGeometry:
     d = np.asarray(direction, dtype=np.float64)
     d = d / np.linalg.norm(d)
     s = np.asarray(spacing, dtype=np.float64)
-    axis = int(np.argmax(np.abs(d)))
+    # Most parallel in index space (voxels per unit of travel), so each look-back moves at most one voxel
+    # along the other axes even when the spacing is anisotropic.
+    axis = int(np.argmax(np.abs(d) / s))
     along = abs(d[axis])
     step = s[axis] / along
     others = [a for a in range(3) if a != axis]

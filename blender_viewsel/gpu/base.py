@@ -35,7 +35,8 @@ class ViewSummary:
     def entropy(self) -> float:
         if self.sigma <= 0:
             return 0.0
-        return float(np.log2(self.sigma) - self.u_log_u / self.sigma)
+        # Rounding can leave -1e-16 for a single kept voxel: entropy is never below 0.
+        return max(0.0, float(np.log2(self.sigma) - self.u_log_u / self.sigma))
 
 
 class VisibilityBackend(ABC):

@@ -19,6 +19,7 @@ from blender_viewsel.core import pipeline
 REPO = Path(__file__).resolve().parents[2]
 TOOTH = REPO / "data" / "tooth.nrrd"
 FAST = ["--backend", "numpy", "--quiet"]
+DATA = Path(__file__).resolve().parents[2] / "data"
 
 
 def blob(n=16) -> np.ndarray:
@@ -313,3 +314,62 @@ def test_a_missing_package_is_one_line(capsys, tmp_path, monkeypatch):
     assert cli.main(["evaluate", str(path), *FAST]) == 2
     err = capsys.readouterr().err
     assert "pynrrd" in err and "Traceback" not in err
+
+
+# ----------------------------------------------------------------------------- review findings
+
+
+@pytest.mark.parametrize(
+    "extra,needle",
+    [
+        (["--tf-range=-1e300,0"], None),  # wider than float32: must not crash
+        (["--tf", "ramp:0.3"], "takes no parameter"),
+        (["--atom-budget", "1"], "--atom-budget must be at least"),
+        (["--views", "20480"], "would take about"),
+    ],
+)
+def test_review_inputs_are_handled(capsys, volume, extra, needle):
+    where = [] if "--views" in extra else ["--sphere", "octahedron:0"]
+    code, out, err = evaluate(capsys, volume, *where, "--partitions", "2", *FAST, *extra)
+    assert "Traceback" not in err
+    if needle is None:
+        assert code == 0 and "best view" in out
+    else:
+        assert_one_line_error(code, err, needle)
+
+
+@pytest.mark.parametrize("content", [b"", "npz"])
+def test_unreadable_directions_files(capsys, volume, tmp_path, content):
+    path = tmp_path / "d.npy"
+    if content == "npz":
+        path = tmp_path / "d.npz"
+        np.savez(path, a=np.eye(3))
+    else:
+        path.write_bytes(content)
+    code, _, err = evaluate(capsys, volume, "--directions", path, *FAST)
+    assert_one_line_error(code, err, path.name)
+
+
+def test_few_directions_get_one_region_each_by_default(capsys, volume, tmp_path):
+    path = tmp_path / "three.npy"
+    np.save(path, np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]))
+    out = tmp_path / "r.json"
+    code, _, _ = evaluate(capsys, volume, "--directions", path, "--json", out, *FAST)
+    assert code == 0 and len(json.loads(out.read_text())["representatives"]) == 3
+
+
+def test_all_zero_importance_names_the_importance_file(capsys, volume, tmp_path):
+    zeros = tmp_path / "zeros.npy"
+    np.save(zeros, np.zeros(blob().shape, dtype=np.float32))
+    code, _, err = evaluate(capsys, volume, "--importance", zeros, "--sphere", "octahedron:0", *FAST)
+    assert_one_line_error(code, err, "zeros.npy", "importance is 0")
+
+
+def test_step_of_a_netcdf_series(capsys, tmp_path):
+    out = tmp_path / "r.json"
+    code, _, err = evaluate(capsys, DATA / "contour.cdf", "--grid", "T", "--step", "2", "--sphere", "octahedron:0",
+                            "--partitions", "2", "--json", out, *FAST)  # fmt: skip
+    assert code == 0, err
+    assert json.loads(out.read_text())["shape"] == [36, 33, 10]
+    code, _, err = evaluate(capsys, DATA / "contour.cdf", "--grid", "T", "--step", "7", *FAST)
+    assert_one_line_error(code, err, "contour.cdf", "out of range")

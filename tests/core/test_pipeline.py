@@ -439,3 +439,19 @@ def test_downsampled_scoring_sweeps_opacity_per_coarse_voxel():
     alpha, spacing = backend.seen
     assert spacing == (4.0, 4.0, 4.0)
     assert alpha == pytest.approx(1 - 0.9**4, rel=1e-5)
+
+
+def test_data_near_the_float32_limits_scores_like_ordinary_data():
+    """Only the value range matters: an affine map of the data (with its range) gives the same entropies."""
+    data = lopsided(16)
+    data /= data.max()
+    ordinary = score(data, sphere="octahedron:0", partitions=2)
+    extreme = score((2 * data - 1) * np.float32(3e38), sphere="octahedron:0", partitions=2)
+    np.testing.assert_allclose([v.entropy for v in extreme.views], [v.entropy for v in ordinary.views], atol=1e-5)
+
+
+def test_likelihood_counts_views_at_zero_distance():
+    from blender_viewsel.core import measures
+
+    js = np.zeros((4, 4))
+    assert np.all(measures.likelihood(js, 0.0) == 1.0)

@@ -105,7 +105,7 @@ def test_oblique_slab_interior_follows_path_length(direction, spacing):
     a = 0.15
     shape = (12, 14, 16)
     d = np.asarray(direction) / np.linalg.norm(direction)
-    axis = int(np.argmax(np.abs(d)))
+    axis = int(np.argmax(np.abs(d) / np.asarray(spacing)))  # most parallel in index space
     sign = 1 if d[axis] > 0 else -1
     geometry = sweep_geometry(d, spacing)
     assert geometry.axis == axis and geometry.reverse == (sign > 0)
@@ -339,3 +339,13 @@ def test_a_downsampled_copy_attenuates_like_the_original():
     assert rescaled_opacity(a, 2.0, 2.0) is a
     assert np.all(rescaled_opacity(np.ones_like(a), 1.0, 3.0) == 1.0)
     assert np.all(rescaled_opacity(np.zeros_like(a), 1.0, 3.0) == 0.0)
+
+
+@pytest.mark.parametrize("spacing", [(1.0, 1.0, 1.0), (1.0, 1.0, 5.0), (0.3, 2.0, 1.0)])
+def test_look_back_moves_at_most_one_voxel(spacing):
+    """The sweep axis is the most parallel in index space, so no ray skips a voxel of the slice it crosses."""
+    from blender_viewsel.core.view_sphere import tessellate
+
+    for d in tessellate("icosahedron", 2).directions:
+        offset = sweep_geometry(d, spacing).offset
+        assert max(abs(o) for o in offset) <= 1.0 + 1e-12
