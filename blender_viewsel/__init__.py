@@ -51,13 +51,23 @@ def register() -> None:
     from .scene import properties
 
     classes = _classes()
-    for cls in classes:
-        bpy.utils.register_class(cls)
-    _registered = classes
-    properties.register_properties()
-    from .cli import blender_command
+    done = []
+    try:
+        for cls in classes:
+            bpy.utils.register_class(cls)
+            done.append(cls)  # recorded at once, so a failure further on can undo it
+            _registered = tuple(done)
+        properties.register_properties()
+        from .cli import blender_command
 
-    _cli_command = bpy.utils.register_cli_command("viewsel", blender_command)
+        _cli_command = bpy.utils.register_cli_command("viewsel", blender_command)
+    except BaseException:
+        # Blender does not call unregister() when register() fails: undo what was done here, then re-raise.
+        try:
+            unregister()
+        except Exception as error:  # noqa: BLE001 - the first error is the one to see
+            print(f"blender_viewsel: undoing a failed register() failed too: {error}")
+        raise
 
 
 def unregister() -> None:

@@ -6,6 +6,7 @@ Nothing here is registered: the operators in the other modules use these.
 
 import functools
 import time
+import traceback
 
 from ..core.errors import ViewselError
 
@@ -72,10 +73,14 @@ class JobOperatorMixin:
             return {"CANCELLED"}
         try:
             self._job.run()
+            return self._finish(context)
         except ViewselError as error:
+            self._close_job()
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
-        return self._finish(context)
+        except BaseException:
+            self._close_job()  # undo what the job made, then let the traceback show
+            raise
 
     def invoke(self, context, event):
         if context.window is None:
@@ -103,17 +108,34 @@ class JobOperatorMixin:
                     self._end(context)
                     return self._finish(context)
         except ViewselError as error:
-            self._end(context)
-            self.report({"ERROR"}, str(error))
+            self._fail(context, str(error))
+            return {"CANCELLED"}
+        except Exception as error:  # a bug, not bad input: still free the timer and the progress bar
+            traceback.print_exc()  # the whole story for the console; the report has one line
+            message = " ".join(str(error).split()) or "no message"
+            self._fail(context, f"Unexpected error: {type(error).__name__}: {message}")
             return {"CANCELLED"}
         self._status(context)
         return {"RUNNING_MODAL"}
 
     def cancel(self, context):
         """Esc, or Blender ending the modal operator (a file load, the window closing): stop, store nothing."""
-        if self._job is not None:
-            self._job.close()
+        self._close_job()
         self._end(context)
+
+    def _fail(self, context, message: str) -> None:
+        self._end(context)
+        self._close_job()
+        self.report({"ERROR"}, message)
+
+    def _close_job(self) -> None:
+        """Close the job unless it stored its result (closing undoes what the job made for itself)."""
+        job = self._job
+        if job is not None and not getattr(job, "stored", False):
+            try:
+                job.close()
+            except Exception as error:  # noqa: BLE001 - closing must not hide the error being reported
+                print(f"ViewSel: closing the job failed: {error}")
 
     def _status(self, context):
         job = self._job
@@ -123,9 +145,10 @@ class JobOperatorMixin:
 
     def _end(self, context):
         wm = context.window_manager
-        if self._timer is not None:
-            wm.event_timer_remove(self._timer)
-            self._timer = None
+        if self._timer is None:
+            return  # ended already (or never started: the background path)
+        wm.event_timer_remove(self._timer)
+        self._timer = None
         wm.progress_end()
         if context.workspace is not None:
             context.workspace.status_text_set(None)

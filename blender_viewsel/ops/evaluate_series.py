@@ -71,8 +71,11 @@ class VIEWSEL_PG_series(bpy.types.PropertyGroup):
 class SeriesJob(Job):
     """``timevarying.evaluate_series`` for a volume sequence object: the active one, or the panel's Series path.
 
-    Bringing the Series path in (``scene.volume.import_series``) makes the object at once; the result
-    is stored as the other jobs' are, by ``store()``.
+    The Series path is used when it is set and is not where the active sequence object came from;
+    bringing it in (``scene.volume.import_series``) makes the object at once, after the settings are
+    checked. Closing the job unstored (Esc, an error) removes that object, its data and the .vdb
+    files written for it, and puts the selection back. The result is stored as the other jobs' are,
+    by ``store()``. ``source`` says which series was scored.
     """
 
     def __init__(self, context, log=print):
@@ -84,26 +87,90 @@ class SeriesJob(Job):
         from ..scene.evaluation import settings_from_props
 
         props = context.scene.viewsel_series
-        obj = context.active_object
-        if props.source and not volume.is_sequence(obj):
-            obj, steps = volume.import_series(context, bpy.path.abspath(props.source), props.grid or None)
-        elif volume.is_sequence(obj):
-            steps = volume.sequence_steps(obj)
-        else:
-            raise ViewselError("select a volume sequence object, or set the Series path in the Time Series panel")
         main = getattr(context.scene, "viewsel", None)
         if main is not None:
             settings, sphere, backend_name = settings_from_props(main), parse_sphere(main.sphere), main.backend
         else:
             settings, sphere, backend_name = Settings(), parse_sphere("octahedron:2"), "auto"
+        settings.check(sphere.count)  # before anything is made: bad settings leave the file as it was
         options = timevarying.SeriesOptions(
             k=props.k, segments=props.segments or None, path_penalty=props.path_penalty, max_turn=props.max_turn
         )
-        warnings: list[str] = []
-        backend, reason = select_backend(backend_name, log=warnings.append)
-        tf = material.transfer_function(obj)
-        generator = timevarying.evaluate_series(steps, tf, sphere, backend, settings, options)
+        obj = context.active_object
+        path = bpy.path.abspath(props.source) if props.source else ""
+        undo = None
+        if path and not (volume.is_sequence(obj) and _same_source(path, obj.get(volume.PROP_SOURCE))):
+            undo = _ImportUndo(context)
+            obj, steps = volume.import_series(context, path, props.grid or None, written=undo.files)
+            undo.obj = obj
+            source = f"the Series path {props.source!r}"
+        elif volume.is_sequence(obj):
+            steps = volume.sequence_steps(obj)
+            source = f"the active volume sequence {obj.name!r}"
+        else:
+            raise ViewselError("select a volume sequence object, or set the Series path in the Time Series panel")
+        try:
+            warnings: list[str] = []
+            backend, reason = select_backend(backend_name, log=warnings.append)
+            tf = material.transfer_function(obj)
+            generator = timevarying.evaluate_series(steps, tf, sphere, backend, settings, options)
+        except BaseException:
+            if undo is not None:
+                undo()
+            raise
         super().__init__(generator, store_series_result, obj, warnings, reason)
+        self.cleanup = undo
+        self.source = source
+
+
+def _same_source(path: str, stored) -> bool:
+    """Whether the Series path names the file or folder a sequence object was brought in from."""
+    if not stored:
+        return False
+
+    def norm(p: str) -> str:
+        return os.path.normcase(os.path.realpath(os.path.expanduser(str(p).rstrip("/\\") or str(p))))
+
+    return norm(path) == norm(stored)
+
+
+class _ImportUndo:
+    """Removes an object brought in for a job (its data, material and written .vdb files) and restores the selection."""
+
+    def __init__(self, context):
+        view_layer = context.view_layer
+        self.view_layer = view_layer
+        self.active = view_layer.objects.active.name if view_layer.objects.active is not None else None
+        self.selected = [o.name for o in view_layer.objects.selected]
+        self.files: list = []
+        self.obj = None
+
+    def __call__(self) -> None:
+        obj, self.obj = self.obj, None
+        if obj is not None:
+            try:
+                data = obj.data
+                materials = [m for m in data.materials if m is not None]
+                bpy.data.objects.remove(obj)
+                if data.users == 0:
+                    bpy.data.volumes.remove(data)
+                for m in materials:
+                    if m.users == 0:
+                        bpy.data.materials.remove(m)
+            except ReferenceError:  # the user deleted it already
+                pass
+        for path in self.files:
+            try:
+                os.remove(path)
+            except OSError:
+                pass
+        self.files = []
+        objects = self.view_layer.objects
+        for name in self.selected:
+            other = objects.get(name)
+            if other is not None:
+                other.select_set(True)
+        objects.active = objects.get(self.active) if self.active else None
 
 
 def store_series_result(scene, obj, result) -> None:
@@ -153,14 +220,17 @@ class VIEWSEL_OT_evaluate_series(JobOperatorMixin, bpy.types.Operator):
         return context.scene is not None and hasattr(context.scene, "viewsel_series")
 
     def make_job(self, context):
-        return SeriesJob(context)
+        job = SeriesJob(context)
+        self.report({"INFO"}, f"Evaluate Series scores {job.source}")
+        return job
 
     def job_finished(self, context, result):
         fixed = result.extra["best_fixed"]
         self.report(
             {"INFO"},
             f"Scored {len(result.views)} views x {len(result.extra['steps'])} steps on {result.backend}: best fixed "
-            f"view {fixed['view']} ({fixed['total_entropy']:.3f} bits), {len(result.extra['segments'])} segments",
+            f"view {fixed['view']} ({fixed['total_entropy']:.3f} bits), {len(result.extra['segments'])} segments "
+            f"(from {self._job.source})",
         )
         return {"FINISHED"}
 

@@ -23,8 +23,11 @@ class VIEWSEL_OT_render_stills(bpy.types.Operator):
         from ..scene import stills
 
         props = context.scene.viewsel
-        folder = bpy.path.abspath(self.directory or props.stills_dir)
-        if folder.startswith("//") or not folder:
+        raw = self.directory or props.stills_dir
+        # NOTE: abspath() drops the "//" of a relative path when the .blend is unsaved: check before.
+        unsaved_relative = raw.startswith("//") and not bpy.data.filepath
+        folder = os.path.expanduser(bpy.path.abspath(raw)) if raw else ""
+        if unsaved_relative or not folder or not os.path.isabs(folder):
             self.report({"ERROR"}, "save the .blend first, or choose an absolute stills folder")
             return {"CANCELLED"}
         written = stills.render_stills(

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Cameras at the representative views, in a "Viewpoints" collection."""
+"""Cameras at the representative views, in a "Viewpoints" collection of their scene's own."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ COLLECTION = "Viewpoints"
 PROP_RANK = "viewsel_rank"
 PROP_VIEW = "viewsel_view"
 PROP_ENTROPY = "viewsel_entropy"
+PROP_SCENE = "viewsel_scene"  # on a "Viewpoints" collection: the scene it belongs to
 MARGIN = 1.05  # a little room around the bounding sphere
 
 
@@ -58,28 +59,67 @@ def place_camera(cam_obj, centre: Vector, direction: Vector, distance: float, ra
     cam_obj.data.clip_end = distance + 2.0 * radius
 
 
+def _is_viewpoints_name(name: str) -> bool:
+    return name == COLLECTION or (name.startswith(COLLECTION + ".") and name[len(COLLECTION) + 1 :].isdigit())
+
+
+def scenes_showing(collection) -> list:
+    """The scenes whose collection tree holds ``collection``."""
+    return [s for s in bpy.data.scenes if collection in s.collection.children_recursive]
+
+
+def _only_in(collection, scene) -> bool:
+    """Whether ``scene`` is the only scene that shows ``collection``."""
+    return [s.name for s in scenes_showing(collection)] == [scene.name]
+
+
+def find_collection(scene):
+    """This scene's own "Viewpoints" collection (tagged with the scene's name), or None. Reads only.
+
+    Each scene has its own, so cameras made in one scene never replace another's. A collection
+    tagged for another scene (renamed or copied since) or an untagged one from an older file counts
+    when no other scene shows it.
+    """
+    children = scene.collection.children_recursive
+    for collection in children:
+        if collection.get(PROP_SCENE) == scene.name:
+            return collection
+    for collection in children:
+        if _is_viewpoints_name(collection.name) and _only_in(collection, scene):
+            return collection
+    return None
+
+
 def _collection(scene) -> bpy.types.Collection:
-    collection = bpy.data.collections.get(COLLECTION)
+    """This scene's "Viewpoints" collection, made and linked to the scene when it has none."""
+    collection = find_collection(scene)
     if collection is None:
         collection = bpy.data.collections.new(COLLECTION)
-    if scene.collection.children.get(collection.name) is None and collection.name not in {
-        c.name for c in scene.collection.children_recursive
-    }:
         scene.collection.children.link(collection)
+    if collection.get(PROP_SCENE) != scene.name:
+        collection[PROP_SCENE] = scene.name
     return collection
 
 
-def remove_cameras(scene) -> None:
-    """Remove the cameras an earlier run made (only those: the user's own objects stay)."""
-    collection = bpy.data.collections.get(COLLECTION)
+def _scene_cameras(scene) -> list[bpy.types.Object]:
+    collection = find_collection(scene)
     if collection is None:
-        return
-    for obj in list(collection.objects):
-        if PROP_RANK in obj.keys() and obj.type == "CAMERA":
-            data = obj.data
-            bpy.data.objects.remove(obj)
-            if data.users == 0:
-                bpy.data.cameras.remove(data)
+        return []
+    in_scene = scene.objects
+    return [
+        o
+        for o in collection.objects
+        if o.type == "CAMERA" and PROP_RANK in o.keys() and in_scene.get(o.name) is not None
+    ]
+
+
+def remove_cameras(scene) -> None:
+    """Remove the cameras an earlier run made in this scene (only those: the user's own objects stay)."""
+    for obj in _scene_cameras(scene):
+        data = obj.data
+        bpy.data.objects.remove(obj)
+        if data.users == 0:
+            bpy.data.cameras.remove(data)
 
 
 def camera_name(rank: int, entropy: float) -> str:
@@ -110,12 +150,8 @@ def create_cameras(scene, obj, result) -> list[bpy.types.Object]:
 
 
 def viewpoint_cameras(scene) -> list[bpy.types.Object]:
-    """The add-on's cameras in rank order."""
-    collection = bpy.data.collections.get(COLLECTION)
-    if collection is None:
-        return []
-    found = [o for o in collection.objects if o.type == "CAMERA" and PROP_RANK in o.keys()]
-    return sorted(found, key=lambda o: o[PROP_RANK])
+    """This scene's cameras made by the add-on, in rank order."""
+    return sorted(_scene_cameras(scene), key=lambda o: o[PROP_RANK])
 
 
 def view_matrix(obj, result, index: int, scene) -> tuple[Vector, Matrix, float]:

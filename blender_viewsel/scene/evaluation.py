@@ -33,6 +33,9 @@ class Job:
         self.fraction = 0.0
         self.message = "starting"
         self.result = None
+        self.stored = False
+        # Undoes what making the job put in the file (the Series path's new object), when it is closed unstored.
+        self.cleanup = None
 
     def step(self) -> bool:
         """Advance by one progress report; True when the result is ready."""
@@ -51,11 +54,29 @@ class Job:
         return self.result
 
     def close(self) -> None:
-        """Stop early: the generator's ``with backend`` block frees the backend."""
-        self._generator.close()
+        """Stop early: the generator's ``with backend`` block frees the backend; ``cleanup`` (if any) runs."""
+        try:
+            self._generator.close()
+        finally:
+            cleanup, self.cleanup = self.cleanup, None
+            if cleanup is not None and not self.stored:
+                cleanup()
 
     def store(self, scene) -> None:
+        """Write the result; a clear error when the volume object was deleted while the job ran."""
+        if not self._object_alive():
+            raise ViewselError(
+                f"the volume object {self.object_name!r} was deleted during the run: nothing was stored; run it again"
+            )
         self._store(scene, self.obj, self.result)
+        self.stored = True
+
+    def _object_alive(self) -> bool:
+        try:
+            name = self.obj.name  # a removed object's reference raises ReferenceError
+        except ReferenceError:
+            return False
+        return bpy.data.objects.get(name) == self.obj
 
 
 class EvaluationJob(Job):

@@ -152,7 +152,8 @@ def register_properties():
 
 
 def unregister_properties():
-    del bpy.types.Scene.viewsel
+    if "viewsel" in bpy.types.Scene.bl_rna.properties:  # not there when register() failed before it
+        del bpy.types.Scene.viewsel
 
 
 classes = (ViewselViewItem, ViewselSettings, ViewselPreferences)

@@ -35,7 +35,8 @@ def view_faces(result) -> tuple[np.ndarray, np.ndarray]:
 
 
 def remove_map(scene) -> None:
-    for obj in [o for o in bpy.data.objects if PROP_MAP in o.keys()]:
+    """Remove this scene's map and its markers (another scene's map stays)."""
+    for obj in [o for o in scene.objects if PROP_MAP in o.keys()]:
         data = obj.data
         bpy.data.objects.remove(obj)
         if data is not None and data.users == 0 and isinstance(data, bpy.types.Mesh):

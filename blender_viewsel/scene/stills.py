@@ -53,7 +53,8 @@ def _read_png(path: str) -> np.ndarray:
 def render_stills(scene, folder, resolution: int = 256, samples: int = 16, engine: str = "CYCLES", log=print):
     """Render each viewpoint camera to ``folder``/view_NN.png; returns [(path, camera)], best first.
 
-    The scene's camera, engine, size and output path are put back afterwards.
+    The scene's camera, engine, size, output path, engine settings (samples, device, denoising) and
+    world are put back afterwards.
     """
     shots = cameras.viewpoint_cameras(scene)
     if not shots:
@@ -70,7 +71,15 @@ def render_stills(scene, folder, resolution: int = 256, samples: int = 16, engin
         file_format=render.image_settings.file_format, persistent=render.use_persistent_data,
     )  # fmt: skip
     engine = engine_id(engine)
+    world = scene.world
     ensure_world(scene)
+    # Engine settings changed below, put back afterwards: (settings struct, property, value before).
+    changed: list[tuple[object, str, object]] = []
+
+    def change(struct, name: str, value) -> None:
+        changed.append((struct, name, getattr(struct, name)))
+        setattr(struct, name, value)
+
     written = []
     try:
         render.engine = engine
@@ -80,16 +89,15 @@ def render_stills(scene, folder, resolution: int = 256, samples: int = 16, engin
         # NOTE: Cycles spends seconds setting up a volume scene; persistent data does that once, not per camera.
         render.use_persistent_data = True
         if engine == "CYCLES":
-            scene.cycles.samples = samples
-            scene.cycles.device = "CPU"
-            scene.cycles.use_denoising = False  # tiny sample counts; OIDN is not everywhere
+            change(scene.cycles, "samples", samples)
+            change(scene.cycles, "device", "CPU")
+            change(scene.cycles, "use_denoising", False)  # tiny sample counts; OIDN is not everywhere
             if hasattr(scene.cycles, "volume_biased"):
                 # WORKAROUND: 5.0's unbiased volumes build a majorant grid for every camera, seconds each
                 # on a CPU; ray marching (4.5's only method) renders the same picture in a fraction of that.
-                saved["volume_biased"] = scene.cycles.volume_biased
-                scene.cycles.volume_biased = True
+                change(scene.cycles, "volume_biased", True)
         elif hasattr(scene, "eevee"):
-            scene.eevee.taa_render_samples = samples
+            change(scene.eevee, "taa_render_samples", samples)
         for cam in shots:
             path = folder / f"view_{cam[cameras.PROP_RANK]:02d}.png"
             scene.camera = cam
@@ -107,8 +115,12 @@ def render_stills(scene, folder, resolution: int = 256, samples: int = 16, engin
         render.filepath = saved["filepath"]
         render.image_settings.file_format = saved["file_format"]
         render.use_persistent_data = saved["persistent"]
-        if "volume_biased" in saved:
-            scene.cycles.volume_biased = saved["volume_biased"]
+        for struct, name, value in reversed(changed):
+            setattr(struct, name, value)
+        if scene.world is not world:  # the dim world made for the stills goes with them
+            made, scene.world = scene.world, world
+            if made is not None and made.users == 0:
+                bpy.data.worlds.remove(made)
     return written
 
 

@@ -36,7 +36,18 @@ def volume_folder() -> tuple[Path, str]:
         return folder, "//" + VOLUME_FOLDER
     prefs = _preferences()
     if prefs is not None and prefs.cache_dir:
-        folder = Path(bpy.path.abspath(prefs.cache_dir))
+        raw = str(prefs.cache_dir)
+        if raw.startswith("//"):  # relative to a .blend that is not saved: it would be the working directory
+            raise ViewselError(
+                "the Volume Cache Folder in the add-on's preferences is relative to the .blend, which is not "
+                "saved yet: save the .blend first, or choose an absolute cache folder"
+            )
+        folder = Path(os.path.expanduser(bpy.path.abspath(raw)))
+        if not folder.is_absolute():
+            raise ViewselError(
+                f"the Volume Cache Folder {raw!r} in the add-on's preferences is not an absolute path: "
+                "choose an absolute folder"
+            )
     else:
         from .properties import ADDON_PACKAGE
 
@@ -117,10 +128,11 @@ def _free_stem(folder: Path, stem: str) -> str:
     return candidate
 
 
-def import_series(context, source: str, grid: str | None):
+def import_series(context, source: str, grid: str | None, written: list | None = None):
     """Read a series and link it as a volume sequence object with the transfer-function material.
 
-    A VDB series is used as it is; any other is written as numbered .vdb files first.
+    A VDB series is used as it is; any other is written as numbered .vdb files first (their paths
+    appended to ``written`` when it is given; none are left behind when writing fails).
     Returns (object, steps). The object shows step i at frame ``scene.frame_start + i``.
     """
     from ..core import readers, series
@@ -132,9 +144,23 @@ def import_series(context, source: str, grid: str | None):
         grid_name = grid or readers.chosen_grid(first, grid)
     else:
         folder, stored = volume_folder()
-        folder.mkdir(parents=True, exist_ok=True)
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise ViewselError(f"cannot make the volume folder ({error.strerror})", folder) from None
         stem = _free_stem(folder, steps[0].name.rstrip("0123456789_-.") or "series")
-        files = [readers.write_vdb(s, folder / f"{stem}_{i + 1:04d}.vdb") for i, s in enumerate(steps)]
+        files, target = [], None
+        try:
+            for i, step in enumerate(steps):
+                target = folder / f"{stem}_{i + 1:04d}.vdb"
+                files.append(readers.write_vdb(step, target))
+        except BaseException:
+            for done in [*files, target]:
+                if done is not None:
+                    Path(done).unlink(missing_ok=True)
+            raise
+        if written is not None:
+            written.extend(str(f) for f in files)
         grid_name = "density"
     data = bpy.data.volumes.new(first.stem)
     data.filepath = str(files[0])
