@@ -11,7 +11,7 @@ import argparse
 import sys
 import time
 
-from .core.errors import ViewselError, missing_package
+from .core.errors import USER_ERRORS, ViewselError, user_error
 
 EXIT_BAD_INPUT = 2
 
@@ -236,11 +236,8 @@ def main(argv: list[str] | None = None, log=print) -> int:
     try:
         if args.command == "evaluate":
             return evaluate_command(args, log)
-    except ViewselError as error:
-        log(f"error: {error}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except ModuleNotFoundError as error:
-        log(f"error: {missing_package(error)}", file=sys.stderr)
+    except USER_ERRORS as error:
+        log(f"error: {user_error(error)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except MemoryError:
         log("error: out of memory; try --max-resolution with a smaller size", file=sys.stderr)

@@ -8,7 +8,7 @@ import functools
 import time
 import traceback
 
-from ..core.errors import ViewselError
+from ..core.errors import USER_ERRORS, user_error
 
 _STEP_SECONDS = 0.08  # work per timer tick: the UI stays responsive and Esc is seen quickly
 
@@ -20,8 +20,8 @@ def reports_errors(execute):
     def wrapper(self, context):  # NOTE: exactly (self, context): Blender checks the argument count
         try:
             return execute(self, context)
-        except ViewselError as error:
-            self.report({"ERROR"}, str(error))
+        except USER_ERRORS as error:
+            self.report({"ERROR"}, str(user_error(error)))
             return {"CANCELLED"}
 
     return wrapper
@@ -53,8 +53,8 @@ class JobOperatorMixin:
     def _start(self, context) -> bool:
         try:
             self._job = self.make_job(context)
-        except ViewselError as error:
-            self.report({"ERROR"}, str(error))
+        except USER_ERRORS as error:
+            self.report({"ERROR"}, str(user_error(error)))
             return False
         for warning in self._job.warnings:
             self.report({"WARNING"}, warning)
@@ -74,9 +74,9 @@ class JobOperatorMixin:
         try:
             self._job.run()
             return self._finish(context)
-        except ViewselError as error:
+        except USER_ERRORS as error:
             self._close_job()
-            self.report({"ERROR"}, str(error))
+            self.report({"ERROR"}, str(user_error(error)))
             return {"CANCELLED"}
         except BaseException:
             self._close_job()  # undo what the job made, then let the traceback show
@@ -107,8 +107,8 @@ class JobOperatorMixin:
                 if self._job.step():
                     self._end(context)
                     return self._finish(context)
-        except ViewselError as error:
-            self._fail(context, str(error))
+        except USER_ERRORS as error:
+            self._fail(context, str(user_error(error)))
             return {"CANCELLED"}
         except Exception as error:  # a bug, not bad input: still free the timer and the progress bar
             traceback.print_exc()  # the whole story for the console; the report has one line
