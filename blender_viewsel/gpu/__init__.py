@@ -55,6 +55,12 @@ class FallbackBackend(VisibilityBackend):
         return self.active.name
 
     @property
+    def supports_samples(self) -> bool:
+        """Whether u at single voxels (``samples``) can be asked for: the primary's say (numpy, after a
+        fallback, supports them too)."""
+        return bool(getattr(self.primary, "supports_samples", False))
+
+    @property
     def renderer(self) -> str | None:
         return getattr(self.active, "renderer", None)
 
@@ -66,7 +72,7 @@ class FallbackBackend(VisibilityBackend):
             self.primary.close()
         self.active = NumpyBackend()
         if self._opened is not None:
-            self.active.open(*self._opened)
+            self._open(self.active)
 
     def max_resolution(self, block: int | None = None) -> int | None:
         """Longest axis the active backend takes (None: no limit)."""
@@ -79,10 +85,25 @@ class FallbackBackend(VisibilityBackend):
             self._fall_back(error, "to start")
             return None
 
-    def open(self, opacity: np.ndarray, spacing, inverse_weight: np.ndarray | None = None, block: int = 1) -> None:
-        self._opened = (opacity, spacing, inverse_weight, block)
+    def _open(self, backend: VisibilityBackend) -> None:
+        *fields, samples = self._opened
+        # NOTE: ``samples`` only where asked for: a backend without sample support need not take the argument.
+        if samples is None:
+            backend.open(*fields)
+        else:
+            backend.open(*fields, samples=samples)
+
+    def open(
+        self,
+        opacity: np.ndarray,
+        spacing,
+        inverse_weight: np.ndarray | None = None,
+        block: int = 1,
+        samples: np.ndarray | None = None,
+    ) -> None:
+        self._opened = (opacity, spacing, inverse_weight, block, samples)
         try:
-            self.active.open(*self._opened)
+            self._open(self.active)
         except Exception as error:
             if self.active is not self.primary:
                 raise

@@ -3,8 +3,9 @@
 
 Works on every GPU backend Blender has (OpenGL, Metal, Vulkan). Views that share a sweep axis and sign run
 as one batch, side by side in the targets: one draw per slice advances all of them. After each layer of
-atom blocks a second pass adds up the layer's tiles into an atom atlas, so one small read-back per batch
-gives every view's summary.
+atom blocks a second pass adds up the layer's tiles into an atom atlas, and after each slice holding sampled
+voxels (``samples``, sorted by slice per sweep axis on the host) a third pass copies u at those voxels into a
+sample target, so one read-back of each per batch gives every view's summary.
 
 NOTE: no compute-shader path. The brief allows one only where it is shown faster, and no real GPU was at hand
 to show it; Blender's Python ``gpu`` module also has no storage buffers or coherent images, so a compute sweep
@@ -29,6 +30,7 @@ from .common import (
     is_software_renderer,
     js_from_partials,
     largest_cube,
+    sample_slices,
     summaries_from_atoms,
     view_parameters,
 )
@@ -112,6 +114,7 @@ class BlenderGPUBackend(GLBackend):
         self.memory_budget = int(memory_budget)
         self._shaders: dict[str, object] = {}
         self._volume = None
+        self._sample_tables: dict[int, tuple] = {}  # axis -> (table texture, offsets, order), see open
         self.setup_note = None
         self.shape = None
 
@@ -167,9 +170,25 @@ class BlenderGPUBackend(GLBackend):
             return None
         return (n1, n2), (b1, b2), per_column, width, height
 
+    def _sample_layout(self, views: int) -> tuple[int, int] | None:
+        """(width, rows) per view of the R32F sample target for ``views`` views, None when it does not fit."""
+        # NOTE: as narrow as the texture limit allows: a slice's pass covers its entries' rows across all views,
+        # about views * (entries + 2 * width) fragments.
+        count, size = self.sample_count, self.max_texture_size
+        width = max(1, -(-count // size))
+        rows = -(-count // width)
+        if views * width > size or 4 * views * width * rows > self.memory_budget // 4:
+            return None
+        return width, rows
+
     def _views_per_batch(self, axis: int) -> int:
         count = self.max_batch
-        while count > 1 and self._batch_layout(self.shape, self.block, axis, count) is None:
+
+        def fits(views):
+            layout = self._batch_layout(self.shape, self.block, axis, views)
+            return layout is not None and (not self.sample_count or self._sample_layout(views) is not None)
+
+        while count > 1 and not fits(count):
             count //= 2
         return count
 
@@ -194,6 +213,14 @@ class BlenderGPUBackend(GLBackend):
             info.push_constant("INT", "first")
             info.push_constant("INT", "fresh")
             source = "sweep_fragment.glsl"
+        elif name == "sample":
+            info.sampler(0, "FLOAT_2D", "state")
+            info.sampler(1, "FLOAT_2D", "table")
+            for kind, constant in (("IVEC2", "slice_shape"), ("IVEC2", "entry_range")):
+                info.push_constant(kind, constant)
+            info.push_constant("INT", "width")
+            info.push_constant("INT", "table_width")
+            source = "sample_fragment.glsl"
         elif name == "reduce":
             info.sampler(0, "FLOAT_2D", "state")
             for kind, constant in (("IVEC2", "slice_shape"), ("IVEC2", "tiles"), ("IVEC2", "origin")):
@@ -225,18 +252,39 @@ class BlenderGPUBackend(GLBackend):
 
     # -- the interface --------------------------------------------------------------------------------------------
 
-    def open(self, opacity: np.ndarray, spacing, inverse_weight: np.ndarray | None = None, block: int = 1) -> None:
+    def open(
+        self,
+        opacity: np.ndarray,
+        spacing,
+        inverse_weight: np.ndarray | None = None,
+        block: int = 1,
+        samples: np.ndarray | None = None,
+    ) -> None:
         import gpu
 
         self._ready()
         self.close_volume()
-        fields = self.begin_open(opacity, spacing, inverse_weight, block)
+        fields = self.begin_open(opacity, spacing, inverse_weight, block, samples)
         x, y, z = self.shape
         self._volume = gpu.types.GPUTexture((z, y, x), format="RG32F", data=_float_buffer(fields))
+        count = self.sample_count
+        if count:
+            # Per axis an RG32F table of the sorted entries: (texel in the slice, exact as a float below 2^24; 1/W).
+            weights = fields[..., 1].ravel()[self.samples]
+            width = min(count, self.max_texture_size)
+            rows = -(-count // width)
+            for axis in range(3):
+                offsets, texels, order = sample_slices(self.samples, self.shape, axis)
+                table = np.zeros((rows * width, 2), dtype=np.float32)
+                table[:count, 0] = texels
+                table[:count, 1] = weights[order]
+                texture = gpu.types.GPUTexture((width, rows), format="RG32F", data=_float_buffer(table))
+                self._sample_tables[axis] = (texture, offsets, order)
 
     def close_volume(self) -> None:
         if self._volume is not None:
             self._volume = None  # GPUTexture has no free(): dropping the last reference frees it
+        self._sample_tables = {}
 
     def close(self) -> None:
         self.close_volume()
@@ -286,6 +334,13 @@ class BlenderGPUBackend(GLBackend):
         if layout is None:
             raise VolumeTooLargeForGPU("batch does not fit the GPU", self.max_resolution(self.block))
         (n1, n2), (b1, b2), per_column, atlas_w, atlas_h = layout
+        sampled = on_slice is None and self.sample_count > 0
+        if sampled:
+            sample_layout = self._sample_layout(views)
+            if sample_layout is None:
+                raise VolumeTooLargeForGPU("the sampled voxels of a batch do not fit the GPU", 0)
+            sample_w, sample_rows = sample_layout
+            sample_table, offsets, sample_order = self._sample_tables[axis]
         table = np.zeros((2, views, 4), dtype=np.float32)
         for v, (_, _, f, w, exponent) in enumerate(params):
             table[0, v] = (*f, *w)
@@ -297,6 +352,16 @@ class BlenderGPUBackend(GLBackend):
             atlas = gpu.types.GPUTexture((atlas_w, atlas_h), format="RGBA32F")
             owned = [param_tex, *states, atlas]
             targets = [gpu.types.GPUFrameBuffer(color_slots=(t,)) for t in (*states, atlas)]
+            if sampled:
+                sample_target = gpu.types.GPUTexture((views * sample_w, sample_rows), format="R32F")
+                owned.append(sample_target)
+                targets.append(gpu.types.GPUFrameBuffer(color_slots=(sample_target,)))
+                pick = self._shader("sample")
+                pick_quad = self._quad(pick)
+                pick.bind()
+                pick.uniform_int("slice_shape", (n1, n2))
+                pick.uniform_int("width", sample_w)
+                pick.uniform_int("table_width", int(sample_table.width))
             step, reduce = self._shader("sweep"), self._shader("reduce")
             step_quad, reduce_quad = self._quad(step), self._quad(reduce)
             gpu.state.blend_set("NONE")
@@ -316,6 +381,9 @@ class BlenderGPUBackend(GLBackend):
                 src, dst = (k + 1) & 1, k & 1
                 layer = s // self.block
                 step.bind()
+                # NOTE: texture slots are global state, shared by the passes: the reduce and sample passes bind
+                # their "state" to slot 0, where GL keeps the 3D volume apart from it but Metal and Vulkan do not.
+                step.uniform_sampler("volume", self._volume)
                 step.uniform_sampler("previous", states[src])
                 step.uniform_int("slice", s)
                 step.uniform_int("first", int(k == 0))
@@ -325,6 +393,20 @@ class BlenderGPUBackend(GLBackend):
                 if on_slice is not None:
                     on_slice(s, states[dst])
                     continue
+                if sampled and offsets[s + 1] > offsets[s]:
+                    lo, hi = int(offsets[s]), int(offsets[s + 1])
+                    r0, r1 = lo // sample_w, (hi - 1) // sample_w + 1
+                    pick.bind()
+                    # The step pass has bound "previous" to the table's slot since.
+                    pick.uniform_sampler("table", sample_table)
+                    pick.uniform_sampler("state", states[dst])
+                    pick.uniform_int("entry_range", (lo, hi))
+                    self._draw(
+                        targets[3],
+                        pick,
+                        pick_quad,
+                        (-1.0, 2.0 * r0 / sample_rows - 1.0, 1.0, 2.0 * r1 / sample_rows - 1.0),
+                    )
                 following = s - 1 if reverse else s + 1
                 if k == count - 1 or following // self.block != layer:
                     x0 = (layer // per_column) * views * b2
@@ -342,6 +424,14 @@ class BlenderGPUBackend(GLBackend):
             if on_slice is not None:
                 return []
             image = _to_numpy(atlas.read(), (atlas_h, atlas_w, 4))
+            sample_mass = None
+            if sampled:
+                picked = _to_numpy(sample_target.read(), (sample_rows, views, sample_w))
+                picked = picked.transpose(1, 0, 2).reshape(views, -1)[:, : self.sample_count]
+                sample_mass = np.empty_like(picked)
+                sample_mass[:, sample_order] = picked
+            elif self.samples is not None:
+                sample_mass = np.zeros((views, 0), dtype=np.float32)
         finally:
             gpu.shader.unbind()
             owned.clear()  # GPUTexture has no free(): dropping the references frees them
@@ -354,7 +444,7 @@ class BlenderGPUBackend(GLBackend):
             sums[:, layer] = strip.reshape(b1, views, b2, 2).transpose(1, 0, 2, 3)
         # Block grid in sweep-axis order -> the original [x, y, z] block grid, flattened in C order.
         sums = np.moveaxis(sums, 1, 1 + axis).reshape(views, -1, 2)
-        return summaries_from_atoms(sums)
+        return summaries_from_atoms(sums, sample_mass)
 
     # -- JS matrix ------------------------------------------------------------------------------------------------
 

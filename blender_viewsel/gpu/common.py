@@ -45,13 +45,27 @@ def log_transmit(opacity: np.ndarray) -> np.ndarray:
 class GLBackend(VisibilityBackend):
     """What the two GL backends share: how ``open`` starts, and one view's summary as a batch of one."""
 
-    def begin_open(self, opacity: np.ndarray, spacing, inverse_weight: np.ndarray | None, block: int) -> np.ndarray:
-        """Record the geometry, refuse a volume too large for the GPU, and pack (log transmittance, 1/W)
-        as a two-channel float32 [x, y, z] array for one 3D texture."""
+    supports_samples = True  # reports u at single voxels (``samples``) beside the block sums, as numpy does
+
+    def begin_open(
+        self,
+        opacity: np.ndarray,
+        spacing,
+        inverse_weight: np.ndarray | None,
+        block: int,
+        samples: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Record the geometry (and the flat [x, y, z] indices of the sampled voxels), refuse a volume too
+        large for the GPU, and pack (log transmittance, 1/W) as a two-channel float32 [x, y, z] array for
+        one 3D texture."""
         self.shape = tuple(int(n) for n in opacity.shape)
         self.spacing = tuple(float(s) for s in spacing)
         self.block = int(block)
         self.has_weights = inverse_weight is not None
+        self.samples = None if samples is None else np.asarray(samples, dtype=np.int64).ravel()
+        if self.samples is not None and len(self.samples):
+            if self.samples.min() < 0 or self.samples.max() >= int(np.prod(self.shape)):
+                raise ValueError("samples must be flat [x, y, z] indices of voxels inside the volume")
         if not self._fits(self.shape, self.block):
             edge = self.max_resolution(self.block)
             raise VolumeTooLargeForGPU(
@@ -64,6 +78,12 @@ class GLBackend(VisibilityBackend):
 
     def summary(self, direction) -> ViewSummary:
         return next(iter(self.summaries([direction])))
+
+    @property
+    def sample_count(self) -> int:
+        """How many voxels are sampled (0 without ``samples``, or without 1/W: numpy reports none then either)."""
+        samples = getattr(self, "samples", None)
+        return 0 if samples is None or not self.has_weights else len(samples)
 
     def require_weights(self) -> None:
         if not self.has_weights:
@@ -79,13 +99,30 @@ def view_parameters(direction, spacing) -> tuple[int, bool, tuple[int, int], tup
     return g.axis, g.reverse, (f1, f2), w, float(np.float32(g.exponent))
 
 
-def summaries_from_atoms(sums: np.ndarray) -> list[ViewSummary]:
-    """ViewSummary per row of ``sums`` (views, atoms, 2) = per-atom (u, u log2 u), added up in float64."""
+def summaries_from_atoms(sums: np.ndarray, samples: np.ndarray | None = None) -> list[ViewSummary]:
+    """ViewSummary per row of ``sums`` (views, atoms, 2) = per-atom (u, u log2 u), added up in float64;
+    ``samples`` (views, samples), if given, is each view's u at the sampled voxels, in ``samples`` order."""
     out = []
-    for row in sums:
+    for v, row in enumerate(sums):
         mass = row[:, 0].astype(np.float64)
-        out.append(ViewSummary(float(mass.sum()), float(row[:, 1].sum(dtype=np.float64)), mass))
+        sample_mass = None if samples is None else samples[v].astype(np.float64)
+        out.append(ViewSummary(float(mass.sum()), float(row[:, 1].sum(dtype=np.float64)), mass, sample_mass))
     return out
+
+
+def sample_slices(samples: np.ndarray, shape, axis: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The sampled voxels sorted by slice along ``axis``: (offsets, texels, order).
+
+    Slice s holds sorted entries offsets[s] .. offsets[s + 1] (``offsets`` has count + 1 int32); ``texels``
+    (int32) is each entry's texel in its slice (the two other axes in increasing order, C order, as the
+    sweep lays a slice out) and ``order`` (int64) its index in ``samples``.
+    """
+    coords = np.unravel_index(samples, tuple(shape))
+    first, second = (a for a in range(3) if a != axis)
+    texels = coords[first] * int(shape[second]) + coords[second]
+    order = np.argsort(coords[axis], kind="stable")
+    offsets = np.searchsorted(coords[axis][order], np.arange(int(shape[axis]) + 1))
+    return offsets.astype(np.int32), texels[order].astype(np.int32), order.astype(np.int64)
 
 
 def largest_cube(fits) -> int:

@@ -3,7 +3,8 @@
 
 One compute dispatch per batch of views: a work group per view walks all of its slices, keeping two
 ping-pong slices and this layer's per-texel sums in storage buffers, and writes per-atom (u, u log2 u)
-sums. Only those sums (or, for ``visibility``, the volume) come back.
+sums and u at the sampled voxels (``samples``; sorted by slice per sweep axis on the host, so that each slice
+looks up its own few). Only those (or, for ``visibility``, the volume) come back.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from .common import (
     is_software_renderer,
     js_from_partials,
     largest_cube,
+    sample_slices,
     slice_texels,
     summaries_from_atoms,
     view_parameters,
@@ -56,6 +58,7 @@ class ModernGLBackend(GLBackend):
         self._memory_budget = memory_budget
         self._programs: dict[str, object] = {}
         self._volume = None
+        self._sample_buffers = None  # (offsets, entries) storage buffers of the sampled voxels, all three axes
         self.shape = None
 
     # -- context and limits ---------------------------------------------------------------------------------------
@@ -126,21 +129,43 @@ class ModernGLBackend(GLBackend):
 
     # -- the interface --------------------------------------------------------------------------------------------
 
-    def open(self, opacity: np.ndarray, spacing, inverse_weight: np.ndarray | None = None, block: int = 1) -> None:
+    def open(
+        self,
+        opacity: np.ndarray,
+        spacing,
+        inverse_weight: np.ndarray | None = None,
+        block: int = 1,
+        samples: np.ndarray | None = None,
+    ) -> None:
         import moderngl
 
         self.close_volume()
-        fields = self.begin_open(opacity, spacing, inverse_weight, block)
+        fields = self.begin_open(opacity, spacing, inverse_weight, block, samples)
         x, y, z = self.shape
         # numpy [x, y, z] in C order is GL (width, height, depth) = (z, y, x).
         self._volume = self.ctx.texture3d((z, y, x), 2, np.ascontiguousarray(fields).tobytes(), dtype="f4")
         self._volume.filter = (moderngl.NEAREST, moderngl.NEAREST)  # complete without mipmaps; texelFetch only
         self._volume.repeat_x = self._volume.repeat_y = self._volume.repeat_z = False
+        if self.sample_count:
+            # Per axis a: offsets[a] (slice -> first entry, count + 1 ints, absolute) and entries[a] (texel in the
+            # slice, index in samples), the axes one after the other.
+            offsets, entries = [], []
+            for axis in range(3):
+                starts, texels, order = sample_slices(self.samples, self.shape, axis)
+                offsets.append(starts + axis * self.sample_count)
+                entries.append(np.stack([texels, order.astype(np.int32)], axis=1))
+            self._sample_buffers = (
+                self.ctx.buffer(np.concatenate(offsets).astype("<i4").tobytes()),
+                self.ctx.buffer(np.concatenate(entries).astype("<i4").tobytes()),
+            )
 
     def close_volume(self) -> None:
         if self._volume is not None:
             self._volume.release()
             self._volume = None
+        for buffer in self._sample_buffers or ():
+            buffer.release()
+        self._sample_buffers = None
 
     def close(self) -> None:
         self.close_volume()
@@ -159,14 +184,19 @@ class ModernGLBackend(GLBackend):
         self.require_weights()
         directions = list(directions)
         batch = self._batch_size(mode=0)
+        atoms = atom_count(self.shape, self.block)
+        samples = self.samples is not None
         for start in range(0, len(directions), batch):
-            sums = self._run(directions[start : start + batch], mode=0)
-            yield from summaries_from_atoms(sums.reshape(len(sums), -1, 2))
+            out = self._run(directions[start : start + batch], mode=0)
+            sums = out[:, : 2 * atoms].reshape(len(out), atoms, 2)
+            yield from summaries_from_atoms(sums, out[:, 2 * atoms :] if samples else None)
 
     # -- the sweep ------------------------------------------------------------------------------------------------
 
     def _out_floats(self, mode: int) -> int:
-        return int(np.prod(self.shape)) if mode == 1 else 2 * atom_count(self.shape, self.block)
+        if mode == 1:
+            return int(np.prod(self.shape))
+        return 2 * atom_count(self.shape, self.block) + self.sample_count
 
     def _batch_size(self, mode: int) -> int:
         stride = slice_texels(self.shape)
@@ -196,6 +226,8 @@ class ModernGLBackend(GLBackend):
         program["mode"] = mode
         program["slice_stride"] = stride
         program["out_stride"] = out_floats
+        program["sample_out"] = 2 * atom_count(self.shape, self.block)
+        program["sampled"] = int(mode == 0 and self._sample_buffers is not None)
         program["volume"] = 0
         count = len(directions)
         buffers = []
@@ -208,6 +240,9 @@ class ModernGLBackend(GLBackend):
             ]
             for binding, buffer in enumerate(buffers):
                 buffer.bind_to_storage_buffer(binding)
+            if self._sample_buffers is not None:
+                for binding, buffer in enumerate(self._sample_buffers, start=4):
+                    buffer.bind_to_storage_buffer(binding)
             self._volume.use(location=0)
             program.run(count, 1, 1)
             return np.frombuffer(buffers[3].read(), dtype=np.float32).reshape(count, out_floats)

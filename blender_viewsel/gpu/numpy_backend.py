@@ -97,7 +97,7 @@ class NumpyBackend(VisibilityBackend):
     """CPU reference; also the fallback when no GPU backend can start."""
 
     name = "numpy"
-    supports_samples = True  # reports u at single voxels (``samples``) beside the block sums; GL backends do not
+    supports_samples = True  # reports u at single voxels (``samples``) beside the block sums
 
     def __init__(self, threads: int | None = None):
         self.threads = max(1, threads or os.cpu_count() or 1)

@@ -261,6 +261,14 @@ def test_blender_atom_atlas_wraps_into_columns(blender_gpu):
         for g, w in zip(backend.summaries(DIRECTIONS), reference.summaries(DIRECTIONS), strict=True):
             np.testing.assert_allclose(g.atom_mass, w.atom_mass, rtol=1e-4, atol=1e-6 * w.atom_mass.max())
             assert abs(g.entropy - w.entropy) <= 1e-4
+        # More sampled voxels than the texture is wide: the sample target and its table wrap into rows.
+        opacity, inverse = make_volume((12, 14, 16), seed=6)
+        samples = random_samples((12, 14, 16), 300, seed=11)
+        backend.open(opacity, SPACING, inverse, block=2, samples=samples)
+        assert backend._sample_layout(1)[0] > 1
+        reference.open(opacity, SPACING, inverse, block=2, samples=samples)
+        for g, w in zip(backend.summaries(DIRECTIONS), reference.summaries(DIRECTIONS), strict=True):
+            np.testing.assert_allclose(g.sample_mass, w.sample_mass, rtol=1e-5, atol=1e-9)
     finally:
         backend.close()
 
@@ -277,3 +285,79 @@ def test_a_run_that_falls_back_records_numpy_and_why():
                           Settings(partitions=2)))  # fmt: skip
     assert result.backend == "numpy"
     assert any("numpy finished the run" in note for note in result.notes)
+
+
+def random_samples(shape, count, seed):
+    """Flat [x, y, z] voxel indices, as ``plan_atoms`` makes them, plus a repeat and both corners."""
+    rng = np.random.default_rng(seed)
+    voxels = int(np.prod(shape))
+    picked = rng.choice(voxels, size=min(count, voxels), replace=False)
+    return np.concatenate([picked, picked[:3], [0, voxels - 1]]).astype(np.int64)
+
+
+@pytest.mark.parametrize(("shape", "block"), [((17, 23, 30), 2), ((32, 32, 32), 3), ((5, 1, 7), 2)])
+def test_sample_mass_matches_numpy(gl_backend, shape, block):
+    """u at single voxels, every axis and sign and oblique views, over more than one batch."""
+    assert gl_backend.supports_samples
+    opacity, inverse = make_volume(shape, seed=8)
+    samples = random_samples(shape, 300, seed=9)
+    gl_backend.max_batch = 4
+    gl_backend.open(opacity, SPACING, inverse, block=block, samples=samples)
+    reference = NumpyBackend(threads=1)
+    reference.open(opacity, SPACING, inverse, block=block, samples=samples)
+    got = list(gl_backend.summaries(DIRECTIONS))
+    for direction, g, w in zip(DIRECTIONS, got, reference.summaries(DIRECTIONS), strict=True):
+        assert g.sample_mass.shape == w.sample_mass.shape == samples.shape
+        np.testing.assert_allclose(g.sample_mass, w.sample_mass, rtol=1e-5, atol=1e-9, err_msg=str(direction))
+        np.testing.assert_allclose(g.atom_mass, w.atom_mass, rtol=1e-4, atol=1e-6 * w.atom_mass.max())
+    # Without samples there is no sample_mass; with none asked for, an empty one.
+    gl_backend.open(opacity, SPACING, inverse, block=block)
+    assert gl_backend.summary(DIRECTIONS[0]).sample_mass is None
+    gl_backend.open(opacity, SPACING, inverse, block=block, samples=np.zeros(0, np.int64))
+    assert gl_backend.summary(DIRECTIONS[6]).sample_mass.shape == (0,)
+
+
+class _FlakySampled(_Flaky):
+    supports_samples = True
+
+    def open(self, opacity, spacing, inverse_weight=None, block=1, samples=None):
+        self.reference = NumpyBackend(threads=1)
+        self.reference.open(opacity, spacing, inverse_weight, block, samples=samples)
+
+
+def test_fallback_passes_samples_on():
+    opacity, inverse = make_volume((10, 11, 12))
+    samples = random_samples((10, 11, 12), 50, seed=10)
+    assert not FallbackBackend(_Flaky(good=0)).supports_samples
+    backend = FallbackBackend(_FlakySampled(good=3), log=lambda message: None)
+    assert backend.supports_samples
+    backend.open(opacity, SPACING, inverse, block=2, samples=samples)
+    got = list(backend.summaries(DIRECTIONS))
+    assert backend.name == "numpy"  # the last views ran on numpy, opened again with the samples
+    reference = NumpyBackend(threads=1)
+    reference.open(opacity, SPACING, inverse, block=2, samples=samples)
+    for g, w in zip(got, reference.summaries(DIRECTIONS), strict=True):
+        np.testing.assert_array_equal(g.sample_mass, w.sample_mass)
+
+
+def test_pipeline_with_samples_matches_numpy(gl_backend):
+    """Blocks plus sampled voxels (a small atom budget): the same JS-derived instability as on numpy."""
+    from blender_viewsel.core.pipeline import Settings, evaluate, run
+    from blender_viewsel.core.transfer_function import parse_transfer_function
+    from blender_viewsel.core.view_sphere import tessellate
+    from blender_viewsel.core.volume import VolumeData
+
+    n = 20
+    x, y, z = np.meshgrid(*[np.arange(n, dtype=np.float64)] * 3, indexing="ij")
+    data = np.exp(-((x - 9.5) ** 2 + (y - 9.5) ** 2 + (z - 9.5) ** 2) / 25.0)
+    data += 1.5 * ((x - 14) ** 2 + (y - 6) ** 2 + (z - 12) ** 2 < 11)
+    volume = VolumeData(data.astype(np.float32), spacing=(1.0, 1.3, 0.8))
+    tf, sphere, settings = parse_transfer_function("ramp"), tessellate("octahedron", 1), Settings(atom_budget=900)
+    results = [run(evaluate(volume, tf, sphere, backend, settings)) for backend in (gl_backend, NumpyBackend())]
+    got, want = results
+    assert got.backend == gl_backend.name and want.backend == "numpy"
+    assert got.settings["atom_block"] > 1 and "merging loss" in got.settings["js_method"]
+    assert got.settings["js_method"] == want.settings["js_method"] and got.settings["atoms"] == want.settings["atoms"]
+    g = np.array([v.instability for v in got.views], dtype=float)
+    w = np.array([v.instability for v in want.views], dtype=float)
+    assert np.all(np.isfinite(w)) and np.abs(g - w).max() <= 1e-4

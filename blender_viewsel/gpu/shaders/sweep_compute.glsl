@@ -14,6 +14,8 @@ uniform int block;         // atom block edge
 uniform int mode;          // 0: per-atom (u, u log2 u) sums; 1: visibility of every voxel
 uniform int slice_stride;  // floats per slice buffer (the largest slice)
 uniform int out_stride;    // output floats per view
+uniform int sample_out;    // where in a view's output u at the sampled voxels starts (after the atom sums)
+uniform int sampled;       // 1: write u at the sampled voxels (buffers 4 and 5 are bound)
 
 struct View {
     ivec4 i;  // axis, reverse, floor of the look-back offset (2)
@@ -24,6 +26,10 @@ layout(std430, binding = 0) readonly buffer Views { View views[]; };
 layout(std430, binding = 1) coherent buffer State { float state[]; };       // 2 ping-pong slices per view
 layout(std430, binding = 2) coherent buffer Layer { vec2 layer_sums[]; };   // this layer's (u, u log u) per texel
 layout(std430, binding = 3) writeonly buffer Out { float out_values[]; };
+// The sampled voxels sorted by slice, per axis one after the other: slice s along `axis` holds entries
+// sample_offsets[sample_axis_base + s] .. [.. + s + 1], each (texel in the slice, index in the samples).
+layout(std430, binding = 4) readonly buffer SampleOffsets { int sample_offsets[]; };
+layout(std430, binding = 5) readonly buffer SampleEntries { ivec2 sample_entries[]; };
 
 int g_previous;  // start of the previous slice in `state`
 int g_width;     // texels per slice row
@@ -54,6 +60,7 @@ void main()
     ivec2 tiles = (n + block - 1) / block;
     int ntiles = tiles.x * tiles.y;
     g_width = n.y;
+    int sample_axis_base = axis == 0 ? 0 : (axis == 1 ? shape.x + 1 : shape.x + shape.y + 2);
 
     for (int k = 0; k < count; ++k) {
         int s = reverse ? count - 1 - k : k;
@@ -74,6 +81,19 @@ void main()
             } else {
                 vec2 sums = fresh ? vec2(0.0) : layer_sums[lbase + t];
                 layer_sums[lbase + t] = sums + vs_terms(vis * texel.y);
+            }
+        }
+        if (sampled != 0) {
+            // The previous slice is whole since the last barrier and is not written in this step: the
+            // look-back recomputed here is the one the loop above did for this texel.
+            int hi = sample_offsets[sample_axis_base + s + 1];
+            for (int e = sample_offsets[sample_axis_base + s] + lid; e < hi; e += LOCAL_SIZE) {
+                ivec2 entry = sample_entries[e];
+                int row = entry.x / n.y;
+                ivec2 ij = ivec2(row, entry.x - row * n.y);
+                float vis = k == 0 ? 1.0 : vs_lookback(v, ij, n, f, w);
+                float inverse = texelFetch(volume, vs_voxel(axis, s, ij).zyx, 0).g;
+                out_values[obase + sample_out + entry.y] = vis * inverse;
             }
         }
         memoryBarrierBuffer();
