@@ -43,6 +43,7 @@ class VisibilityBackend(ABC):
     """Open on a volume, then ask for visibility or per-view summaries."""
 
     name = "abstract"
+    supports_samples = False
 
     def __enter__(self):
         return self
@@ -51,8 +52,19 @@ class VisibilityBackend(ABC):
         self.close()
 
     @abstractmethod
-    def open(self, opacity: np.ndarray, spacing, inverse_weight: np.ndarray | None = None, block: int = 1) -> None:
-        """Upload a volume. ``inverse_weight`` may be None when only visibility is asked for."""
+    def open(
+        self,
+        opacity: np.ndarray,
+        spacing,
+        inverse_weight: np.ndarray | None = None,
+        block: int = 1,
+        samples: np.ndarray | None = None,
+    ) -> None:
+        """Upload a volume. ``inverse_weight`` may be None when only visibility is asked for.
+
+        ``samples`` (flat [x, y, z] voxel indices) asks for ``ViewSummary.sample_mass``, where
+        ``supports_samples`` is true.
+        """
 
     @abstractmethod
     def visibility(self, direction) -> np.ndarray:

@@ -137,20 +137,11 @@ def test_unsaved_file_uses_the_cache_folder(ball_npy, tmp_path, monkeypatch):
     assert Path(obj.data.filepath).parent == cache and Path(obj.data.filepath).is_file()
 
 
-def test_a_missing_package_is_reported_not_a_traceback(tmp_path, monkeypatch):
-    import builtins
-
-    real_import = builtins.__import__
-
-    def no_nrrd(name, *args, **kwargs):
-        if name == "nrrd":
-            raise ModuleNotFoundError("No module named 'nrrd'", name="nrrd")
-        return real_import(name, *args, **kwargs)
-
+def test_a_missing_package_is_reported_not_a_traceback(tmp_path, hide_module):
     path = tmp_path / "v.nrrd"
     path.write_bytes(b"NRRD0004\n")
     objects = len(bpy.data.objects)
-    monkeypatch.setattr(builtins, "__import__", no_nrrd)
+    hide_module("nrrd")
     with pytest.raises(RuntimeError, match="pynrrd"):
         bpy.ops.viewsel.import_volume(filepath=str(path))
     assert len(bpy.data.objects) == objects

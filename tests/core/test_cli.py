@@ -298,19 +298,10 @@ def test_json_into_a_new_folder(capsys, volume, tmp_path):
     assert code == 0 and json.loads(out.read_text())["schema"] == "blender_viewsel.result/1"
 
 
-def test_a_missing_package_is_one_line(capsys, tmp_path, monkeypatch):
-    import builtins
-
-    real_import = builtins.__import__
-
-    def no_nrrd(name, *args, **kwargs):
-        if name == "nrrd":
-            raise ModuleNotFoundError("No module named 'nrrd'", name="nrrd")
-        return real_import(name, *args, **kwargs)
-
+def test_a_missing_package_is_one_line(capsys, tmp_path, hide_module):
     path = tmp_path / "v.nrrd"
     path.write_bytes(b"NRRD0004\n")
-    monkeypatch.setattr(builtins, "__import__", no_nrrd)
+    hide_module("nrrd")
     assert cli.main(["evaluate", str(path), *FAST]) == 2
     err = capsys.readouterr().err
     assert "pynrrd" in err and "Traceback" not in err
