@@ -103,7 +103,7 @@ def _js_of_plan(volume, opacity, inverse, plan, sphere):
         backend.open(opacity, volume.spacing, inverse, plan.block, plan.samples)
         _, masses, samples = run(stream_views(backend, sphere, plan))
     start = time.perf_counter()
-    js = js_for_plan(masses, samples, plan)
+    js = run(js_for_plan(masses, samples, plan))
     return js, time.perf_counter() - start
 
 

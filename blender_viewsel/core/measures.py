@@ -15,6 +15,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from .progress import relay, run
+
 # Probabilities are clipped up to this before taking logs: x log x stays 0 at 0
 # and the error is below 1e-30 * atom count bits.
 _FLOOR = 1e-30
@@ -41,7 +43,12 @@ def entropies(probabilities: np.ndarray) -> np.ndarray:
 
 
 def js_matrix(probabilities: np.ndarray, threads: int | None = None) -> np.ndarray:
-    """JS(i, j) = 2 H((p_i + p_j) / 2) - H(p_i) - H(p_j) in bits, for all pairs of rows.
+    """JS(i, j) = 2 H((p_i + p_j) / 2) - H(p_i) - H(p_j) in bits, for all pairs of rows (see ``js_matrix_steps``)."""
+    return run(js_matrix_steps(probabilities, threads))
+
+
+def js_matrix_steps(probabilities: np.ndarray, threads: int | None = None):
+    """``js_matrix`` as a generator that yields the share of atoms done and returns the matrix.
 
     In general the sum over atoms of f(x, y) = x log2(2x / (x + y)) + y log2(2y / (x + y)),
     which is JS for normalised rows and a partial sum of it for a subset of
@@ -50,11 +57,16 @@ def js_matrix(probabilities: np.ndarray, threads: int | None = None) -> np.ndarr
     inside, float64 sums.
     """
     p = np.maximum(probabilities, _FLOOR).astype(np.float32)
-    starts = range(0, p.shape[1], _CHUNK)
+    starts = list(range(0, p.shape[1], _CHUNK))
     workers = max(1, min(threads or os.cpu_count() or 1, len(starts)))
+    parts = []
     with ThreadPoolExecutor(workers) as pool:
-        # NOTE: each chunk is copied to be contiguous: its rows would otherwise lie a whole row of p apart.
-        parts = list(pool.map(lambda start: _pair_terms(np.ascontiguousarray(p[:, start : start + _CHUNK])), starts))
+        # One chunk per worker between yields: stopping the generator waits for those alone.
+        for first in range(0, len(starts), workers):
+            # NOTE: each chunk is copied to be contiguous: its rows would otherwise lie a whole row of p apart.
+            chunk = starts[first : first + workers]
+            parts += pool.map(lambda start: _pair_terms(np.ascontiguousarray(p[:, start : start + _CHUNK])), chunk)
+            yield min(1.0, (first + workers) / len(starts))
     s_log_s = sum(part[0] for part in parts)
     mass_plus_x_log_x = sum(part[1] for part in parts)
     js = mass_plus_x_log_x[:, None] + mass_plus_x_log_x[None, :] - s_log_s
@@ -78,13 +90,23 @@ def _pair_terms(block: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return out, wide.sum(axis=1) + np.einsum("va,va->v", wide, np.log2(wide))
 
 
+def as_steps(js):
+    """A plain ``js(p) -> matrix`` (a GPU backend's) in the form of ``js_matrix_steps``: it yields nothing."""
+
+    def steps(probabilities):
+        return js(probabilities)
+        yield  # NOTE: unreachable; it makes this function a generator
+
+    return steps
+
+
 def corrected_block_js(
     blocks: np.ndarray,
     sample_voxels: np.ndarray,
     sample_blocks: np.ndarray,
     sampled_fraction: float,
-    js=js_matrix,
-) -> np.ndarray:
+    js=js_matrix_steps,
+):
     """JS over voxel blocks, plus an estimate of what merging voxels into blocks lost.
 
     Merging voxels only lowers JS; the loss is a sum over blocks of
@@ -93,11 +115,20 @@ def corrected_block_js(
     reports one by one, and scaled up by the lattice's share of the blocks.
     The loss varies smoothly across the volume, so a systematic sample of
     1/8 to 1/64 of the blocks estimates it well (``make bench`` measures it).
-    All inputs are (V, n) masses already divided by each view's total.
+    All inputs are (V, n) masses already divided by each view's total. A
+    generator like ``js_matrix_steps`` (``js`` is one such): it yields the
+    share done and returns the matrix.
     """
-    estimate = js(blocks)
-    if sample_voxels.shape[1]:
-        estimate = estimate + (js(sample_voxels) - js(sample_blocks)) / sampled_fraction
+    parts = [blocks] + ([sample_voxels, sample_blocks] if sample_voxels.shape[1] else [])
+    total = sum(part.shape[1] for part in parts)
+    done, matrices = 0.0, []
+    for part in parts:
+        share = part.shape[1] / total
+        matrices.append((yield from relay(js(part), lambda f, done=done, share=share: done + share * f)))
+        done += share
+    estimate = matrices[0]
+    if len(matrices) == 3:
+        estimate = estimate + (matrices[1] - matrices[2]) / sampled_fraction
     np.fill_diagonal(estimate, 0.0)
     return np.clip(estimate, 0.0, 2.0)
 

@@ -28,6 +28,7 @@ from .noteworthiness import (
     value_information,
 )
 from .partition import Partition, partition_views
+from .progress import Progress, relay, run  # noqa: F401 - run drains evaluate(): part of this API
 from .result import Result, ViewRecord
 from .transfer_function import TransferFunction
 from .view_sphere import ViewSphere
@@ -116,21 +117,6 @@ def default_atom_budget(voxels: int) -> int:
 
 MIN_DEFAULT_ATOMS = 1 << 18
 MAX_DEFAULT_ATOMS = 1 << 19
-
-
-@dataclass(frozen=True)
-class Progress:
-    fraction: float
-    message: str
-
-
-def run(generator: Generator) -> Result:
-    """Drain a pipeline generator and return its result (the background path)."""
-    while True:
-        try:
-            next(generator)
-        except StopIteration as stop:
-            return stop.value
 
 
 @dataclass(frozen=True)
@@ -367,11 +353,18 @@ def stream_views(backend, sphere: ViewSphere, plan: AtomPlan):
     return entropy, masses, sample_masses
 
 
-def js_for_plan(masses: np.ndarray, sample_masses: np.ndarray | None, plan: AtomPlan, js=measures.js_matrix):
-    """The JS matrix over the plan's atoms; masses are (V, kept blocks), normalised per view."""
+def js_for_plan(masses: np.ndarray, sample_masses: np.ndarray | None, plan: AtomPlan, js=measures.js_matrix_steps):
+    """The JS matrix over the plan's atoms, as a generator of fractions done (see ``measures.js_matrix_steps``).
+
+    ``masses`` are (V, kept blocks), normalised per view.
+    """
     if sample_masses is None:
-        return js(masses)
-    return measures.corrected_block_js(masses, sample_masses, masses[:, plan.sample_columns], plan.sampled_fraction, js)
+        return (yield from js(masses))
+    return (
+        yield from measures.corrected_block_js(
+            masses, sample_masses, masses[:, plan.sample_columns], plan.sampled_fraction, js
+        )
+    )
 
 
 def evaluate(
@@ -415,7 +408,11 @@ def evaluate(
 
         clock = time.perf_counter()
         yield Progress(0.9, "view distances")
-        js = js_for_plan(masses, sample_masses, plan, getattr(backend, "js_matrix", None) or measures.js_matrix)
+        on_backend = getattr(backend, "js_matrix", None)
+        js_steps = measures.as_steps(on_backend) if on_backend else measures.js_matrix_steps
+        js = yield from relay(
+            js_for_plan(masses, sample_masses, plan, js_steps), lambda f: Progress(0.9 + 0.07 * f, "view distances")
+        )
         backend_name = backend.name  # after the JS matrix: a GPU backend may have fallen back by then
         failure = getattr(backend, "failure", None)
     timings["js_matrix"] = time.perf_counter() - clock

@@ -38,6 +38,7 @@ from .pipeline import (
     view_measures,
     view_records,
 )
+from .progress import relay
 from .result import Result
 from .series import check_steps, frame_number
 from .transfer_function import TransferFunction
@@ -275,7 +276,8 @@ def evaluate_series(
         yield Progress(0.9, "view distances")
         probabilities = measures.atom_probabilities(mean_q[:, mean_q.any(axis=0)])
         del mean_q
-        js = js_on_backend(probabilities) if js_on_backend else measures.js_matrix(probabilities)
+        js_steps = measures.as_steps(js_on_backend) if js_on_backend else measures.js_matrix_steps
+        js = yield from relay(js_steps(probabilities), lambda f: Progress(0.9 + 0.07 * f, "view distances"))
     timings["js_matrix"] = time.perf_counter() - clock
 
     clock = time.perf_counter()

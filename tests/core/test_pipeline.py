@@ -378,7 +378,7 @@ def _js(data, plan, directions, tf):
     scale = np.array([1.0 / s.sigma for s in summaries])[:, None]
     masses = np.stack([s.atom_mass[plan.kept_blocks] for s in summaries]) * scale
     samples = None if plan.samples is None else np.stack([s.sample_mass for s in summaries]) * scale
-    return pipeline.js_for_plan(masses, samples, plan)
+    return run(pipeline.js_for_plan(masses, samples, plan))
 
 
 def test_sampled_merging_loss_brings_block_js_close_to_exact():
@@ -455,3 +455,12 @@ def test_likelihood_counts_views_at_zero_distance():
 
     js = np.zeros((4, 4))
     assert np.all(measures.likelihood(js, 0.0) == 1.0)
+
+
+def test_the_view_distances_report_progress_as_they_go():
+    """The JS matrix is the longest step after the sweeps: its progress moves (and Blender can stop it there)."""
+    volume = VolumeData(lopsided(40), source="synthetic.npy")
+    steps = evaluate(volume, RAMP, parse_sphere("octahedron:1"), NumpyBackend(threads=2), Settings(partitions=2))
+    fractions = [p.fraction for p in iter(lambda: next(steps, None), None) if p.message == "view distances"]
+    assert len(fractions) >= 3
+    assert fractions == sorted(fractions) and 0.9 <= fractions[0] < fractions[-1] <= 0.97
