@@ -58,6 +58,16 @@ def volume_folder() -> tuple[Path, str]:
     return folder, str(folder)
 
 
+def _made_volume_folder() -> tuple[Path, str]:
+    """``volume_folder()``, created if it is not there yet."""
+    folder, stored = volume_folder()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise ViewselError(f"cannot make the volume folder ({error.strerror})", folder) from None
+    return folder, stored
+
+
 def _free_name(folder: Path, stem: str) -> str:
     name = f"{stem}.vdb"
     n = 1
@@ -82,11 +92,7 @@ def import_volume(context, path: str, *, grid: str | None = None, **read_options
         # NOTE: the reader's own grid choice, so the material shows the grid that was read.
         grid_name = readers.chosen_grid(path, grid)
     else:
-        folder, stored = volume_folder()
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-        except OSError as error:
-            raise ViewselError(f"cannot make the volume folder ({error.strerror})", folder) from None
+        folder, stored = _made_volume_folder()
         name = _free_name(folder, volume.name)
         readers.write_vdb(volume, folder / name)
         vdb_path = stored.rstrip("/\\") + "/" + name if stored.startswith("//") else str(folder / name)
@@ -141,13 +147,9 @@ def import_series(context, source: str, grid: str | None, written: list | None =
     first = Path(steps[0].source)
     if readers.volume_extension(first) == ".vdb" and all(s.source.lower().endswith(".vdb") for s in steps):
         files = [Path(s.source) for s in steps]
-        grid_name = grid or readers.chosen_grid(first, grid)
+        grid_name = readers.chosen_grid(first, grid)
     else:
-        folder, stored = volume_folder()
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-        except OSError as error:
-            raise ViewselError(f"cannot make the volume folder ({error.strerror})", folder) from None
+        folder, _ = _made_volume_folder()
         stem = _free_stem(folder, steps[0].name.rstrip("0123456789_-.") or "series")
         files, target = [], None
         try:
