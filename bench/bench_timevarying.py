@@ -21,7 +21,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from blender_viewsel.core import timevarying  # noqa: E402
-from blender_viewsel.core.pipeline import Settings, run  # noqa: E402
+from blender_viewsel.core.pipeline import run  # noqa: E402
+from blender_viewsel.core.settings import SeriesOptions, Settings  # noqa: E402
 from blender_viewsel.core.transfer_function import parse_transfer_function  # noqa: E402
 from blender_viewsel.core.view_sphere import sphere_for_view_count  # noqa: E402
 from blender_viewsel.core.volume import VolumeData  # noqa: E402
@@ -59,7 +60,7 @@ def main() -> None:
     machine = platform.processor() or platform.machine()
     print(f"machine: {machine}, {os.cpu_count()} cores, Python {platform.python_version()}")
     clock = time.perf_counter()
-    result = run(timevarying.evaluate_series(steps, tf, sphere, backend, Settings(), timevarying.SeriesOptions()))
+    result = run(timevarying.evaluate_series(steps, tf, sphere, backend, Settings(), SeriesOptions()))
     wall = time.perf_counter() - clock
     t = result.timings
     print(f"total {wall:.1f} s")

@@ -137,8 +137,9 @@ def read_kwargs(args) -> dict:
 
 
 def evaluate_command(args, log=print) -> int:
-    from .core.pipeline import Settings, evaluate
+    from .core.pipeline import evaluate
     from .core.readers import read_importance
+    from .core.settings import Settings
     from .core.transfer_function import parse_transfer_function, parse_value_range
     from .gpu import select_backend
 
@@ -179,6 +180,7 @@ def _is_series(args) -> bool:
 
 def _evaluate_series(args, tf, sphere, settings, log) -> int:
     from .core import series, timevarying
+    from .core.settings import SeriesOptions
     from .gpu import select_backend
 
     if args.importance:
@@ -186,9 +188,7 @@ def _evaluate_series(args, tf, sphere, settings, log) -> int:
     steps = series.read_series(args.volume, **read_kwargs(args))
     backend, reason = select_backend(args.backend, log=lambda m: log(m, file=sys.stderr))
     log(f"backend: {reason}", file=sys.stderr)
-    options = timevarying.SeriesOptions(
-        k=args.k, segments=args.segments, path_penalty=args.path_penalty, max_turn=args.max_turn
-    )
+    options = SeriesOptions(k=args.k, segments=args.segments, path_penalty=args.path_penalty, max_turn=args.max_turn)
     generator = timevarying.evaluate_series(steps, tf, sphere, backend, settings, options)
     result = drain(generator, ProgressBar(enabled=not args.quiet))
     if args.plot:

@@ -21,7 +21,6 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Generator
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -30,7 +29,6 @@ from .errors import ViewselError
 from .noteworthiness import inverse_noteworthiness, noteworthiness, value_information
 from .pipeline import (
     Progress,
-    Settings,
     check_memory,
     plan_atoms,
     resolved_settings,
@@ -41,6 +39,7 @@ from .pipeline import (
 from .progress import relay
 from .result import Result
 from .series import check_steps, frame_number
+from .settings import SeriesOptions, Settings
 from .transfer_function import TransferFunction
 from .view_sphere import ViewSphere
 from .visibility import rescaled_opacity
@@ -50,32 +49,6 @@ from .volume import VolumeData
 _ANGLE_SLACK = 1e-9
 MIN_SEGMENT_STEPS = 2
 TIE_BITS = 1e-4  # entropies this close are the same score (symmetric views differ by rounding)
-
-
-@dataclass(frozen=True)
-class SeriesOptions:
-    """The time-varying options (``--k``, ``--segments``, ``--path-penalty``, ``--max-turn``)."""
-
-    k: float = 0.9
-    segments: int | None = None  # None: cut where the per-step best view changes
-    path_penalty: float = 0.5  # bits per radian of camera motion
-    max_turn: float = 30.0  # degrees per step
-    change_threshold: float | None = None  # None: the opacity threshold
-    # Most atoms in the JS matrix (also capped by Settings.atom_budget). Every step pays for the atoms'
-    # masses, and a one-voxel atom grid makes each view's sweep about twice as slow as 2^3 blocks.
-    atom_budget: int = 1 << 16
-
-    def check(self, steps: int) -> None:
-        if not 0.0 < self.k < 1.0:
-            raise ViewselError(f"--k must be between 0 and 1 (exclusive), got {self.k}")
-        if self.segments is not None and not 1 <= self.segments <= steps:
-            raise ViewselError(f"--segments must be 1..{steps} (the number of steps), got {self.segments}")
-        if not (math.isfinite(self.path_penalty) and self.path_penalty >= 0):
-            raise ViewselError(f"--path-penalty must be >= 0 bits per radian, got {self.path_penalty}")
-        if not 0.0 < self.max_turn <= 180.0:
-            raise ViewselError(f"--max-turn must be in (0, 180] degrees per step, got {self.max_turn}")
-        if self.change_threshold is not None and self.change_threshold < 0:
-            raise ViewselError(f"the change threshold must be >= 0, got {self.change_threshold}")
 
 
 # ----------------------------------------------------------------------------- measures

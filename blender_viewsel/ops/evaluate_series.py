@@ -80,7 +80,7 @@ class SeriesJob(Job):
 
     def __init__(self, context, log=print):
         from ..core import timevarying
-        from ..core.pipeline import Settings
+        from ..core.settings import SeriesOptions, Settings
         from ..core.view_sphere import parse_sphere
         from ..gpu import select_backend
         from ..scene import material, volume
@@ -93,7 +93,7 @@ class SeriesJob(Job):
         else:
             settings, sphere, backend_name = Settings(), parse_sphere("octahedron:2"), "auto"
         settings.check(sphere.count)  # before anything is made: bad settings leave the file as it was
-        options = timevarying.SeriesOptions(
+        options = SeriesOptions(
             k=props.k, segments=props.segments or None, path_penalty=props.path_penalty, max_turn=props.max_turn
         )
         obj = context.active_object

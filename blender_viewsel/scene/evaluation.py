@@ -11,7 +11,7 @@ from . import material, volume
 
 def settings_from_props(props):
     """The pipeline's Settings from the panel's (a 0 threshold or resolution means "automatic")."""
-    from ..core.pipeline import Settings
+    from ..core.settings import Settings
 
     return Settings.from_options(props, zero_means_default=("likelihood_threshold", "max_resolution"))
 

@@ -15,7 +15,8 @@ from mathutils import Vector  # noqa: E402
 from blender_viewsel.core import readers, series  # noqa: E402
 from blender_viewsel.core import timevarying as tv  # noqa: E402
 from blender_viewsel.core.errors import ViewselError  # noqa: E402
-from blender_viewsel.core.pipeline import Settings, run  # noqa: E402
+from blender_viewsel.core.pipeline import run  # noqa: E402
+from blender_viewsel.core.settings import SeriesOptions, Settings  # noqa: E402
 from blender_viewsel.core.transfer_function import parse_transfer_function  # noqa: E402
 from blender_viewsel.core.view_sphere import parse_sphere  # noqa: E402
 from blender_viewsel.core.volume import VolumeData  # noqa: E402
@@ -40,7 +41,7 @@ def _steps(count: int = 4, n: int = 12) -> list[VolumeData]:
 
 
 def _result(steps, penalty: float = 0.0, max_turn: float = 180.0):
-    options = tv.SeriesOptions(path_penalty=penalty, max_turn=max_turn)
+    options = SeriesOptions(path_penalty=penalty, max_turn=max_turn)
     sphere, tf = parse_sphere("octahedron:1"), parse_transfer_function("ramp")
     return run(tv.evaluate_series(steps, tf, sphere, NumpyBackend(), Settings(partitions=2), options))
 

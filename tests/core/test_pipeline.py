@@ -10,9 +10,10 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from blender_viewsel.core import pipeline
+from blender_viewsel.core import pipeline, settings
 from blender_viewsel.core.errors import ViewselError
-from blender_viewsel.core.pipeline import Progress, Settings, evaluate, run
+from blender_viewsel.core.pipeline import Progress, evaluate, run
+from blender_viewsel.core.settings import Settings
 from blender_viewsel.core.transfer_function import parse_transfer_function
 from blender_viewsel.core.view_sphere import from_directions, parse_sphere
 from blender_viewsel.core.volume import VolumeData, downsample
@@ -339,16 +340,16 @@ def test_memory_advice_is_enough(monkeypatch):
     volume = VolumeData(lopsided(64), source="big.npy")
     monkeypatch.setattr(pipeline, "_available_memory", lambda: 20 << 20)
     with pytest.raises(ViewselError, match=r"--max-resolution \d+") as info:
-        pipeline.check_memory(volume.shape, 32, pipeline.MIN_DEFAULT_ATOMS, volume.source)
+        pipeline.check_memory(volume.shape, 32, settings.MIN_DEFAULT_ATOMS, volume.source)
     assert "big.npy" in str(info.value)
     suggested = int(re.search(r"--max-resolution (\d+)", str(info.value)).group(1))
     assert 2 <= suggested < 64
-    pipeline.check_memory(downsample(volume, suggested).shape, 32, pipeline.MIN_DEFAULT_ATOMS, volume.source)
+    pipeline.check_memory(downsample(volume, suggested).shape, 32, settings.MIN_DEFAULT_ATOMS, volume.source)
 
 
 def test_memory_check_passes_when_memory_is_unknown(monkeypatch):
     monkeypatch.setattr(pipeline, "_available_memory", lambda: None)
-    pipeline.check_memory((4096, 4096, 4096), 128, pipeline.MIN_DEFAULT_ATOMS, "huge.npy")
+    pipeline.check_memory((4096, 4096, 4096), 128, settings.MIN_DEFAULT_ATOMS, "huge.npy")
 
 
 def test_nan_voxels_read_with_nan_as_zero_get_zero_opacity(tmp_path):
@@ -417,12 +418,12 @@ def test_a_backend_too_small_for_the_volume_scores_a_copy_and_says_why():
 
 
 def test_default_atom_budget_grows_with_the_volume_within_bounds():
-    assert pipeline.default_atom_budget(64**3) == pipeline.MIN_DEFAULT_ATOMS
-    assert pipeline.default_atom_budget(128**3) == pipeline.MIN_DEFAULT_ATOMS
-    assert pipeline.default_atom_budget(256**3) == pipeline.MAX_DEFAULT_ATOMS
-    assert pipeline.default_atom_budget(1024**3) == pipeline.MAX_DEFAULT_ATOMS
+    assert settings.default_atom_budget(64**3) == settings.MIN_DEFAULT_ATOMS
+    assert settings.default_atom_budget(128**3) == settings.MIN_DEFAULT_ATOMS
+    assert settings.default_atom_budget(256**3) == settings.MAX_DEFAULT_ATOMS
+    assert settings.default_atom_budget(1024**3) == settings.MAX_DEFAULT_ATOMS
     result = score(lopsided(16), sphere="octahedron:0", partitions=2)
-    assert result.settings["atom_budget"] == pipeline.MIN_DEFAULT_ATOMS  # recorded as resolved
+    assert result.settings["atom_budget"] == settings.MIN_DEFAULT_ATOMS  # recorded as resolved
 
 
 def test_downsampled_scoring_sweeps_opacity_per_coarse_voxel():

@@ -14,8 +14,9 @@ import pytest
 from blender_viewsel import cli
 from blender_viewsel.core import timevarying as tv
 from blender_viewsel.core.errors import ViewselError
-from blender_viewsel.core.pipeline import Settings, evaluate, run
+from blender_viewsel.core.pipeline import evaluate, run
 from blender_viewsel.core.png import decode_png
+from blender_viewsel.core.settings import SeriesOptions, Settings
 from blender_viewsel.core.transfer_function import parse_transfer_function
 from blender_viewsel.core.view_sphere import parse_sphere
 from blender_viewsel.core.volume import VolumeData
@@ -49,7 +50,7 @@ def _slab_series(axes: list[int]) -> list[VolumeData]:
 
 
 def _evaluate(steps, **options):
-    return run(tv.evaluate_series(steps, RAMP, SPHERE, NumpyBackend(), SETTINGS, tv.SeriesOptions(**options)))
+    return run(tv.evaluate_series(steps, RAMP, SPHERE, NumpyBackend(), SETTINGS, SeriesOptions(**options)))
 
 
 @pytest.fixture(scope="module")
@@ -166,7 +167,7 @@ def test_one_value_range_for_all_steps():
     result = _evaluate(steps)
     assert result.settings["tf_range"] == [pytest.approx(float(low.min())), pytest.approx(float(high.max()))]
     fixed = parse_transfer_function("ramp", (0.0, 10.0))
-    set_range = run(tv.evaluate_series(steps, fixed, SPHERE, NumpyBackend(), SETTINGS, tv.SeriesOptions()))
+    set_range = run(tv.evaluate_series(steps, fixed, SPHERE, NumpyBackend(), SETTINGS, SeriesOptions()))
     assert set_range.settings["tf_range"] == [0.0, 10.0]
 
 

@@ -274,7 +274,8 @@ def test_blender_atom_atlas_wraps_into_columns(blender_gpu):
 
 
 def test_a_run_that_falls_back_records_numpy_and_why():
-    from blender_viewsel.core.pipeline import Settings, evaluate, run
+    from blender_viewsel.core.pipeline import evaluate, run
+    from blender_viewsel.core.settings import Settings
     from blender_viewsel.core.transfer_function import parse_transfer_function
     from blender_viewsel.core.view_sphere import tessellate
     from blender_viewsel.core.volume import VolumeData
@@ -342,7 +343,8 @@ def test_fallback_passes_samples_on():
 
 def test_pipeline_with_samples_matches_numpy(gl_backend):
     """Blocks plus sampled voxels (a small atom budget): the same JS-derived instability as on numpy."""
-    from blender_viewsel.core.pipeline import Settings, evaluate, run
+    from blender_viewsel.core.pipeline import evaluate, run
+    from blender_viewsel.core.settings import Settings
     from blender_viewsel.core.transfer_function import parse_transfer_function
     from blender_viewsel.core.view_sphere import tessellate
     from blender_viewsel.core.volume import VolumeData
