@@ -68,9 +68,9 @@ def main() -> None:
         print(f"  {key:<11} {t[key]:7.2f} s  {100 * t[key] / wall:5.1f}%")
     per_view = 1000 * t["visibility"] / (args.steps * sphere.count)
     print(f"  {per_view:.1f} ms per view per step (sweep + summary); fields recomputed per step: 2 passes")
-    fixed = result.extra["best_fixed"]
-    print(f"best fixed view {fixed['view']}, {len(result.extra['segments'])} segments, "
-          f"path moves {result.extra['path_summary']['motion_radians']:.2f} rad")  # fmt: skip
+    series = result.series
+    print(f"best fixed view {series.best_fixed.view}, {len(series.segments)} segments, "
+          f"path moves {series.path_summary.motion_radians:.2f} rad")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -247,8 +247,10 @@ def resolved_settings(
     }
 
 
-def view_records(sphere: ViewSphere, entropy: np.ndarray, found: ViewMeasures, extras=None) -> list[ViewRecord]:
-    """One ViewRecord per view; ``extras[v]``, if given, rides along in view v's JSON."""
+def view_records(
+    sphere: ViewSphere, entropy: np.ndarray, found: ViewMeasures, per_step: np.ndarray | None = None
+) -> list[ViewRecord]:
+    """One ViewRecord per view; ``per_step`` (steps, views), for a series, gives each its conditional entropies."""
     return [
         ViewRecord(
             direction=[float(c) for c in sphere.directions[v]],
@@ -256,7 +258,8 @@ def view_records(sphere: ViewSphere, entropy: np.ndarray, found: ViewMeasures, e
             likelihood=float(found.likelihood[v]),
             instability=None if np.isnan(found.instability[v]) else float(found.instability[v]),
             partition=int(found.partition.labels[v]),
-            extra={} if extras is None else extras[v],
+            conditional_entropy=None if per_step is None else [float(h) for h in per_step[:, v]],
+            total_entropy=None if per_step is None else float(entropy[v]),
         )
         for v in range(sphere.count)
     ]

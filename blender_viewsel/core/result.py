@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 
 from .errors import ViewselError
 
@@ -17,11 +17,81 @@ _DIGITS = 6  # decimals kept in the JSON: stable across runs, far below any thre
 @dataclass
 class ViewRecord:
     direction: list[float]
-    entropy: float
+    entropy: float  # for a time series: the total over the steps
     likelihood: float
     instability: float | None
     partition: int
-    extra: dict = field(default_factory=dict)  # per-view fields other stages add (time series), merged into the JSON
+    conditional_entropy: list[float] | None = None  # time series: H_V(t_i | t_(i-1)) per step
+    total_entropy: float | None = None  # time series: their sum
+
+
+@dataclass
+class SeriesStep:
+    step: int
+    source: str
+    name: str
+    frame: int | None  # the number in the file name, None when it has none
+    kept_voxels: int
+
+
+@dataclass
+class BestFixed:
+    view: int
+    direction: list[float]
+    total_entropy: float
+
+
+@dataclass
+class Segment:
+    start: int
+    end: int
+    view: int
+    direction: list[float]
+    entropy: float
+
+
+@dataclass
+class PathStep:
+    step: int
+    view: int
+    direction: list[float]
+    conditional_entropy: float
+    turn_degrees: float
+
+
+@dataclass
+class PathSummary:
+    score: float
+    entropy: float
+    motion_radians: float
+    largest_turn_degrees: float
+
+
+@dataclass
+class SeriesSection:
+    """What a time-series evaluation adds to a Result (each a top-level key of the JSON)."""
+
+    steps: list[SeriesStep]
+    best_fixed: BestFixed
+    segments: list[Segment]
+    path: list[PathStep]
+    path_summary: PathSummary
+
+    def to_dict(self) -> dict:
+        return _clean(asdict(self))
+
+    @classmethod
+    def from_dict(cls, data: dict) -> SeriesSection:
+        return cls(
+            steps=[SeriesStep(**s) for s in data["steps"]],
+            best_fixed=BestFixed(**data["best_fixed"]),
+            segments=[Segment(**s) for s in data["segments"]],
+            path=[PathStep(**p) for p in data["path"]],
+            path_summary=PathSummary(**data["path_summary"]),
+        )
+
+
+SERIES_KEYS = tuple(f.name for f in fields(SeriesSection))
 
 
 @dataclass
@@ -41,7 +111,7 @@ class Result:
     notes: list[str] = field(default_factory=list)
     center: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     extent: list[float] = field(default_factory=lambda: [1.0, 1.0, 1.0])
-    extra: dict = field(default_factory=dict)  # sections other stages add (time series)
+    series: SeriesSection | None = None  # set by a time-series evaluation
 
     def region_sizes(self) -> list[int]:
         sizes = [0] * len(self.representatives)
@@ -65,7 +135,8 @@ class Result:
             "representatives": list(self.representatives),
             "best": self.best,
         }
-        data.update(_clean(self.extra))
+        if self.series is not None:
+            data.update(self.series.to_dict())
         data["timings"] = _clean(self.timings) if timings else None
         return data
 
@@ -84,8 +155,6 @@ class Result:
     def from_dict(cls, data: dict) -> Result:
         if data.get("schema") != SCHEMA:
             raise ViewselError(f"not a {SCHEMA} document (schema {data.get('schema')!r})")
-        known = {"schema", "source", "shape", "spacing", "scored_shape", "center", "extent", "settings", "backend",
-                 "notes", "views", "representatives", "best", "timings"}  # fmt: skip
         return cls(
             source=data["source"],
             shape=data["shape"],
@@ -100,7 +169,7 @@ class Result:
             notes=data.get("notes", []),
             center=data.get("center", [0.0, 0.0, 0.0]),
             extent=data.get("extent", [1.0, 1.0, 1.0]),
-            extra={k: v for k, v in data.items() if k not in known},
+            series=SeriesSection.from_dict(data) if "path" in data else None,
         )
 
     @classmethod
@@ -112,18 +181,16 @@ class Result:
             raise ViewselError(f"not a readable result file ({error})", path) from None
 
 
-_VIEW_FIELDS = ("direction", "entropy", "likelihood", "instability", "partition")
+_VIEW_FIELDS = tuple(f.name for f in fields(ViewRecord))
 
 
 def _view_dict(view: ViewRecord) -> dict:
-    data = asdict(view)
-    data.update(data.pop("extra"))
-    return _clean(data)
+    # The time-series fields only where they are set: a single volume's views keep the five.
+    return _clean({k: v for k, v in asdict(view).items() if v is not None or k == "instability"})
 
 
 def _view_record(data: dict) -> ViewRecord:
-    extra = {k: v for k, v in data.items() if k not in _VIEW_FIELDS}
-    return ViewRecord(**{k: data[k] for k in _VIEW_FIELDS}, extra=extra)
+    return ViewRecord(**{k: data[k] for k in _VIEW_FIELDS if k in data})
 
 
 def _clean(value):

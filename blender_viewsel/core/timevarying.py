@@ -12,8 +12,8 @@ unless the transfer function sets one), so opacities compare across steps.
 ``Progress`` and returns a ``Result``. The Result keeps the static schema
 (``views[*].entropy`` is the total over the series, ``best`` the best fixed
 view, regions from JS distances between the views' time-averaged q) and adds
-``steps``, ``best_fixed``, ``segments`` and ``path`` through ``Result.extra``;
-each view's JSON gains ``conditional_entropy`` (one per step) and ``total_entropy``.
+``Result.series`` (``steps``, ``best_fixed``, ``segments``, ``path``, ``path_summary`` in the JSON);
+each view gains ``conditional_entropy`` (one per step) and ``total_entropy``.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ from .pipeline import (
     view_records,
 )
 from .progress import relay
-from .result import Result
+from .result import BestFixed, PathStep, PathSummary, Result, Segment, SeriesSection, SeriesStep
 from .series import check_steps, frame_number
 from .settings import SeriesOptions, Settings
 from .transfer_function import TransferFunction
@@ -277,47 +277,21 @@ def evaluate_series(
         "atom_budget": budget,
     }
     # A series view's ``entropy`` is its total; the per-step conditional entropies ride along.
-    per_view = [{"conditional_entropy": [float(h) for h in entropy[:, v]], "total_entropy": float(total[v])}
-                for v in range(views)]  # fmt: skip
-    records = view_records(sphere, total, found, per_view)
+    records = view_records(sphere, total, found, entropy)
     moves = [0.0] + [float(angles[a, b]) for a, b in zip(path[:-1], path[1:], strict=True)]
-    extra = {
-        "steps": [
-            {
-                "step": i,
-                "source": s.source,
-                "name": s.name,
-                "frame": frame_number(s.source),
-                "kept_voxels": kept_counts[i],
-            }
-            for i, s in enumerate(originals)
+    section = SeriesSection(
+        steps=[
+            SeriesStep(i, s.source, s.name, frame_number(s.source), kept_counts[i]) for i, s in enumerate(originals)
         ],
-        "best_fixed": {
-            "view": best_fixed,
-            "direction": direction(best_fixed),
-            "total_entropy": float(total[best_fixed]),
-        },
-        "segments": [
-            {"start": a, "end": b, "view": v, "direction": direction(v), "entropy": float(entropy[a : b + 1, v].sum())}
-            for a, b, v in segments
+        best_fixed=BestFixed(best_fixed, direction(best_fixed), float(total[best_fixed])),
+        segments=[Segment(a, b, v, direction(v), float(entropy[a : b + 1, v].sum())) for a, b, v in segments],
+        path=[
+            PathStep(i, int(v), direction(v), float(entropy[i, v]), math.degrees(moves[i])) for i, v in enumerate(path)
         ],
-        "path": [
-            {
-                "step": i,
-                "view": int(v),
-                "direction": direction(v),
-                "conditional_entropy": float(entropy[i, v]),
-                "turn_degrees": math.degrees(moves[i]),
-            }
-            for i, v in enumerate(path)
-        ],  # fmt: skip
-        "path_summary": {
-            "score": score,
-            "entropy": float(entropy[np.arange(len(path)), path].sum()),
-            "motion_radians": float(sum(moves)),
-            "largest_turn_degrees": math.degrees(max(moves)),
-        },
-    }
+        path_summary=PathSummary(
+            score, float(entropy[np.arange(len(path)), path].sum()), float(sum(moves)), math.degrees(max(moves))
+        ),
+    )
     representatives = found.partition.representatives.tolist()  # region order, as for a single volume
     notes = list(dict.fromkeys(n for s in steps for n in s.notes))
     empty = [i for i, c in enumerate(kept_counts) if c == 0]
@@ -339,7 +313,7 @@ def evaluate_series(
         notes=notes,
         center=[float(c) for c in first.center],
         extent=[float(e) for e in first.extent],
-        extra=extra,
+        series=section,
     )
 
 
@@ -348,21 +322,16 @@ def evaluate_series(
 
 def conditional_entropies(result: Result) -> np.ndarray:
     """(steps, views) conditional entropies of a series Result, in memory or read back from JSON."""
-    columns = []
-    for view in result.views:
-        values = view.extra.get("conditional_entropy")
-        if values is None:
-            raise ViewselError("not a time-series result: its views have no conditional_entropy")
-        columns.append(values)
-    return np.asarray(columns, dtype=np.float64).T
+    if result.series is None or any(v.conditional_entropy is None for v in result.views):
+        raise ViewselError("not a time-series result: its views have no conditional_entropy")
+    return np.asarray([v.conditional_entropy for v in result.views], dtype=np.float64).T
 
 
-def path_views(result) -> list[int]:
-    """The path's view per step, from a Result or its JSON dict."""
-    extra = result.extra if isinstance(result, Result) else result
-    if "path" not in extra:
+def path_views(result: Result) -> list[int]:
+    """The path's view per step."""
+    if result.series is None:
         raise ViewselError("not a time-series result: it has no camera path")
-    return [int(p["view"]) for p in extra["path"]]
+    return [p.view for p in result.series.path]
 
 
 # ----------------------------------------------------------------------------- plot
@@ -413,7 +382,7 @@ def entropy_plot(result: Result, others: int = 3, size: tuple[int, int] = PLOT_S
     ``others`` region representatives (grey, green, ...), and the camera path (red, on top)."""
     entropy = conditional_entropies(result)
     steps = len(entropy)
-    fixed = int(result.extra.get("best_fixed", {}).get("view", result.best))
+    fixed = result.series.best_fixed.view if result.series is not None else result.best
     path = path_views(result)
     lines = [(f"FIXED V{fixed}", entropy[:, fixed], _FIXED, 6)]  # wide: the path often runs on it
     extra_views = [v for v in result.representatives if v != fixed][:others]

@@ -193,14 +193,16 @@ def store_series_result(scene, obj, result) -> None:
     props.plot_image = image
 
 
-def stored_series_result(scene) -> dict:
-    """The scene's last series result as its JSON dict, or a clear error."""
+def stored_series_result(scene):
+    """The scene's last series Result, or a clear error."""
     import json
+
+    from ..core.result import Result
 
     text = scene.viewsel_series.result_json
     if not text:
         raise ViewselError("no series scored yet: run Evaluate Series first")
-    return json.loads(text)
+    return Result.from_dict(json.loads(text))
 
 
 # ----------------------------------------------------------------------------- the operator
@@ -225,11 +227,11 @@ class VIEWSEL_OT_evaluate_series(JobOperatorMixin, bpy.types.Operator):
         return job
 
     def job_finished(self, context, result):
-        fixed = result.extra["best_fixed"]
+        series, fixed = result.series, result.series.best_fixed
         self.report(
             {"INFO"},
-            f"Scored {len(result.views)} views x {len(result.extra['steps'])} steps on {result.backend}: best fixed "
-            f"view {fixed['view']} ({fixed['total_entropy']:.3f} bits), {len(result.extra['segments'])} segments "
+            f"Scored {len(result.views)} views x {len(series.steps)} steps on {result.backend}: best fixed "
+            f"view {fixed.view} ({fixed.total_entropy:.3f} bits), {len(series.segments)} segments "
             f"(from {self._job.source})",
         )
         return {"FINISHED"}

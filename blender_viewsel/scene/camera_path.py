@@ -27,21 +27,6 @@ RIG_TAG = "viewsel_path_of"  # custom property naming the volume (or "") a rig o
 _Z = Vector((0.0, 0.0, 1.0))
 
 
-def _section(result, key: str, default=None):
-    """A section (``path``, ``steps``, ``center``...) of a series Result or of its JSON dict."""
-    if isinstance(result, dict):
-        value = result.get(key)
-    else:
-        value = getattr(result, key, None)
-        if value is None:
-            value = result.extra.get(key)
-    if value is None:
-        if default is not None:
-            return default
-        raise ViewselError(f"not a time-series result: it has no {key!r}")
-    return value
-
-
 def path_quaternions(directions) -> list[Quaternion]:
     """Rotations taking +Z to each direction; each the smallest turn from the one before, signs kept consistent."""
     quaternions: list[Quaternion] = []
@@ -105,9 +90,9 @@ def _volume_frame(result, volume_object) -> tuple[Vector, Matrix, float]:
     """World centre, object-to-world rotation part, and world bounding-sphere radius of the scored volume."""
     matrix = volume_object.matrix_world.copy() if volume_object is not None else Matrix.Identity(4)
     linear = matrix.to_3x3()
-    centre = matrix @ Vector(_section(result, "center"))
+    centre = matrix @ Vector(result.center)
     # Half the box's diagonal: rotation and scale keep the grid a box, so this is its circumscribed sphere.
-    radius = 0.5 * (linear @ Vector(_section(result, "extent"))).length
+    radius = 0.5 * (linear @ Vector(result.extent)).length
     return centre, linear, radius
 
 
@@ -129,23 +114,23 @@ def create_camera_path(
     name: str = "Viewsel Path",
     make_active: bool = True,
 ):
-    """Make (or remake) the path rig for ``result`` (a series Result or its JSON dict); return (empty, camera).
+    """Make (or remake) the path rig for a series ``result``; return (empty, camera).
 
     ``volume_object`` is the object showing the scored volume (its transform places the path; a volume
     sequence gives the frames); None places the volume's object space at the world origin. The scene's
     frame range is set to the path's frames.
     """
     scene = scene or bpy.context.scene
-    path = _section(result, "path")
+    if result.series is None:
+        raise ViewselError("not a time-series result: it has no camera path")
+    path = result.series.path
     if not path:
         raise ViewselError("the result's camera path is empty")
-    steps = [dict(p) for p in path]
-    known = {s["step"]: s for s in _section(result, "steps", default=[])}
-    for s in steps:
-        s["frame"] = known.get(s["step"], {}).get("frame")
+    frame_of = {s.step: s.frame for s in result.series.steps}
+    steps = [{"step": p.step, "frame": frame_of.get(p.step)} for p in path]
     frames = step_frames(steps, volume_object, scene, frames_per_step)
     centre, linear, radius = _volume_frame(result, volume_object)
-    directions = [(linear @ Vector(s["direction"])).normalized() for s in steps]
+    directions = [(linear @ Vector(p.direction)).normalized() for p in path]
 
     remove_camera_path(volume_object)
     owner = volume_object.name if volume_object is not None else ""
@@ -169,7 +154,7 @@ def create_camera_path(
         collection.objects.link(obj)
         obj[RIG_TAG] = owner
     empty["viewsel_frames"] = frames
-    empty["viewsel_views"] = [int(s["view"]) for s in steps]
+    empty["viewsel_views"] = [p.view for p in path]
 
     for frame, quaternion in zip(frames, path_quaternions(directions), strict=True):
         empty.rotation_quaternion = quaternion

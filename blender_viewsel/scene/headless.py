@@ -52,7 +52,7 @@ def _build(args, result, log) -> None:
         blend.parent.mkdir(parents=True, exist_ok=True)
         # Saved first so that the converted .vdb goes beside it, with a relative path.
         _save(blend)
-    series = "path" in result.extra
+    series = result.series is not None
     if series:
         source = args.volume if len(args.volume) > 1 else args.volume[0]
         obj, steps = volume.import_series(context, source, args.grid)

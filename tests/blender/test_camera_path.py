@@ -16,6 +16,7 @@ from blender_viewsel.core import readers, series  # noqa: E402
 from blender_viewsel.core import timevarying as tv  # noqa: E402
 from blender_viewsel.core.errors import ViewselError  # noqa: E402
 from blender_viewsel.core.pipeline import run  # noqa: E402
+from blender_viewsel.core.result import Result  # noqa: E402
 from blender_viewsel.core.settings import SeriesOptions, Settings  # noqa: E402
 from blender_viewsel.core.transfer_function import parse_transfer_function  # noqa: E402
 from blender_viewsel.core.view_sphere import parse_sphere  # noqa: E402
@@ -63,9 +64,9 @@ def _check_rig(scene, result, empty, camera, frames, volume_object=None):
         assert [k.co.x for k in curve.keyframe_points] == frames
     keys = np.array([[k.co.y for k in c.keyframe_points] for c in curves]).T
     assert np.all(np.sum(keys[1:] * keys[:-1], axis=1) >= 0)  # consecutive keys the short way: no flips
-    for step, frame in zip(result.extra["path"], frames, strict=True):
+    for step, frame in zip(result.series.path, frames, strict=True):
         position, forward = _world_camera(scene, camera, frame)
-        expected = (linear @ Vector(step["direction"])).normalized()
+        expected = (linear @ Vector(step.direction)).normalized()
         assert (position - centre).normalized().dot(expected) == pytest.approx(1.0, abs=1e-5)
         assert forward.dot(-expected) == pytest.approx(1.0, abs=1e-5)  # looking at the centre
     for frame in np.linspace(frames[0], frames[-1], 4 * len(frames)):  # between keys too: on the sphere
@@ -85,7 +86,7 @@ def test_path_keys_on_its_steps_without_a_volume_object():
     assert (scene.frame_start, scene.frame_end) == (7, 22)
     _check_rig(scene, result, empty, camera, frames)
     # Remaking the path replaces the rig rather than adding a second one.
-    camera_path.create_camera_path(result.to_dict(), None, scene, frames_per_step=5)
+    camera_path.create_camera_path(Result.from_dict(result.to_dict()), None, scene, frames_per_step=5)
     assert sum(1 for o in bpy.data.objects if o.get(camera_path.RIG_TAG) == "") == 2
 
 
@@ -100,7 +101,7 @@ def test_path_follows_a_vdb_sequence_and_its_transform(tmp_path):
         names.append(f"smoke_{number:04d}.vdb")
         readers.write_vdb(step, tmp_path / names[-1])
     result = _result(series.read_series(tmp_path / names[0]))
-    assert [s["frame"] for s in result.extra["steps"]] == [3, 4, 5]
+    assert [s.frame for s in result.series.steps] == [3, 4, 5]
     bpy.ops.object.volume_import(
         filepath=str(tmp_path / names[0]), directory=str(tmp_path), files=[{"name": n} for n in names]
     )
@@ -117,7 +118,8 @@ def test_path_follows_a_vdb_sequence_and_its_transform(tmp_path):
     assert empty.location == (volume.matrix_world @ Vector(result.center))
 
     longer = _result(_steps(5))
-    longer.extra["steps"] = [dict(s, frame=3 + i) for i, s in enumerate(longer.extra["steps"])]
+    for i, step in enumerate(longer.series.steps):
+        step.frame = 3 + i
     with pytest.raises(ViewselError, match="volume sequence"):
         camera_path.create_camera_path(longer, volume, scene)
 

@@ -64,10 +64,10 @@ def moving():
 def test_total_is_the_sum_of_conditional_entropies(moving):
     _, result, entropy = moving
     assert entropy.shape == (6, SPHERE.count)
-    totals = np.array([v.extra["total_entropy"] for v in result.views])
+    totals = np.array([v.total_entropy for v in result.views])
     np.testing.assert_allclose(totals, entropy.sum(axis=0), rtol=1e-12)
     np.testing.assert_allclose([v.entropy for v in result.views], totals)
-    assert result.best == result.extra["best_fixed"]["view"] == int(np.argmax(totals))
+    assert result.best == result.series.best_fixed.view == int(np.argmax(totals))
 
 
 @pytest.mark.parametrize("k", [0.1, 0.5, 0.9])
@@ -80,7 +80,7 @@ def test_still_series_scores_as_its_static_step(k):
     entropy = tv.conditional_entropies(result)
     for step in entropy:
         np.testing.assert_allclose(step, expected, rtol=0, atol=2e-5)
-    assert [s["kept_voxels"] for s in result.extra["steps"]] == [result.extra["steps"][0]["kept_voxels"]] * 3
+    assert [s.kept_voxels for s in result.series.steps] == [result.series.steps[0].kept_voxels] * 3
 
 
 def test_zero_penalty_follows_the_per_step_best(moving):
@@ -95,8 +95,8 @@ def test_zero_penalty_follows_the_per_step_best(moving):
 def test_huge_penalty_keeps_one_fixed_view(moving):
     steps, _, _ = moving
     result = _evaluate(steps, path_penalty=1e6, max_turn=180.0)
-    assert tv.path_views(result) == [result.extra["best_fixed"]["view"]] * len(steps)
-    assert result.extra["path_summary"]["motion_radians"] == 0.0
+    assert tv.path_views(result) == [result.series.best_fixed.view] * len(steps)
+    assert result.series.path_summary.motion_radians == 0.0
 
 
 @pytest.mark.parametrize("max_turn", [20.0, 45.0])
@@ -106,7 +106,7 @@ def test_no_step_turns_faster_than_max_turn(moving, max_turn):
     angles = np.degrees(tv.angle_matrix(SPHERE.directions))
     assert all(angles[a, b] <= max_turn + 1e-6 for a, b in zip(views[:-1], views[1:], strict=True))
     result = _evaluate(moving[0], path_penalty=0.0, max_turn=max_turn)
-    assert max(p["turn_degrees"] for p in result.extra["path"]) <= max_turn + 1e-6
+    assert max(p.turn_degrees for p in result.series.path) <= max_turn + 1e-6
 
 
 def test_dp_path_matches_brute_force():
@@ -127,15 +127,15 @@ def test_dp_path_matches_brute_force():
 
 def test_segments(moving):
     _, result, entropy = moving
-    auto = result.extra["segments"]
+    auto = result.series.segments
     # Two segments, cut where the slab moves (step 3 sees the change and may go either way).
-    assert len(auto) == 2 and auto[0]["start"] == 0 and auto[1]["end"] == 5
-    assert auto[0]["end"] + 1 == auto[1]["start"] in (3, 4)
-    assert auto[0]["view"] != auto[1]["view"]
+    assert len(auto) == 2 and auto[0].start == 0 and auto[1].end == 5
+    assert auto[0].end + 1 == auto[1].start in (3, 4)
+    assert auto[0].view != auto[1].view
     for segment in auto:
-        block = entropy[segment["start"] : segment["end"] + 1]
-        assert segment["view"] == int(np.argmax(block.sum(axis=0)))
-        assert segment["entropy"] == pytest.approx(block.sum(axis=0).max())
+        block = entropy[segment.start : segment.end + 1]
+        assert segment.view == int(np.argmax(block.sum(axis=0)))
+        assert segment.entropy == pytest.approx(block.sum(axis=0).max())
     assert [(a, b) for a, b, _ in tv.find_segments(entropy, 4)] == [(0, 1), (2, 3), (4, 4), (5, 5)]
     # One odd step does not cut a run: it joins its neighbour.
     noisy = np.zeros((5, 3))
