@@ -1,57 +1,89 @@
-# The two set-up commands are `make demo` and `make test`; both build .venv first.
-PYTHON ?= $(shell command -v python3.11 || command -v python3)
-VENV := .venv
-PY := $(VENV)/bin/python
-STAMP := $(VENV)/.installed
-# The Blender tier runs again on the oldest supported Blender, 4.5 LTS, from its own wheel.
-VENV45 := .venv45
-STAMP45 := $(VENV45)/.installed
+# The two set-up commands are `make demo` and `make test`. They use the Python 3.13 line (Blender 5.1 to 5.3:
+# bpy 5.3.1, numpy 2.x) in .venv, built from requirements.txt the first time. `make test-py311` runs the suite on
+# the Python 3.11 line (Blender 4.5 LTS and 5.0: bpy 4.5.17, numpy 1.26) in .venv311, from requirements-py311.txt.
+#
+# Another Blender: BPY picks the bpy wheel, VENV where it goes, PYTHON the interpreter of its Python line, e.g.
+#     make test BPY=5.2.4 VENV=.venv52                      (Blender 5.2 LTS, Python 3.13)
+#     make test-py311 BPY=5.0.1                             (Blender 5.0, Python 3.11)
+#     make test PYTHON=/opt/python3.13/bin/python3.13       (a Python 3.13 that is not found by itself)
 
-.PHONY: venv test test-core test-gpu test-blender test-blender-45 demo bench addon lint format clean
+# A Python 3.13 that really runs (a pyenv shim on PATH may refuse): tools/find_python.sh tries each candidate.
+ifneq ($(origin PYTHON),command line)
+PYTHON := $(shell tools/find_python.sh 3.13)
+ifeq ($(PYTHON),)
+$(info make: no working Python 3.13 found: using the Python 3.11 line (Blender 4.5 LTS, bpy 4.5.17) in .venv311)
+PYTHON := $(shell tools/find_python.sh 3.11)
+VENV ?= .venv311
+REQUIREMENTS ?= requirements-py311.txt
+endif
+endif
+VENV ?= .venv
+REQUIREMENTS ?= requirements.txt
+BPY ?= $(shell sed -n 's/^bpy==//p' $(REQUIREMENTS))
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-bpy-$(BPY)
+PYTHON311 = $(shell tools/find_python.sh 3.11)
+
+# Every bpy process gets a fresh, private Blender user folder, removed afterwards: never ~/.config/blender.
+# (pytest makes its own in tests/conftest.py.)
+SANDBOX = unset BLENDER_USER_CONFIG BLENDER_USER_SCRIPTS BLENDER_USER_EXTENSIONS BLENDER_USER_DATAFILES; \
+	export BLENDER_USER_RESOURCES="$$(mktemp -d)"; trap 'rm -rf "$$BLENDER_USER_RESOURCES"' EXIT;
+
+# pytest exits 5 when it collects nothing (e.g. a tier filtered away): say so, do not fail.
+define pytest
+	$(PY) -m pytest $(1) -q -p no:cacheprovider; status=$$?; \
+	if [ $$status -eq 5 ]; then echo "pytest: no tests collected"; exit 0; fi; exit $$status
+endef
+
+.PHONY: venv venv-py311 test test-py311 test-core test-gpu test-blender test-package demo bench addon lint format clean
 
 venv: $(STAMP)
 
-$(STAMP): requirements.txt
+$(STAMP): $(REQUIREMENTS)
+	@test -n "$(PYTHON)" || { echo "make: no working Python 3.13 or 3.11 found; name one: make PYTHON=..."; exit 1; }
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -r requirements.txt
+	grep -v '^bpy==' $(REQUIREMENTS) > $(VENV)/requirements.txt
+	$(PY) -m pip install --quiet "bpy==$(BPY)" -r $(VENV)/requirements.txt
+	rm -f $(VENV)/.installed-bpy-*
 	touch $(STAMP)
 
-# pytest exits 5 when it collects nothing (e.g. a tier filtered away): say so, do not fail.
 test: venv
-	$(PY) -m pytest tests -q; status=$$?; \
-	if [ $$status -eq 5 ]; then echo "pytest: no tests collected"; exit 0; fi; exit $$status
+	$(call pytest,tests)
 
-$(STAMP45): requirements.txt
-	$(PYTHON) -m venv $(VENV45)
-	$(VENV45)/bin/python -m pip install --quiet --upgrade pip
-	grep -v '^bpy==' requirements.txt > $(VENV45)/requirements.txt
-	$(VENV45)/bin/python -m pip install --quiet bpy==4.5.17 -r $(VENV45)/requirements.txt
-	touch $(STAMP45)
+# The same on the Python 3.11 line.
+LINE311 = PYTHON="$(PYTHON311)" VENV=.venv311 REQUIREMENTS=requirements-py311.txt
 
-test-blender-45: $(STAMP45)
-	PYTHONPATH=. $(VENV45)/bin/python -m pytest tests/blender -q -p no:cacheprovider
+venv-py311:
+	$(MAKE) venv $(LINE311)
+
+test-py311:
+	$(MAKE) test $(LINE311)
 
 test-core: venv
-	$(PY) -m pytest tests/core -q
+	$(call pytest,tests/core)
 
 test-gpu: venv
-	$(PY) -m pytest tests/gpu -q
+	$(call pytest,tests/gpu)
 
 test-blender: venv
-	$(PY) -m pytest tests/blender -q
+	$(call pytest,tests/blender)
+
+# The built zip installed where only bpy is: tests/package (part of `make test`).
+test-package: venv
+	$(call pytest,tests/package)
 
 demo: venv
 	mkdir -p out
-	$(PY) -m blender_viewsel evaluate data/tooth.nrrd --tf 0.4:0,0.6:0.6,1:0.9 --partitions 5 \
+	$(SANDBOX) $(PY) -m blender_viewsel evaluate data/tooth.nrrd --tf 0.4:0,0.6:0.6,1:0.9 --partitions 5 \
 		--json out/result.json --blend out/demo.blend --render out/stills --map out/view_sphere.png \
 		--resolution 128 --samples 8
 
 bench: venv
-	$(PY) bench/bench_pipeline.py
-	$(PY) bench/bench_backends.py
-	$(PY) bench/bench_timevarying.py
+	$(SANDBOX) $(PY) bench/bench_pipeline.py
+	$(SANDBOX) $(PY) bench/bench_backends.py
+	$(SANDBOX) $(PY) bench/bench_timevarying.py
 
+# One zip per platform in dist/, each carrying the wheels for both Python lines (downloads cached in build/wheels).
 addon: venv
 	$(PY) build_addon.py
 

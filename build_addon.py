@@ -1,83 +1,117 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Build the installable extension zip (``make addon``).
+"""Build the installable extension zips (``make addon``): one per platform, for Blender 4.5 LTS to 5.3.
 
-Downloads the wheels the add-on needs that Blender does not ship (numpy is left out: Blender has
-it) for each platform, fills the manifest's ``wheels`` and ``platforms``, builds the zip with
-Blender's own extension builder, and puts the committed manifest back as it was.
+Each zip carries the wheels Blender does not ship (numpy is Blender's own) for both of Blender's
+Python lines side by side: cp311 (Blender 4.5 LTS, 5.0) and cp313 (5.1 to 5.3). At install Blender
+extracts only the wheels for its own Python and platform. Downloads are cached in build/wheels.
+The committed manifest is put back byte for byte afterwards.
 
-    python build_addon.py                       # all four platforms, one zip in dist/
-    python build_addon.py --split-platforms     # one zip per platform
-    python build_addon.py --no-wheels           # no downloads (for tests; needs the packages installed)
+    python build_addon.py                          # dist/blender_viewsel-0.1.0-<platform>.zip for each platform
+    python build_addon.py --platforms linux-x64    # one platform
+    python build_addon.py --no-wheels              # no downloads: a zip for any platform, without wheels
 """
 
 from __future__ import annotations
 
 import argparse
-import glob
+import importlib.util
 import os
 import shutil
 import subprocess
 import sys
-import zipfile
+import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent
 PACKAGE = ROOT / "blender_viewsel"
 MANIFEST = PACKAGE / "blender_manifest.toml"
 WHEEL_CACHE = ROOT / "build" / "wheels"
-PYTHON_VERSION = "3.11"  # Blender 4.5 LTS to 5.0 all run CPython 3.11
 
-# Pinned to what the tests run; numpy is Blender's own (1.26 on 4.5 and 5.0).
-PLATFORM_WHEELS = ("scipy==1.17.1", "moderngl==5.13.0", "glcontext==3.1.0")
+# Blender's Python lines, each with the requirements file whose pins its compiled wheels follow.
+PYTHON_LINES = {"3.11": ROOT / "requirements-py311.txt", "3.13": ROOT / "requirements.txt"}
+COMPILED = ("scipy", "moderngl", "glcontext", "pillow")
+# NOTE: Blender keeps only the newest version of a wheel name among those it may install, and a pure
+# wheel passes its Python check on both lines: so each pure package is one version for both lines.
+# nibabel 5.5 asks for numpy >= 2; 5.3.3 asks for >= 1.22 and passes the suite on numpy 2.5.5 too.
 PURE_WHEELS = (
     "pynrrd==1.1.3",
     "nibabel==5.3.3",
-    "typing_extensions==4.16.0",
-    "packaging==26.4",
-    "importlib_resources==7.1.0",
+    "typing_extensions==4.16.0",  # pynrrd; nibabel on 3.11
+    "packaging==26.4",  # nibabel
+    "importlib_resources==7.1.0",  # nibabel on 3.11
 )
-# NOTE: moderngl and glcontext stopped shipping macOS x86_64 wheels after 5.12 and 3.0.
-PLATFORM_PINS = {"macos-x64": {"moderngl": "moderngl==5.12.0", "glcontext": "glcontext==3.0.0"}}
-# Blender platform -> pip platform tags (pip needs each tag it may accept spelled out).
+# Blender platform -> pip platform tags, oldest first so that pip prefers the most portable wheel.
 PLATFORMS = {
-    "linux-x64": ["manylinux2014_x86_64", "manylinux_2_17_x86_64", "manylinux_2_28_x86_64"],
+    "linux-x64": ["manylinux2014_x86_64"] + [f"manylinux_2_{v}_x86_64" for v in range(17, 29)],
     "windows-x64": ["win_amd64"],
     "macos-arm64": [f"macosx_{v}_0_arm64" for v in (11, 12, 13, 14)],
-    "macos-x64": [f"macosx_10_{v}_x86_64" for v in (9, 13, 14, 15)]
-    + [f"macosx_{v}_0_x86_64" for v in (11, 12, 13, 14)],
+    "macos-x64": [f"macosx_10_{v}_x86_64" for v in (9, 13, 14, 15)] + [f"macosx_{v}_0_x86_64" for v in (11, 12, 13)],
 }
+# NOTE: Blender 5.0 and later have no Intel macOS build, so macos-x64 needs the 3.11 line only; moderngl and
+# glcontext stopped shipping macOS x86_64 wheels after 5.12 and 3.0.
+PLATFORM_PYTHONS = {"macos-x64": ("3.11",)}
+PLATFORM_PINS = {"macos-x64": {"moderngl": "5.12.0", "glcontext": "3.0.0"}}
 
 
-def _pip_download(requirements, folder: Path, platform_tags=None) -> None:
+def pinned_versions(requirements: Path) -> dict[str, str]:
+    """``name -> version`` for each ``name==version`` line of a requirements file (names lower case)."""
+    pins = {}
+    for line in requirements.read_text(encoding="utf-8").splitlines():
+        name, sep, version = line.split("#")[0].strip().partition("==")
+        if sep:
+            pins[name.split("[")[0].strip().lower()] = version.strip()
+    return pins
+
+
+def compiled_requirements(platform: str, python: str) -> list[str]:
+    """The compiled packages for one platform and Python line, as ``name==version``."""
+    pins = pinned_versions(PYTHON_LINES[python]) | PLATFORM_PINS.get(platform, {})
+    return [f"{name}=={pins[name]}" for name in COMPILED]
+
+
+def _wheel_name(requirement: str) -> str:
+    """The file-name prefix of a requirement's wheels: ``name-version-``, the name normalised as wheels spell it."""
+    name, _, version = requirement.partition("==")
+    return f"{name.lower().replace('-', '_')}-{version}-"
+
+
+def _cached(folder: Path, requirement: str) -> list[Path]:
+    prefix = _wheel_name(requirement)
+    return [path for path in folder.glob("*.whl") if path.name.lower().startswith(prefix)]
+
+
+def _pip_download(requirements: list[str], folder: Path, python: str, platform_tags: list[str] | None) -> None:
     command = [sys.executable, "-m", "pip", "download", "--quiet", "--no-deps", "--only-binary=:all:",
-               "--python-version", PYTHON_VERSION, "--dest", str(folder)]  # fmt: skip
+               "--python-version", python, "--dest", str(folder)]  # fmt: skip
     if platform_tags:
-        command += ["--implementation", "cp", "--abi", "cp311", "--abi", "abi3", "--abi", "none"]
+        abi = "cp" + python.replace(".", "")
+        command += ["--implementation", "cp", "--abi", abi, "--abi", "abi3", "--abi", "none"]
         for tag in platform_tags:
             command += ["--platform", tag]
-    subprocess.run(command + list(requirements), check=True)
+    subprocess.run(command + requirements, check=True)
+
+
+def _fetch(requirements: list[str], folder: Path, python: str, platform_tags: list[str] | None = None) -> list[Path]:
+    """The wheels for ``requirements`` from the cache in ``folder``, downloading the missing ones."""
+    folder.mkdir(parents=True, exist_ok=True)
+    missing = [r for r in requirements if not _cached(folder, r)]
+    if missing:
+        _pip_download(missing, folder, python, platform_tags)
+    found = {r: _cached(folder, r) for r in requirements}
+    absent = [r for r, wheels in found.items() if not wheels]
+    if absent:
+        raise SystemExit(f"build_addon: no wheel for {', '.join(absent)} ({folder.relative_to(ROOT)})")
+    return [wheel for wheels in found.values() for wheel in wheels]
 
 
 def download_wheels(platforms: list[str]) -> list[Path]:
-    """Wheels for ``platforms`` (cached in build/wheels), pure ones once."""
-    wheels: set[Path] = set()
-    pure = WHEEL_CACHE / "any"
-    pure.mkdir(parents=True, exist_ok=True)
-    _pip_download(PURE_WHEELS, pure)
-    wheels.update(pure.glob("*.whl"))
+    """Every wheel the zips for ``platforms`` carry: the pure ones once, the compiled ones per platform and Python."""
+    wheels = _fetch(list(PURE_WHEELS), WHEEL_CACHE / "any", "3.11")
     for platform in platforms:
-        folder = WHEEL_CACHE / platform
-        folder.mkdir(parents=True, exist_ok=True)
-        pins = PLATFORM_PINS.get(platform, {})
-        requirements = [pins.get(r.split("==")[0], r) for r in PLATFORM_WHEELS]
-        _pip_download(requirements, folder, PLATFORMS[platform])
-        found = sorted(folder.glob("*.whl"))
-        names = {p.name.split("-")[0].lower() for p in found}
-        missing = [r for r in PLATFORM_WHEELS if r.split("==")[0].lower() not in names]
-        if missing:
-            raise SystemExit(f"build_addon: no {platform} wheel for {', '.join(missing)}")
-        wheels.update(found)
-    return sorted(wheels, key=lambda p: p.name)
+        for python in PLATFORM_PYTHONS.get(platform, tuple(PYTHON_LINES)):
+            folder = WHEEL_CACHE / platform / ("cp" + python.replace(".", ""))
+            wheels += _fetch(compiled_requirements(platform, python), folder, python, PLATFORMS[platform])
+    return sorted(set(wheels), key=lambda path: path.name)
 
 
 def _toml_list(values) -> str:
@@ -89,51 +123,50 @@ def filled_manifest(text: str, wheels: list[str], platforms: list[str]) -> str:
     lines = [line for line in text.splitlines() if not line.startswith(("# platforms =", "# wheels ="))]
     cut = next((i for i, line in enumerate(lines) if line.startswith("[")), len(lines))
     head = lines[:cut]
-    extra = [f"platforms = {_toml_list(platforms)}"]
+    extra = [f"platforms = {_toml_list(platforms)}"] if platforms else []
     if wheels:
         extra.append(f"wheels = {_toml_list(wheels)}")
     return "\n".join(head + extra + [""] + lines[cut:]) + "\n"
 
 
-def manifest_version(text: str) -> str:
-    for line in text.splitlines():
-        key, _, value = line.partition("=")
-        if key.strip() == "version":
-            return value.strip().strip('"')
-    raise SystemExit("build_addon: the manifest has no version")
+def blender_ext() -> Path:
+    """Blender's own extension builder (bl_pkg/cli/blender_ext.py) inside the installed bpy wheel.
+
+    Found without importing bpy, so building touches no Blender user folder.
+    """
+    spec = importlib.util.find_spec("bpy")
+    if spec is not None and spec.submodule_search_locations:
+        for location in spec.submodule_search_locations:
+            found = sorted(Path(location).glob("*/scripts/addons_core/bl_pkg/cli/blender_ext.py"))
+            if found:
+                return found[-1]
+    raise SystemExit("build_addon: Blender's extension builder ships in the bpy wheel: pip install bpy")
 
 
-def _blender_ext() -> Path | None:
-    """Blender's own extension builder (bl_pkg/cli/blender_ext.py), from the bpy module."""
-    try:
-        import bpy  # noqa: F401 - only to find its scripts
-
-        scripts = Path(bpy.utils.system_resource("SCRIPTS"))
-    except Exception:  # noqa: BLE001 - no bpy: fall back to a plain zip
-        candidates = glob.glob(str(Path(sys.prefix) / "lib" / "python3*" / "site-packages" / "bpy" / "*" / "scripts"))
-        if not candidates:
-            return None
-        scripts = Path(candidates[0])
-    tool = scripts / "addons_core" / "bl_pkg" / "cli" / "blender_ext.py"
-    return tool if tool.is_file() else None
-
-
-def _plain_zip(output: Path) -> list[Path]:
-    """A zip of the package, as Blender's builder makes it (used when that builder is not installed)."""
-    with zipfile.ZipFile(output, "w", zipfile.ZIP_DEFLATED) as archive:
-        for path in sorted(PACKAGE.rglob("*")):
-            relative = path.relative_to(PACKAGE)
-            if path.is_dir() or "__pycache__" in relative.parts or path.suffix == ".pyc":
-                continue
-            archive.write(path, relative.as_posix())
-    return [output]
+def _run_builder(output_dir: Path, manifest: dict) -> list[Path]:
+    """Blender's builder, one zip per platform the manifest lists (named as the builder names them)."""
+    command = [
+        sys.executable,
+        str(blender_ext()),
+        "build",
+        "--source-dir",
+        str(PACKAGE),
+        "--output-dir",
+        str(output_dir),
+    ]
+    stem = f"{manifest['id']}-{manifest['version']}"
+    platforms = manifest.get("platforms", [])
+    if platforms:
+        command.append("--split-platforms")
+    subprocess.run(command, check=True)
+    names = [f"{stem}-{p.replace('-', '_')}.zip" for p in platforms] or [f"{stem}.zip"]
+    return [output_dir / name for name in names]
 
 
-def build(output_dir: Path, platforms: list[str], wheels: bool = True, split: bool = False) -> list[Path]:
+def build(output_dir: Path, platforms: list[str], wheels: bool = True) -> list[Path]:
+    """The zips, one per platform (one zip for every platform without wheels)."""
     output_dir.mkdir(parents=True, exist_ok=True)
     original = MANIFEST.read_bytes()
-    text = original.decode("utf-8")
-    version = manifest_version(text)
     wheel_dir = PACKAGE / "wheels"
     if wheel_dir.exists():
         shutil.rmtree(wheel_dir)
@@ -144,18 +177,9 @@ def build(output_dir: Path, platforms: list[str], wheels: bool = True, split: bo
             for wheel in download_wheels(platforms):
                 shutil.copy2(wheel, wheel_dir / wheel.name)
                 names.append(f"./wheels/{wheel.name}")
-        MANIFEST.write_text(filled_manifest(text, names, platforms), encoding="utf-8")
-        tool = _blender_ext()
-        if tool is None:
-            print("build_addon: Blender's extension builder is not here (pip install bpy); writing a plain zip")
-            return _plain_zip(output_dir / f"blender_viewsel-{version}.zip")
-        before = set(output_dir.glob("*.zip"))
-        command = [sys.executable, str(tool), "build", "--source-dir", str(PACKAGE), "--output-dir", str(output_dir)]
-        if split:
-            command.append("--split-platforms")
-        subprocess.run(command, check=True)
-        built = sorted(set(output_dir.glob("*.zip")) - before) or sorted(output_dir.glob(f"*{version}*.zip"))
-        return built
+        text = filled_manifest(original.decode("utf-8"), names, platforms if wheels else [])
+        MANIFEST.write_text(text, encoding="utf-8")
+        return _run_builder(output_dir, tomllib.loads(text))
     finally:
         # Put the committed manifest back byte for byte, and leave no wheels in the source tree.
         MANIFEST.write_bytes(original)
@@ -165,17 +189,16 @@ def build(output_dir: Path, platforms: list[str], wheels: bool = True, split: bo
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--output-dir", default=str(ROOT / "dist"), help="where the zip goes (default dist/)")
+    parser.add_argument("--output-dir", default=str(ROOT / "dist"), help="where the zips go (default dist/)")
     parser.add_argument("--platforms", default=",".join(PLATFORMS), help=f"comma-separated: {', '.join(PLATFORMS)}")
     parser.add_argument("--no-wheels", action="store_true", help="bundle no wheels (nothing is downloaded)")
-    parser.add_argument("--split-platforms", action="store_true", help="one zip per platform")
     args = parser.parse_args(argv)
     platforms = [p.strip() for p in args.platforms.split(",") if p.strip()]
     unknown = [p for p in platforms if p not in PLATFORMS]
     if unknown:
         parser.error(f"unknown platform(s) {', '.join(unknown)}; choose from {', '.join(PLATFORMS)}")
     os.environ.setdefault("PIP_DISABLE_PIP_VERSION_CHECK", "1")
-    for path in build(Path(args.output_dir), platforms, wheels=not args.no_wheels, split=args.split_platforms):
+    for path in build(Path(args.output_dir), platforms, wheels=not args.no_wheels):
         print(f"built {path} ({path.stat().st_size / 2**20:.1f} MiB)")
     return 0
 

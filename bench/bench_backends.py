@@ -20,7 +20,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from blender_viewsel.gpu.numpy_backend import NumpyBackend
+from blender_viewsel.core.progress import run  # noqa: E402
+from blender_viewsel.gpu.base import VolumeFields  # noqa: E402
+from blender_viewsel.gpu.numpy_backend import NumpyBackend  # noqa: E402
 
 
 def make_volume(n: int, seed: int = 0):
@@ -95,7 +97,7 @@ def main(argv=None) -> int:
         for _, factory, _ in found:
             backend = factory()
             try:
-                backend.open(opacity, (1.0, 1.0, 1.0), inverse, block)
+                backend.open(VolumeFields(opacity, (1.0, 1.0, 1.0), inverse, block))
                 ms, extrapolated = time_views(backend, dirs, args.budget)
                 cells.append(f"{ms:9.2f}{'*' if extrapolated else ' '} ({ms * args.views / 1e3:6.1f} s)")
             except Exception as error:  # noqa: BLE001 - report the failure in the table, time the rest
@@ -107,7 +109,7 @@ def main(argv=None) -> int:
         n = min(args.sizes, key=lambda size: abs(size - 128))
         reference_backend = NumpyBackend()
         opacity, inverse = make_volume(n)
-        reference_backend.open(opacity, (1.0, 1.0, 1.0), inverse, max(1, n // 32))
+        reference_backend.open(VolumeFields(opacity, (1.0, 1.0, 1.0), inverse, max(1, n // 32)))
         mass = np.stack([s.atom_mass for s in reference_backend.summaries(dirs)])
         mass = mass[:, mass.any(axis=0)]
         p = mass / mass.sum(axis=1, keepdims=True)
@@ -120,13 +122,11 @@ def main(argv=None) -> int:
             print(f"{'core (numpy)':>24}: {time.perf_counter() - start:7.2f}")
         except ImportError:
             reference = None
-        for label, factory, _ in found:
+        for label, factory, _ in found[1:]:  # found[0] is numpy, whose JS matrix is the core's, timed above
             backend = factory()
-            if not hasattr(backend, "js_matrix"):
-                continue
-            backend.js_matrix(p[:2])
+            run(backend.js_matrix_steps(p[:2]))
             start = time.perf_counter()
-            got = backend.js_matrix(p)
+            got = run(backend.js_matrix_steps(p))
             note = "" if reference is None else f"   max |diff| {np.abs(got - reference).max():.1e} bits"
             print(f"{label:>24}: {time.perf_counter() - start:7.2f}{note}")
             backend.close()

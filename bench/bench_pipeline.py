@@ -27,19 +27,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from blender_viewsel.core.pipeline import (  # noqa: E402
-    Settings,
-    default_atom_budget,
-    evaluate,
-    js_for_plan,
-    plan_atoms,
-    prepare_fields,
-    run,
-    stream_views,
-)
-from blender_viewsel.core.readers import read_volume  # noqa: E402
+from blender_viewsel.core.atoms import ViewMasses, plan_atoms  # noqa: E402
+from blender_viewsel.core.formats import read_volume  # noqa: E402
+from blender_viewsel.core.pipeline import evaluate, prepare_fields, run  # noqa: E402
+from blender_viewsel.core.settings import Settings, default_atom_budget  # noqa: E402
 from blender_viewsel.core.transfer_function import parse_transfer_function  # noqa: E402
 from blender_viewsel.core.view_sphere import tessellate  # noqa: E402
+from blender_viewsel.gpu.base import VolumeFields  # noqa: E402
 from blender_viewsel.gpu.numpy_backend import NumpyBackend  # noqa: E402
 
 TOOTH = ROOT / "data" / "tooth.nrrd"
@@ -99,11 +93,13 @@ def accuracy(volume, budgets=None, every: int = 1) -> dict:
 
 def _js_of_plan(volume, opacity, inverse, plan, sphere):
     """The pipeline's JS matrix for one atom plan, and the seconds it took (visibility excluded)."""
+    masses = ViewMasses(plan, sphere.count)
     with NumpyBackend() as backend:
-        backend.open(opacity, volume.spacing, inverse, plan.block, plan.samples)
-        _, masses, samples = run(stream_views(backend, sphere, plan))
+        backend.open(VolumeFields(opacity, volume.spacing, inverse, plan.block, plan.samples))
+        for view, summary in enumerate(backend.summaries(sphere.directions)):
+            masses.add(view, summary)
     start = time.perf_counter()
-    js = run(js_for_plan(masses, samples, plan))
+    js = run(masses.js_steps())
     return js, time.perf_counter() - start
 
 

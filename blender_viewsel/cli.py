@@ -17,6 +17,7 @@ EXIT_BAD_INPUT = 2
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .core.formats import volume_help
     from .core.noteworthiness import DEFAULT_BINS, DEFAULT_OPACITY_THRESHOLD, IMPORTANCE_MODES
     from .core.partition import REPRESENTATIVES
     from .core.transfer_function import PRESET_HELP
@@ -28,8 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     commands = parser.add_subparsers(dest="command", required=True)
     ev = commands.add_parser("evaluate", help="score views of a volume (or a time series)")
-    ev.add_argument("volume", nargs="+", help=".vdb .npy .nrrd .nii(.gz) .raw; several files, a folder, "
-                    "a numbered sequence or a 4D file make a time series")  # fmt: skip
+    ev.add_argument("volume", nargs="+", help=volume_help())
 
     read = ev.add_argument_group("reading")
     read.add_argument("--grid", help="VDB grid (default 'density' or the only float grid); NetCDF variable")
@@ -137,8 +137,8 @@ def read_kwargs(args) -> dict:
 
 
 def evaluate_command(args, log=print) -> int:
+    from .core.formats import read_importance
     from .core.pipeline import evaluate
-    from .core.readers import read_importance
     from .core.settings import Settings
     from .core.transfer_function import parse_transfer_function, parse_value_range
     from .gpu import select_backend
@@ -158,13 +158,11 @@ def evaluate_command(args, log=print) -> int:
 
 def _read_one(args):
     """The volume to score: a file, or one --step of a 4D file or of a NetCDF variable."""
-    from pathlib import Path
-
     from .core import series
-    from .core.readers import read_volume
+    from .core.formats import is_series_file, read_volume
 
     path = args.volume[0]
-    if args.step is not None and series.volume_extension(Path(path)) in series.NETCDF_EXTENSIONS:
+    if args.step is not None and is_series_file(path):
         steps = series.read_series(path, **read_kwargs(args))
         if not 0 <= args.step < len(steps):
             raise ViewselError(f"--step {args.step} is out of range: the series has steps 0..{len(steps) - 1}", path)
@@ -179,7 +177,7 @@ def _is_series(args) -> bool:
 
 
 def _evaluate_series(args, tf, sphere, settings, log) -> int:
-    from .core import series, timevarying
+    from .core import drawing, series, timevarying
     from .core.settings import SeriesOptions
     from .gpu import select_backend
 
@@ -192,7 +190,7 @@ def _evaluate_series(args, tf, sphere, settings, log) -> int:
     generator = timevarying.evaluate_series(steps, tf, sphere, backend, settings, options)
     result = drain(generator, ProgressBar(enabled=not args.quiet))
     if args.plot:
-        timevarying.write_entropy_plot(result, args.plot)
+        drawing.write_entropy_plot(result, args.plot)
     return _finish(args, result, log)
 
 

@@ -1,11 +1,55 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Fixtures every tier shares."""
+"""Fixtures every tier shares, and a private Blender user folder for the whole run.
+
+pytest imports this file before any test module, so the folder is set before anything imports bpy.
+"""
 
 from __future__ import annotations
 
+import atexit
 import builtins
+import importlib.util
+import os
+import shutil
+import tempfile
+from pathlib import Path
 
 import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+# Variables that would send part of Blender's user folder elsewhere (the real one, say).
+BLENDER_USER_OVERRIDES = (
+    "BLENDER_USER_CONFIG",
+    "BLENDER_USER_SCRIPTS",
+    "BLENDER_USER_EXTENSIONS",
+    "BLENDER_USER_DATAFILES",
+)
+
+
+def private_blender_user_folder() -> Path:
+    """A fresh, empty Blender user folder for this run (BLENDER_USER_RESOURCES), removed when the run ends.
+
+    Blender then never reads or writes ~/.config/blender: no wheels of the user's extensions on sys.path,
+    none of them re-synced or deleted when a test installs an extension, and two runs cannot meet.
+    """
+    for name in BLENDER_USER_OVERRIDES:
+        os.environ.pop(name, None)
+    folder = Path(tempfile.mkdtemp(prefix="viewsel-blender-user-"))
+    os.environ["BLENDER_USER_RESOURCES"] = str(folder)
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    return folder
+
+
+BLENDER_USER_FOLDER = private_blender_user_folder()
+
+
+@pytest.fixture(scope="session")
+def build_addon():
+    """build_addon.py, the extension build script at the top of the repository, as a module."""
+    spec = importlib.util.spec_from_file_location("build_addon", ROOT / "build_addon.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 @pytest.fixture

@@ -1,36 +1,47 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""From a volume and a transfer function to scored views, regions and a Result.
+"""From a volume (or a series of them) and a transfer function to scored views, regions and a Result.
 
-``evaluate`` is a generator: it yields ``Progress`` as it goes and returns the
-``Result`` (``result = yield from evaluate(...)``, or ``run(evaluate(...))``).
-The CLI drains it; the Blender operator steps it from a modal timer so that
-Esc can stop it between views. The visibility backend is passed in: the core
-knows only its interface.
+Every evaluation is one skeleton over a ``FieldProvider``, which gives the steps' fields (opacity and
+1/W, one step at a time) and says how its run differs. A single volume (``SingleVolume``, here) is a
+series of one step with the static noteworthiness; a time series (``timevarying.VolumeSeries``) gives
+each step's opacity and conditional 1/W. The skeleton's steps can be called one by one:
+
+    prepare(provider, sphere, backend) -> PreparedRun      (scored copies, budget, atom plan)
+    PreparedRun.volumes()              -> PreparedVolume   (one step's backend fields, per step)
+    sweep_views(backend, run, sphere)  -> ViewScores       (entropy per step and view, atom masses)
+    view_distances(backend, scores)    -> the JS matrix
+    view_measures(js, sphere, ...)     -> ViewMeasures     (likelihood, instability, regions)
+    assemble_result(...)               -> Result
+
+``evaluate`` (and ``timevarying.evaluate_series``) run them in turn as a generator: it yields
+``Progress`` as it goes and returns the ``Result`` (``result = yield from evaluate(...)``, or
+``run(evaluate(...))``). The CLI drains it; the Blender operator steps it from a modal timer so that
+Esc can stop it between views. The visibility backend is passed in: the core knows only its contract
+(``gpu.base.VisibilityBackend``).
 """
 
 from __future__ import annotations
 
 import os
 import time
-from collections.abc import Generator
+from abc import ABC, abstractmethod
+from collections.abc import Generator, Iterator
 from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
+from ..gpu.base import VisibilityBackend, VolumeFields
 from . import measures
+from .atoms import AtomPlan, SummedMasses, ViewMasses, plan_atoms
 from .errors import ViewselError
-from .noteworthiness import (
-    inverse_noteworthiness,
-    noteworthiness,
-    value_information,
-)
+from .noteworthiness import inverse_noteworthiness, noteworthiness, value_information
 from .partition import Partition, partition_views
 from .progress import Progress, relay, run  # noqa: F401 - run drains evaluate(): part of this API
-from .result import Result, ViewRecord
+from .result import Result, SeriesSection, ViewRecord
 from .settings import Settings, default_atom_budget
 from .transfer_function import TransferFunction
 from .view_sphere import ViewSphere
-from .visibility import block_shape, rescaled_opacity
+from .visibility import rescaled_opacity
 from .volume import VolumeData, downsample
 
 # Bytes of working memory per voxel: the float32 fields (data, opacity,
@@ -44,74 +55,7 @@ _JS_SECONDS_PER_ATOM_PAIR = 2e-9
 MAX_JS_SECONDS = 600  # ten minutes of view distances is the most a run may ask for
 
 
-@dataclass(frozen=True)
-class AtomPlan:
-    """How the JS matrix sums voxels: blocks of ``block`` voxels, and a lattice of sampled blocks.
-
-    ``kept_blocks`` are the flat indices (block grid, C order) of the blocks
-    holding kept voxels: the columns stored per view. ``samples`` are the
-    flat [x, y, z] indices of the kept voxels inside the sampled blocks
-    (every ``period``-th block along each axis), whose masses the backend
-    reports one by one; ``sample_columns`` the sampled blocks' columns;
-    ``sampled_fraction`` their share of the kept blocks.
-    """
-
-    block: int
-    grid: tuple[int, int, int]
-    kept_blocks: np.ndarray
-    period: int | None = None
-    samples: np.ndarray | None = None
-    sample_columns: np.ndarray | None = None
-    sampled_fraction: float = 1.0
-
-    @property
-    def atoms(self) -> int:
-        return len(self.kept_blocks) + (0 if self.samples is None else len(self.samples))
-
-    @property
-    def method(self) -> str:
-        if self.block == 1:
-            return "exact"
-        if self.period is None:
-            return f"{self.block}^3-voxel blocks"
-        return f"{self.block}^3-voxel blocks, merging loss from 1 in {self.period}^3 blocks"
-
-
-MAX_PERIOD = 6  # sparser lattices than 1 block in 216 estimate the merging loss too coarsely
-
-
-def plan_atoms(inverse_weight: np.ndarray, budget: int, samples: bool = True) -> AtomPlan:
-    """The finest atoms within ``budget``: voxels if they fit, else blocks plus a lattice of voxel samples.
-
-    Blocks take at most three quarters of the budget; the densest lattice
-    whose voxels fit in the rest is sampled.
-    """
-    if budget < 1:
-        raise ViewselError(f"--atom-budget must be at least 1, got {budget}")
-    kept = inverse_weight > 0
-    block = 1
-    while True:
-        grid = block_shape(kept.shape, block)
-        padded = np.zeros(tuple(g * block for g in grid), dtype=np.int32)
-        padded[: kept.shape[0], : kept.shape[1], : kept.shape[2]] = kept
-        counts = padded.reshape(grid[0], block, grid[1], block, grid[2], block).sum(axis=(1, 3, 5))
-        kept_blocks = np.flatnonzero(counts)
-        if len(kept_blocks) <= (budget if block == 1 else budget * 3 // 4) or block >= max(kept.shape):
-            break
-        block += 1
-    if block == 1 or not samples:
-        return AtomPlan(block, grid, kept_blocks)
-    for period in range(2, MAX_PERIOD + 1):
-        lattice = np.zeros(grid, dtype=bool)
-        lattice[period // 2 :: period, period // 2 :: period, period // 2 :: period] = True
-        lattice &= counts > 0
-        if lattice.any() and len(kept_blocks) + int(counts[lattice].sum()) <= budget:
-            in_lattice = np.repeat(np.repeat(np.repeat(lattice, block, 0), block, 1), block, 2)
-            voxels = np.flatnonzero(in_lattice[: kept.shape[0], : kept.shape[1], : kept.shape[2]] & kept)
-            columns = np.searchsorted(kept_blocks, np.flatnonzero(lattice))
-            fraction = float(lattice.sum()) / len(kept_blocks)
-            return AtomPlan(block, grid, kept_blocks, period, voxels, columns, fraction)
-    return AtomPlan(block, grid, kept_blocks)
+# ----------------------------------------------------------------------------- what a run can afford
 
 
 def check_memory(shape: tuple[int, int, int], views: int, budget: int, source: str) -> None:
@@ -166,6 +110,28 @@ def _available_memory() -> int | None:
         return None
 
 
+def scored_copy(volume: VolumeData, settings: Settings, backend: VisibilityBackend) -> VolumeData:
+    """The volume to score: downsampled to --max-resolution, and further to what the backend can hold."""
+    limit = settings.max_resolution
+    backend_limit = backend.max_resolution()
+    if backend_limit is not None and max(volume.shape) > backend_limit and (limit is None or limit > backend_limit):
+        scored = downsample(volume, backend_limit)
+        note = f"the {backend.name} backend holds at most {backend_limit} voxels along an axis"
+        return replace(scored, notes=scored.notes + (note,))
+    return volume if limit is None else downsample(volume, limit)
+
+
+# ----------------------------------------------------------------------------- the fields of a run
+
+
+def step_opacity(volume: VolumeData, tf: TransferFunction, value_range: tuple[float, float]) -> np.ndarray:
+    """Per-voxel opacity of one volume over ``value_range``; voxels with no value (``empty``) get none."""
+    opacity = tf.opacity(volume.data, value_range)
+    if volume.empty is not None:
+        opacity[volume.empty] = 0.0
+    return opacity
+
+
 def prepare_fields(
     volume: VolumeData,
     tf: TransferFunction,
@@ -174,36 +140,184 @@ def prepare_fields(
     value_range: tuple[float, float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Opacity and inverse noteworthiness (1/W on kept voxels, else 0) of a volume."""
-    opacity = tf.opacity(volume.data, value_range)
-    if volume.empty is not None:
-        opacity[volume.empty] = 0.0
+    opacity = step_opacity(volume, tf, value_range)
     information = value_information(volume.data, settings.bins, volume.empty)
     weight = noteworthiness(opacity, information, importance, settings.importance_mode)
     inverse = inverse_noteworthiness(opacity, weight, settings.opacity_threshold)
     return opacity, inverse
 
 
-def _nothing_to_score(volume: VolumeData, tf: TransferFunction, threshold: float) -> ViewselError:
-    lo, hi = float(volume.data.min()), float(volume.data.max())
-    if hi <= lo:
-        return ViewselError(f"the volume is constant ({lo:g}): every value is equally common, nothing to score",
-                            volume.source or None)  # fmt: skip
-    return ViewselError(
-        f"transfer function {tf.spec or tf.points} leaves no voxel with opacity >= {threshold:g} "
-        f"over values {lo:g}..{hi:g}: nothing to score",
-        volume.source or None,
-    )
+class FieldProvider(ABC):
+    """The steps a run scores, one (opacity, 1/W) pair at a time, and the parts in which runs differ.
+
+    ``originals`` are the volumes as given, ``scored`` the copies scored (downsampled where asked or
+    where the backend must), ``value_range`` the transfer function's over every step.
+    """
+
+    samples = True  # the atom plan may add a lattice of sampled voxels (where the backend supports them)
+    measures_message = "likelihood, instability, regions"
+
+    def __init__(self, originals: list[VolumeData], scored: list[VolumeData], tf: TransferFunction,
+                 settings: Settings, value_range: tuple[float, float]):  # fmt: skip
+        self.originals, self.scored = originals, scored
+        self.tf, self.settings, self.value_range = tf, settings, value_range
+
+    @abstractmethod
+    def fields(self) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """(opacity, 1/W) of each scored step in turn, opacity for the original's voxel length."""
+
+    @abstractmethod
+    def budget(self) -> int:
+        """Most atoms in the JS matrix."""
+
+    @abstractmethod
+    def nothing_to_score(self) -> ViewselError:
+        """The error when no step keeps a voxel."""
+
+    @abstractmethod
+    def masses(self, plan: AtomPlan, views: int) -> SummedMasses:
+        """What gathers the views' atom masses for the JS matrix."""
+
+    def resolved(self, budget: int, masses: SummedMasses) -> dict:
+        """This run's own entries in the Result's ``settings``."""
+        return {"atom_budget": budget, "js_method": masses.method, "importance": None}
+
+    def notes(self, kept_counts: list[int]) -> list[str]:
+        return list(self.scored[0].notes)
+
+    def section(self, entropy: np.ndarray, sphere: ViewSphere, kept_counts: list[int]) -> SeriesSection | None:
+        """What a series adds to the Result (``entropy`` is (steps, views)); None for a single volume."""
+        return None
 
 
-def scored_copy(volume: VolumeData, settings: Settings, backend) -> VolumeData:
-    """The volume to score: downsampled to --max-resolution, and further to what the backend can hold."""
-    limit = settings.max_resolution
-    backend_limit = getattr(backend, "max_resolution", lambda: None)()
-    if backend_limit is not None and max(volume.shape) > backend_limit and (limit is None or limit > backend_limit):
-        scored = downsample(volume, backend_limit)
-        note = f"the {backend.name} backend holds at most {backend_limit} voxels along an axis"
-        return replace(scored, notes=scored.notes + (note,))
-    return volume if limit is None else downsample(volume, limit)
+class SingleVolume(FieldProvider):
+    """One volume: a series of one step with the static noteworthiness, optionally weighted by importance."""
+
+    def __init__(self, volume: VolumeData, tf: TransferFunction, settings: Settings, backend: VisibilityBackend,
+                 importance: VolumeData | None = None):  # fmt: skip
+        scored = scored_copy(volume, settings, backend)
+        if importance is not None and scored is not volume:
+            importance = downsample(importance, max(scored.shape))
+        self.importance = importance
+        super().__init__([volume], [scored], tf, settings, tf.resolved_range(volume.data))
+        self._fields: tuple[np.ndarray, np.ndarray] | None = None
+
+    def fields(self) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        if self._fields is None:  # computed once and held: one step's fields are affordable
+            weights = None if self.importance is None else self.importance.data
+            self._fields = prepare_fields(self.scored[0], self.tf, self.settings, weights, self.value_range)
+        yield self._fields
+
+    def budget(self) -> int:
+        return self.settings.atom_budget or default_atom_budget(int(np.prod(self.scored[0].shape)))
+
+    def nothing_to_score(self) -> ViewselError:
+        opacity, _ = next(self.fields())
+        threshold = self.settings.opacity_threshold
+        if self.importance is not None and (opacity >= threshold).any():
+            return ViewselError(
+                "the importance is 0 on every voxel the transfer function shows", self.importance.source
+            )
+        volume = self.scored[0]
+        lo, hi = float(volume.data.min()), float(volume.data.max())
+        if hi <= lo:
+            return ViewselError(f"the volume is constant ({lo:g}): every value is equally common, nothing to score",
+                                volume.source or None)  # fmt: skip
+        return ViewselError(
+            f"transfer function {self.tf.spec or self.tf.points} leaves no voxel with opacity >= {threshold:g} "
+            f"over values {lo:g}..{hi:g}: nothing to score",
+            volume.source or None,
+        )
+
+    def masses(self, plan: AtomPlan, views: int) -> SummedMasses:
+        return ViewMasses(plan, views)
+
+    def resolved(self, budget: int, masses: SummedMasses) -> dict:
+        source = self.importance.source if self.importance is not None else None
+        return super().resolved(budget, masses) | {"importance": source}
+
+
+# ----------------------------------------------------------------------------- the skeleton's steps
+
+
+@dataclass(frozen=True, eq=False)
+class PreparedVolume:
+    """One step ready for the backend: what it is opened on, and the atom plan its summaries are read by."""
+
+    fields: VolumeFields
+    plan: AtomPlan
+
+
+@dataclass(frozen=True, eq=False)
+class PreparedRun:
+    """Everything resolved before the first view: the steps, the atom budget and plan, the voxels kept per step."""
+
+    provider: FieldProvider
+    budget: int
+    plan: AtomPlan
+    kept_counts: list[int]
+
+    def volumes(self) -> Iterator[PreparedVolume]:
+        """Each step as the backend takes it; opacity swept per scored voxel (a downsampled voxel is longer)."""
+        steps = zip(self.provider.fields(), self.provider.originals, self.provider.scored, strict=True)
+        for (opacity, inverse), original, scored in steps:
+            swept = rescaled_opacity(opacity, min(original.spacing), min(scored.spacing))
+            fields = VolumeFields(swept, scored.spacing, inverse, self.plan.block, self.plan.samples)
+            yield PreparedVolume(fields, self.plan)
+
+
+def prepare(
+    provider: FieldProvider, sphere: ViewSphere, backend: VisibilityBackend
+) -> Generator[Progress, None, PreparedRun]:
+    """Check what the run can afford, then plan the atoms on the voxels any step keeps (one grid for all
+    steps, so that masses add up over time)."""
+    budget = provider.budget()
+    first = provider.scored[0]
+    check_memory(first.shape, sphere.count, budget, first.source)
+    yield Progress(0.0, "transfer function and noteworthiness")
+    ever_kept = np.zeros(first.shape, dtype=bool)
+    kept_counts = []
+    for _, inverse in provider.fields():
+        ever_kept |= inverse > 0
+        kept_counts.append(int(np.count_nonzero(inverse)))
+    if not ever_kept.any():
+        raise provider.nothing_to_score()
+    plan = plan_atoms(ever_kept, budget, provider.samples and backend.supports_samples)
+    check_js_time(sphere.count, plan.atoms)
+    return PreparedRun(provider, budget, plan, kept_counts)
+
+
+@dataclass(frozen=True, eq=False)
+class ViewScores:
+    """What the sweeps gave: ``entropy`` (steps, views), and the atom masses gathered for the JS matrix."""
+
+    entropy: np.ndarray
+    masses: SummedMasses
+
+    @property
+    def total(self) -> np.ndarray:
+        """Each view's entropy summed over the steps (a single volume's: its entropy)."""
+        return self.entropy.sum(axis=0)
+
+
+def sweep_views(backend: VisibilityBackend, prepared: PreparedRun, sphere: ViewSphere):
+    """Open the backend on each step and stream its summaries into a ``ViewScores`` (a sub-generator)."""
+    steps, views = len(prepared.provider.scored), sphere.count
+    entropy = np.zeros((steps, views))
+    masses = prepared.provider.masses(prepared.plan, views)
+    for i, volume in enumerate(prepared.volumes()):
+        backend.open(volume.fields)
+        for j, summary in enumerate(backend.summaries(sphere.directions)):
+            entropy[i, j] = summary.entropy
+            masses.add(j, summary)
+            where = f"view {j + 1}/{views}" if steps == 1 else f"step {i + 1}/{steps}, view {j + 1}/{views}"
+            yield Progress(0.9 * (i * views + j + 1) / (steps * views), where)
+    return ViewScores(entropy, masses)
+
+
+def view_distances(backend: VisibilityBackend, scores: ViewScores):
+    """The JS matrix between the views, on the backend's ``js_matrix_steps``: a generator of fractions done."""
+    return (yield from scores.masses.js_steps(backend.js_matrix_steps))
 
 
 @dataclass(frozen=True)
@@ -265,111 +379,86 @@ def view_records(
     ]
 
 
-def stream_views(backend, sphere: ViewSphere, plan: AtomPlan):
-    """Stream the backend's summaries into entropies and per-view normalised masses (a sub-generator)."""
-    entropy = np.empty(sphere.count)
-    masses = np.empty((sphere.count, len(plan.kept_blocks)), dtype=np.float32)
-    sample_masses = None if plan.samples is None else np.empty((sphere.count, len(plan.samples)), np.float32)
-    for i, summary in enumerate(backend.summaries(sphere.directions)):
-        entropy[i] = summary.entropy
-        # NOTE: divided by sigma here so that float32 keeps full relative precision at any scale.
-        scale = 1.0 / summary.sigma if summary.sigma > 0 else 0.0
-        masses[i] = summary.atom_mass[plan.kept_blocks] * scale
-        if sample_masses is not None:
-            sample_masses[i] = summary.sample_mass * scale
-        yield Progress(0.9 * (i + 1) / sphere.count, f"view {i + 1}/{sphere.count}")
-    return entropy, masses, sample_masses
+@dataclass(frozen=True)
+class Outcome:
+    """What a run found, for ``assemble_result``: the scores, the measures, a series' section, where it ran."""
+
+    scores: ViewScores
+    found: ViewMeasures
+    section: SeriesSection | None
+    backend: str
+    failure: str | None = None  # why the GPU backend fell back to numpy
 
 
-def js_for_plan(masses: np.ndarray, sample_masses: np.ndarray | None, plan: AtomPlan, js=measures.js_matrix_steps):
-    """The JS matrix over the plan's atoms, as a generator of fractions done (see ``measures.js_matrix_steps``).
-
-    ``masses`` are (V, kept blocks), normalised per view.
-    """
-    if sample_masses is None:
-        return (yield from js(masses))
-    return (
-        yield from measures.corrected_block_js(
-            masses, sample_masses, masses[:, plan.sample_columns], plan.sampled_fraction, js
-        )
+def assemble_result(prepared: PreparedRun, sphere: ViewSphere, outcome: Outcome, timings: dict) -> Result:
+    """The Result of a run; a series' views carry their conditional entropies and its section rides along."""
+    provider, scores = prepared.provider, outcome.scores
+    first, scored = provider.originals[0], provider.scored[0]
+    total = scores.total
+    settings = resolved_settings(
+        provider.settings, sphere, provider.tf, provider.value_range, outcome.found, prepared.plan.block,
+        scores.masses.atoms,
+    ) | provider.resolved(prepared.budget, scores.masses)  # fmt: skip
+    notes = provider.notes(prepared.kept_counts)
+    if outcome.failure:
+        notes.append(f"the GPU backend failed, numpy finished the run: {outcome.failure}")
+    per_step = None if outcome.section is None else scores.entropy
+    return Result(
+        source=first.source,
+        shape=list(first.shape),
+        spacing=list(first.spacing),
+        settings=settings,
+        backend=outcome.backend,
+        views=view_records(sphere, total, outcome.found, per_step),
+        representatives=outcome.found.partition.representatives.tolist(),  # region order: by the representative kind
+        best=int(np.argmax(total)),
+        timings=timings,
+        scored_shape=list(scored.shape) if scored is not first else None,
+        notes=notes,
+        center=[float(c) for c in first.center],
+        extent=[float(e) for e in first.extent],
+        series=outcome.section,
     )
+
+
+def score_views(
+    provider: FieldProvider, sphere: ViewSphere, backend: VisibilityBackend, started: float
+) -> Generator[Progress, None, Result]:
+    """The skeleton: prepare, sweep, JS matrix, measures, Result (``started``: when the run began, for timings)."""
+    timings: dict[str, float] = {}
+    prepared = yield from prepare(provider, sphere, backend)
+    timings["prepare"] = time.perf_counter() - started
+
+    clock = time.perf_counter()
+    with backend:
+        scores = yield from sweep_views(backend, prepared, sphere)
+        timings["visibility"] = time.perf_counter() - clock
+
+        clock = time.perf_counter()
+        yield Progress(0.9, "view distances")
+        js = yield from relay(view_distances(backend, scores), lambda f: Progress(0.9 + 0.07 * f, "view distances"))
+        ran_on, failure = backend.name, backend.failure  # after the JS: a GPU backend may have fallen back by then
+    timings["js_matrix"] = time.perf_counter() - clock
+
+    clock = time.perf_counter()
+    yield Progress(0.97, provider.measures_message)
+    found = view_measures(js, sphere, scores.total, provider.settings)
+    section = provider.section(scores.entropy, sphere, prepared.kept_counts)
+    timings["regions"] = time.perf_counter() - clock
+    timings["total"] = sum(timings.values())
+    return assemble_result(prepared, sphere, Outcome(scores, found, section, ran_on, failure), timings)
 
 
 def evaluate(
     volume: VolumeData,
     tf: TransferFunction,
     sphere: ViewSphere,
-    backend,
+    backend: VisibilityBackend,
     settings: Settings = Settings(),
     importance: VolumeData | None = None,
 ) -> Generator[Progress, None, Result]:
     """Score every view of ``sphere``; see the module docstring for how to drive it."""
-    timings: dict[str, float] = {}
-    clock = time.perf_counter()
-    original = volume
+    started = time.perf_counter()
     settings.check(sphere.count)
-    volume = scored_copy(volume, settings, backend)
-    if importance is not None and volume is not original:
-        importance = downsample(importance, max(volume.shape))
-    budget = settings.atom_budget or default_atom_budget(int(np.prod(volume.shape)))
-    check_memory(volume.shape, sphere.count, budget, volume.source)
-    yield Progress(0.0, "transfer function and noteworthiness")
-    value_range = tf.resolved_range(original.data)
-    opacity, inverse = prepare_fields(
-        volume, tf, settings, None if importance is None else importance.data, value_range
-    )
-    if not inverse.any():
-        if importance is not None and (opacity >= settings.opacity_threshold).any():
-            raise ViewselError("the importance is 0 on every voxel the transfer function shows", importance.source)
-        raise _nothing_to_score(volume, tf, settings.opacity_threshold)
-    plan = plan_atoms(inverse, budget, getattr(backend, "supports_samples", False))
-    check_js_time(sphere.count, plan.atoms)
-    timings["prepare"] = time.perf_counter() - clock
-
-    clock = time.perf_counter()
-    with backend:
-        extra = {} if plan.samples is None else {"samples": plan.samples}
-        swept = rescaled_opacity(opacity, min(original.spacing), min(volume.spacing))
-        backend.open(swept, volume.spacing, inverse, plan.block, **extra)
-        entropy, masses, sample_masses = yield from stream_views(backend, sphere, plan)
-        timings["visibility"] = time.perf_counter() - clock
-
-        clock = time.perf_counter()
-        yield Progress(0.9, "view distances")
-        on_backend = getattr(backend, "js_matrix", None)
-        js_steps = measures.as_steps(on_backend) if on_backend else measures.js_matrix_steps
-        js = yield from relay(
-            js_for_plan(masses, sample_masses, plan, js_steps), lambda f: Progress(0.9 + 0.07 * f, "view distances")
-        )
-        backend_name = backend.name  # after the JS matrix: a GPU backend may have fallen back by then
-        failure = getattr(backend, "failure", None)
-    timings["js_matrix"] = time.perf_counter() - clock
-
-    clock = time.perf_counter()
-    yield Progress(0.97, "likelihood, instability, regions")
-    found = view_measures(js, sphere, entropy, settings)
-    timings["regions"] = time.perf_counter() - clock
-
-    resolved = resolved_settings(settings, sphere, tf, value_range, found, plan.block, plan.atoms) | {
-        "atom_budget": budget,
-        "js_method": plan.method,
-        "importance": importance.source if importance is not None else None,
-    }
-    views = view_records(sphere, entropy, found)
-    representatives = found.partition.representatives.tolist()  # region order: ranked by the representative kind
-    timings["total"] = sum(timings.values())
-    return Result(
-        source=original.source,
-        shape=list(original.shape),
-        spacing=list(original.spacing),
-        settings=resolved,
-        backend=backend_name,
-        views=views,
-        representatives=representatives,
-        best=int(np.argmax(entropy)),
-        timings=timings,
-        scored_shape=list(volume.shape) if volume is not original else None,
-        notes=list(volume.notes) + ([f"the GPU backend failed, numpy finished the run: {failure}"] if failure else []),
-        center=[float(c) for c in original.center],
-        extent=[float(e) for e in original.extent],
-    )
+    provider = SingleVolume(volume, tf, settings, backend, importance)
+    return (yield from score_views(provider, sphere, backend, started))

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""The outcome of a view evaluation, and its JSON form (schema ``blender_viewsel.result/1``)."""
+"""The outcome of a view evaluation, its JSON form (schema ``blender_viewsel.result/1``), and readers of it."""
 
 from __future__ import annotations
 
@@ -7,6 +7,8 @@ import json
 import math
 import os
 from dataclasses import asdict, dataclass, field, fields
+
+import numpy as np
 
 from .errors import ViewselError
 
@@ -179,6 +181,20 @@ class Result:
                 return cls.from_dict(json.load(handle))
         except (OSError, ValueError, KeyError, TypeError) as error:
             raise ViewselError(f"not a readable result file ({error})", path) from None
+
+
+def conditional_entropies(result: Result) -> np.ndarray:
+    """(steps, views) conditional entropies of a series Result, in memory or read back from JSON."""
+    if result.series is None or any(v.conditional_entropy is None for v in result.views):
+        raise ViewselError("not a time-series result: its views have no conditional_entropy")
+    return np.asarray([v.conditional_entropy for v in result.views], dtype=np.float64).T
+
+
+def path_views(result: Result) -> list[int]:
+    """The camera path's view per step of a series Result."""
+    if result.series is None:
+        raise ViewselError("not a time-series result: it has no camera path")
+    return [p.view for p in result.series.path]
 
 
 _VIEW_FIELDS = tuple(f.name for f in fields(ViewRecord))

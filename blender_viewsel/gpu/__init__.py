@@ -1,10 +1,14 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Visibility backends behind one interface (see ``base.VisibilityBackend``).
+"""Every visibility backend, the numpy reference included, behind one contract (``base.VisibilityBackend``).
 
-``select_backend(name)`` gives a backend and a one-line reason for it. A GPU backend comes wrapped in
-``FallbackBackend``: if it fails to start or fails mid-run, the run goes on on numpy after a one-line
-warning, and ``backend.name`` says which backend actually ran. Nothing here imports bpy or moderngl
-until a backend is asked for.
+``numpy_backend`` is the portable CPU reference; ``moderngl_backend`` and ``blender_backend`` are the GL
+ones (their shared host side in ``common``, their GLSL in ``shaders/``). ``select_backend(name)`` gives a
+backend and a one-line reason for it. A GPU backend comes wrapped in ``FallbackBackend``: if it fails to
+start or fails mid-run, the run goes on on numpy after a one-line warning, and ``backend.name`` says which
+backend actually ran. Nothing here imports bpy or moderngl until a backend is asked for.
+
+A new backend is one new module implementing ``VisibilityBackend`` plus its registration here: a line in
+``BACKEND_CHOICES`` and, for a GPU one that ``auto`` may pick, a starter in ``_GPU_STARTERS``.
 """
 
 from __future__ import annotations
@@ -16,18 +20,27 @@ from collections.abc import Callable, Iterable, Iterator
 import numpy as np
 
 from ..core.errors import ViewselError
-from .base import ViewSummary, VisibilityBackend
+from .base import ViewSummary, VisibilityBackend, VolumeFields
 from .common import VolumeTooLargeForGPU, is_software_renderer
 from .numpy_backend import NumpyBackend
 
-BACKENDS = ("auto", "numpy", "blender", "moderngl")
+# (name, label, what it is) of every choice, for the command line and the panel.
+BACKEND_CHOICES = (
+    ("auto", "Auto", "A GPU when there is a real one, else numpy"),
+    ("numpy", "CPU (numpy)", "The portable reference"),
+    ("blender", "Blender GPU", "Blender's gpu module"),
+    ("moderngl", "ModernGL", "A standalone OpenGL context"),
+)
+BACKENDS = tuple(choice[0] for choice in BACKEND_CHOICES)
 
 __all__ = [
     "BACKENDS",
+    "BACKEND_CHOICES",
     "FallbackBackend",
     "NumpyBackend",
     "ViewSummary",
     "VisibilityBackend",
+    "VolumeFields",
     "VolumeTooLargeForGPU",
     "is_software_renderer",
     "select_backend",
@@ -47,7 +60,7 @@ class FallbackBackend(VisibilityBackend):
         self.log = log
         self.active: VisibilityBackend = primary
         self.failure: str | None = None  # why it fell back, for the run's record
-        self._opened = None
+        self._opened: VolumeFields | None = None
 
     @property
     def name(self) -> str:
@@ -56,13 +69,16 @@ class FallbackBackend(VisibilityBackend):
 
     @property
     def supports_samples(self) -> bool:
-        """Whether u at single voxels (``samples``) can be asked for: the primary's say (numpy, after a
-        fallback, supports them too)."""
-        return bool(getattr(self.primary, "supports_samples", False))
+        """The primary's say (numpy, after a fallback, supports samples too)."""
+        return self.primary.supports_samples
 
     @property
     def renderer(self) -> str | None:
-        return getattr(self.active, "renderer", None)
+        return self.active.renderer
+
+    @property
+    def is_software(self) -> bool:
+        return self.active.is_software
 
     def _fall_back(self, error: BaseException, when: str) -> None:
         self.failure = f"{self.primary.name} backend failed {when}: {_one_line(error)}"
@@ -72,56 +88,39 @@ class FallbackBackend(VisibilityBackend):
             self.primary.close()
         self.active = NumpyBackend()
         if self._opened is not None:
-            self._open(self.active)
+            self.active.open(self._opened)
 
     def max_resolution(self, block: int | None = None) -> int | None:
         """Longest axis the active backend takes (None: no limit)."""
-        limit = getattr(self.active, "max_resolution", None)
-        if limit is None:
-            return None
         try:
-            return limit(block)
+            return self.active.max_resolution(block)
         except Exception as error:  # noqa: BLE001
             self._fall_back(error, "to start")
             return None
 
-    def _open(self, backend: VisibilityBackend) -> None:
-        *fields, samples = self._opened
-        # NOTE: ``samples`` only where asked for: a backend without sample support need not take the argument.
-        if samples is None:
-            backend.open(*fields)
-        else:
-            backend.open(*fields, samples=samples)
-
-    def open(
-        self,
-        opacity: np.ndarray,
-        spacing,
-        inverse_weight: np.ndarray | None = None,
-        block: int = 1,
-        samples: np.ndarray | None = None,
-    ) -> None:
-        self._opened = (opacity, spacing, inverse_weight, block, samples)
+    def open(self, fields: VolumeFields) -> None:
+        self._opened = fields
         try:
-            self._open(self.active)
+            self.active.open(fields)
         except Exception as error:
             if self.active is not self.primary:
                 raise
             self._fall_back(error, "to start")
 
-    def _call(self, method: str, *args):
+    def _call(self, method: Callable[[VisibilityBackend], object]):
+        """``method`` of the active backend; once on numpy if the primary fails it."""
         if self.active is self.primary:
             try:
-                return getattr(self.active, method)(*args)
+                return method(self.active)
             except Exception as error:  # noqa: BLE001
                 self._fall_back(error, "mid-run")
-        return getattr(self.active, method)(*args)
+        return method(self.active)
 
     def visibility(self, direction) -> np.ndarray:
-        return self._call("visibility", direction)
+        return self._call(lambda backend: backend.visibility(direction))
 
     def summary(self, direction) -> ViewSummary:
-        return self._call("summary", direction)
+        return self._call(lambda backend: backend.summary(direction))
 
     def summaries(self, directions: Iterable) -> Iterator[ViewSummary]:
         directions = list(directions)
@@ -136,26 +135,33 @@ class FallbackBackend(VisibilityBackend):
                 self._fall_back(error, "mid-run")
         yield from self.active.summaries(directions[done:])
 
-    def js_matrix(self, probabilities: np.ndarray) -> np.ndarray:
-        """The JS matrix on the GPU where the active backend can, else (or if that fails) ``core.measures``'."""
-        gpu_js = getattr(self.active, "js_matrix", None)
-        if gpu_js is not None:
-            try:
-                return gpu_js(probabilities)
-            except Exception as error:  # noqa: BLE001
-                self.log(f"warning: JS matrix on {self.active.name} failed ({_one_line(error)}); computing it on numpy")
-        from ..core.measures import js_matrix
-
-        return js_matrix(probabilities)
+    def js_matrix_steps(self, probabilities: np.ndarray):
+        """The active backend's JS matrix; if the GPU fails at it, ``core.measures``' (the run stays on the GPU)."""
+        try:
+            return (yield from self.active.js_matrix_steps(probabilities))
+        except Exception as error:  # noqa: BLE001
+            if self.active is not self.primary:
+                raise
+            self.log(f"warning: JS matrix on {self.active.name} failed ({_one_line(error)}); computing it on numpy")
+        return (yield from super().js_matrix_steps(probabilities))
 
     def close(self) -> None:
         for backend in {id(b): b for b in (self.primary, self.active)}.values():
             backend.close()
 
 
-def _start_blender(import_bpy: bool):
-    """A started BlenderGPUBackend (its GPU context checked), or raise."""
-    if not import_bpy and "bpy" not in sys.modules:
+def _inside_blender() -> bool:
+    """Whether this is Blender itself, not a plain Python process that imported the bpy module.
+
+    NOTE: reading a .vdb imports the bpy module for its openvdb: that is no reason to pick Blender's gpu.
+    """
+    bpy = sys.modules.get("bpy")
+    return bpy is not None and not bpy.app.module
+
+
+def _start_blender(asked: bool):
+    """A started BlenderGPUBackend (its GPU context checked), or raise; ``auto`` uses it only inside Blender."""
+    if not asked and not _inside_blender():
         raise RuntimeError("not running inside Blender")
     import bpy  # noqa: F401 - the bpy module (or Blender itself) provides gpu
 
@@ -166,7 +172,7 @@ def _start_blender(import_bpy: bool):
     return backend
 
 
-def _start_moderngl():
+def _start_moderngl(asked: bool):
     from .moderngl_backend import ModernGLBackend
 
     backend = ModernGLBackend()
@@ -176,6 +182,10 @@ def _start_moderngl():
         backend.close()
         raise
     return backend
+
+
+# How to start each GPU backend (``asked``: the user named it), in the order ``auto`` tries them.
+_GPU_STARTERS: dict[str, Callable[[bool], VisibilityBackend]] = {"blender": _start_blender, "moderngl": _start_moderngl}
 
 
 def select_backend(name: str = "auto", *, log: Callable[[str], None] = print) -> tuple[VisibilityBackend, str]:
@@ -189,10 +199,9 @@ def select_backend(name: str = "auto", *, log: Callable[[str], None] = print) ->
         raise ViewselError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}")
     if name == "numpy":
         return NumpyBackend(), "numpy: asked for"
-    starters = {"blender": lambda: _start_blender(name == "blender"), "moderngl": _start_moderngl}
     if name != "auto":
         try:
-            backend = starters[name]()
+            backend = _GPU_STARTERS[name](True)
         except Exception as error:  # noqa: BLE001
             log(f"warning: the {name} backend could not start ({_one_line(error)}); continuing on numpy")
             return NumpyBackend(), f"numpy: the {name} backend could not start ({_one_line(error)})"
@@ -202,9 +211,9 @@ def select_backend(name: str = "auto", *, log: Callable[[str], None] = print) ->
         return FallbackBackend(backend, log), reason
     notes = []
     software = []
-    for candidate in ("blender", "moderngl"):
+    for candidate, start in _GPU_STARTERS.items():
         try:
-            backend = starters[candidate]()
+            backend = start(False)
         except Exception as error:  # noqa: BLE001
             notes.append(f"{candidate}: {_one_line(error)}")
             continue

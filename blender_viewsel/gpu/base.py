@@ -1,10 +1,20 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""The interface every visibility backend implements.
+"""The contract every visibility backend keeps.
 
-A backend is opened on one volume (opacity, spacing, the inverse
-noteworthiness 1/W that is 0 on voxels left out, the atom block edge) and
-then streams, view by view, a ``ViewSummary``: the sums the measures need,
-so that the full visibility volume need not leave the backend.
+A backend is opened on one volume (``open(VolumeFields(...))``) and then streams, view by view, a
+``ViewSummary``: the sums the measures need, so that the full visibility volume need not leave it.
+
+Required: ``name``, ``open``, ``visibility`` and ``summary``. Every optional capability has a default
+here, which a backend overrides where it can do better; callers never probe for one:
+
+- ``supports_samples`` (False): it reports u at single voxels (``VolumeFields.samples``).
+- ``max_resolution(block)`` (None, no limit): the longest axis it can hold; the pipeline scores a
+  downsampled copy beyond it.
+- ``summaries(directions)`` (one ``summary`` after another): a batched sweep.
+- ``js_matrix_steps(probabilities)`` (``core.measures`` on the CPU): the JS matrix on the device.
+- ``failure`` (None): why the run fell back to numpy (``FallbackBackend`` sets it); the Result notes it.
+- ``renderer`` (None) and ``is_software`` (False): what it runs on, for the reason ``select_backend`` gives.
+- ``close()`` (nothing): free what ``open`` allocated.
 """
 
 from __future__ import annotations
@@ -14,6 +24,33 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
+
+from ..core.measures import js_matrix_steps
+
+
+@dataclass(frozen=True, eq=False)
+class VolumeFields:
+    """What a backend is opened on.
+
+    ``opacity`` is per voxel, for a step of one voxel (the pipeline rescales a downsampled copy's);
+    ``spacing`` the voxel size along x, y, z; ``inverse_weight`` 1/W on the kept voxels and 0 elsewhere
+    (None when only ``visibility`` is asked for); ``block`` the atom block edge; ``samples`` flat
+    [x, y, z] indices of voxels whose u is reported one by one (only where ``supports_samples``).
+    """
+
+    opacity: np.ndarray
+    spacing: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    inverse_weight: np.ndarray | None = None
+    block: int = 1
+    samples: np.ndarray | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "spacing", tuple(float(s) for s in self.spacing))
+        object.__setattr__(self, "block", int(self.block))
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return tuple(int(n) for n in self.opacity.shape)
 
 
 @dataclass(frozen=True)
@@ -40,10 +77,13 @@ class ViewSummary:
 
 
 class VisibilityBackend(ABC):
-    """Open on a volume, then ask for visibility or per-view summaries."""
+    """Open on a volume, then ask for visibility or per-view summaries (see the module docstring)."""
 
     name = "abstract"
     supports_samples = False
+    failure: str | None = None
+    renderer: str | None = None
+    is_software = False
 
     def __enter__(self):
         return self
@@ -52,32 +92,30 @@ class VisibilityBackend(ABC):
         self.close()
 
     @abstractmethod
-    def open(
-        self,
-        opacity: np.ndarray,
-        spacing,
-        inverse_weight: np.ndarray | None = None,
-        block: int = 1,
-        samples: np.ndarray | None = None,
-    ) -> None:
-        """Upload a volume. ``inverse_weight`` may be None when only visibility is asked for.
-
-        ``samples`` (flat [x, y, z] voxel indices) asks for ``ViewSummary.sample_mass``, where
-        ``supports_samples`` is true.
-        """
+    def open(self, fields: VolumeFields) -> None:
+        """Take a volume, replacing any opened before."""
 
     @abstractmethod
     def visibility(self, direction) -> np.ndarray:
         """Visibility at every voxel centre, float32 [x, y, z]."""
+
+    @abstractmethod
+    def summary(self, direction) -> ViewSummary:
+        """The summary of one view (needs ``inverse_weight``)."""
 
     def summaries(self, directions: Iterable) -> Iterator[ViewSummary]:
         """One summary per direction, in order."""
         for direction in directions:
             yield self.summary(direction)
 
-    @abstractmethod
-    def summary(self, direction) -> ViewSummary:
-        """The summary of one view."""
+    def max_resolution(self, block: int | None = None) -> int | None:
+        """The longest axis this backend holds (with atom blocks of edge ``block``); None: no limit."""
+        return None
+
+    def js_matrix_steps(self, probabilities: np.ndarray):
+        """JS(i, j) in bits between the rows of ``probabilities`` (V, A), as a generator that yields the
+        share done and returns the matrix (the form of ``core.measures.js_matrix_steps``, the default)."""
+        return js_matrix_steps(probabilities)
 
     def close(self) -> None:  # noqa: B027 - optional hook, most backends free things here
         """Free what ``open`` allocated; safe to call twice."""

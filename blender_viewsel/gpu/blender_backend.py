@@ -17,19 +17,19 @@ from __future__ import annotations
 import os
 import tempfile
 from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..core.visibility import block_shape
 from . import shaders
-from .base import ViewSummary
+from .base import ViewSummary, VolumeFields
 from .common import (
     DEFAULT_MEMORY_BUDGET,
     GLBackend,
     VolumeTooLargeForGPU,
     is_software_renderer,
     js_from_partials,
-    largest_cube,
     sample_slices,
     summaries_from_atoms,
     view_parameters,
@@ -53,9 +53,10 @@ def _probe() -> None:
 def ensure_gpu_context() -> str:
     """Make Blender's ``gpu`` module usable (background mode needs a render first); say how it got there.
 
-    WORKAROUND: in background mode every ``gpu`` call raises until a render has set up the GPU context
-    (DESIGN.md section 5). A tiny Workbench render of a temporary scene does it; the datablocks it made
-    are removed again, the user's scene is left as it was.
+    WORKAROUND: in background mode every ``gpu`` call raises "GPU functions for drawing are not available
+    in background mode" until a render has set up the GPU context (checked on the bpy 4.5 and 5.x wheels).
+    A tiny Workbench render of a temporary scene does it; the datablocks it made are removed again, the
+    user's scene is left as it was.
     """
     import bpy
 
@@ -93,7 +94,7 @@ def ensure_gpu_context() -> str:
 
 
 def _to_numpy(buffer, shape) -> np.ndarray:
-    # WORKAROUND: np.asarray of a multi-dimensional gpu Buffer has wrong strides (DESIGN.md section 5).
+    # WORKAROUND: np.asarray of a multi-dimensional gpu Buffer has wrong strides; its flat buffer is right.
     return np.asarray(buffer).ravel(order="K").reshape(shape)
 
 
@@ -102,6 +103,32 @@ def _float_buffer(array: np.ndarray):
 
     flat = np.ascontiguousarray(array, dtype=np.float32).ravel()  # Buffer('FLOAT') reads float32 only
     return gpu.types.Buffer("FLOAT", flat.size, flat)
+
+
+@dataclass(frozen=True, eq=False)
+class _Batch:
+    """One batch of views that share a sweep axis and sign, laid out on the GPU.
+
+    ``slice_shape`` is a slice's (n1, n2); ``tiles`` the atom blocks per slice; the atom atlas (of
+    ``atlas_size``) holds a strip per layer of blocks, ``per_column`` strips to a column. ``params`` is
+    the (2, views, 4) table of look-back offsets and exponents; ``samples`` (width, rows, table texture,
+    offsets, order) where the sampled voxels are read.
+    """
+
+    axis: int
+    reverse: bool
+    views: int
+    slices: int
+    slice_shape: tuple[int, int]
+    tiles: tuple[int, int]
+    per_column: int
+    atlas_size: tuple[int, int]
+    params: np.ndarray
+    samples: tuple | None = None
+
+    def strip_origin(self, layer: int) -> tuple[int, int]:
+        """Where a layer's strip of atom sums starts in the atlas (x, y)."""
+        return (layer // self.per_column) * self.views * self.tiles[1], (layer % self.per_column) * self.tiles[0]
 
 
 class BlenderGPUBackend(GLBackend):
@@ -150,10 +177,6 @@ class BlenderGPUBackend(GLBackend):
         # Without a block edge, check with blocks as large as a slice (atoms assumed few: an atom budget).
         edge = max(shape) if block is None else block
         return all(self._batch_layout(shape, edge, axis, 1) is not None for axis in range(3))
-
-    def max_resolution(self, block: int | None = None) -> int:
-        """The longest cube edge this GPU takes; with ``block`` the atom atlas must fit too."""
-        return largest_cube(lambda n: self._fits((n, n, n), block))
 
     def _batch_layout(self, shape, block: int, axis: int, views: int):
         """(slice shape, tiles, strips per column, atlas width, height) for ``views`` views, None when too big."""
@@ -252,25 +275,18 @@ class BlenderGPUBackend(GLBackend):
 
     # -- the interface --------------------------------------------------------------------------------------------
 
-    def open(
-        self,
-        opacity: np.ndarray,
-        spacing,
-        inverse_weight: np.ndarray | None = None,
-        block: int = 1,
-        samples: np.ndarray | None = None,
-    ) -> None:
+    def open(self, fields: VolumeFields) -> None:
         import gpu
 
         self._ready()
         self.close_volume()
-        fields = self.begin_open(opacity, spacing, inverse_weight, block, samples)
+        packed = self.begin_open(fields)
         x, y, z = self.shape
-        self._volume = gpu.types.GPUTexture((z, y, x), format="RG32F", data=_float_buffer(fields))
+        self._volume = gpu.types.GPUTexture((z, y, x), format="RG32F", data=_float_buffer(packed))
         count = self.sample_count
         if count:
             # Per axis an RG32F table of the sorted entries: (texel in the slice, exact as a float below 2^24; 1/W).
-            weights = fields[..., 1].ravel()[self.samples]
+            weights = packed[..., 1].ravel()[self.samples]
             width = min(count, self.max_texture_size)
             rows = -(-count // width)
             for axis in range(3):
@@ -327,123 +343,157 @@ class BlenderGPUBackend(GLBackend):
 
         if self._volume is None:
             raise RuntimeError("open() the backend first")
+        batch = self._plan_batch(directions, sampled=on_slice is None and self.sample_count > 0)
+        passes = None
+        try:
+            passes = self._passes(batch)
+            order = range(batch.slices - 1, -1, -1) if batch.reverse else range(batch.slices)
+            for k, s in enumerate(order):
+                state = self._step_pass(passes, batch, k, s)
+                if on_slice is not None:
+                    on_slice(s, state)
+                    continue
+                if batch.samples is not None:
+                    self._sample_pass(passes, batch, s, state)
+                following = s - 1 if batch.reverse else s + 1
+                if k == batch.slices - 1 or following // self.block != s // self.block:
+                    self._reduce_pass(passes, batch, s // self.block, state)
+            if on_slice is not None:
+                return []
+            image, sample_mass = self._read_back(passes, batch)
+        finally:
+            gpu.shader.unbind()
+            passes = None  # GPUTexture has no free(): dropping the references frees them
+        return self._summaries_of(image, sample_mass, batch)
+
+    def _plan_batch(self, directions, sampled: bool) -> _Batch:
+        """The layout of one batch on the GPU, or raise when it does not fit."""
         params = [view_parameters(d, self.spacing) for d in directions]
         axis, reverse = params[0][:2]
-        count, views = self.shape[axis], len(directions)
+        views = len(directions)
         layout = self._batch_layout(self.shape, self.block, axis, views)
         if layout is None:
             raise VolumeTooLargeForGPU("batch does not fit the GPU", self.max_resolution(self.block))
-        (n1, n2), (b1, b2), per_column, atlas_w, atlas_h = layout
-        sampled = on_slice is None and self.sample_count > 0
+        slice_shape, tiles, per_column, atlas_w, atlas_h = layout
+        samples = None
         if sampled:
             sample_layout = self._sample_layout(views)
             if sample_layout is None:
                 raise VolumeTooLargeForGPU("the sampled voxels of a batch do not fit the GPU", 0)
-            sample_w, sample_rows = sample_layout
-            sample_table, offsets, sample_order = self._sample_tables[axis]
+            samples = (*sample_layout, *self._sample_tables[axis])
         table = np.zeros((2, views, 4), dtype=np.float32)
         for v, (_, _, f, w, exponent) in enumerate(params):
             table[0, v] = (*f, *w)
             table[1, v, 0] = exponent
-        owned = []
-        try:
-            param_tex = gpu.types.GPUTexture((views, 2), format="RGBA32F", data=_float_buffer(table))
-            states = [gpu.types.GPUTexture((views * n2, n1), format="RGBA32F") for _ in range(2)]
-            atlas = gpu.types.GPUTexture((atlas_w, atlas_h), format="RGBA32F")
-            owned = [param_tex, *states, atlas]
-            targets = [gpu.types.GPUFrameBuffer(color_slots=(t,)) for t in (*states, atlas)]
-            if sampled:
-                sample_target = gpu.types.GPUTexture((views * sample_w, sample_rows), format="R32F")
-                owned.append(sample_target)
-                targets.append(gpu.types.GPUFrameBuffer(color_slots=(sample_target,)))
-                pick = self._shader("sample")
-                pick_quad = self._quad(pick)
-                pick.bind()
-                pick.uniform_int("slice_shape", (n1, n2))
-                pick.uniform_int("width", sample_w)
-                pick.uniform_int("table_width", int(sample_table.width))
-            step, reduce = self._shader("sweep"), self._shader("reduce")
-            step_quad, reduce_quad = self._quad(step), self._quad(reduce)
-            gpu.state.blend_set("NONE")
-            gpu.state.depth_test_set("NONE")
-            step.bind()
-            step.uniform_sampler("volume", self._volume)
-            step.uniform_sampler("params", param_tex)
-            step.uniform_int("slice_shape", (n1, n2))
-            step.uniform_int("axis", axis)
-            reduce.bind()
-            reduce.uniform_int("slice_shape", (n1, n2))
-            reduce.uniform_int("tiles", (b1, b2))
-            reduce.uniform_int("block", self.block)
-            order = range(count - 1, -1, -1) if reverse else range(count)
-            previous = None
-            for k, s in enumerate(order):
-                src, dst = (k + 1) & 1, k & 1
-                layer = s // self.block
-                step.bind()
-                # NOTE: texture slots are global state, shared by the passes: the reduce and sample passes bind
-                # their "state" to slot 0, where GL keeps the 3D volume apart from it but Metal and Vulkan do not.
-                step.uniform_sampler("volume", self._volume)
-                step.uniform_sampler("previous", states[src])
-                step.uniform_int("slice", s)
-                step.uniform_int("first", int(k == 0))
-                step.uniform_int("fresh", int(previous is None or previous // self.block != layer))
-                self._draw(targets[dst], step, step_quad)
-                previous = s
-                if on_slice is not None:
-                    on_slice(s, states[dst])
-                    continue
-                if sampled and offsets[s + 1] > offsets[s]:
-                    lo, hi = int(offsets[s]), int(offsets[s + 1])
-                    r0, r1 = lo // sample_w, (hi - 1) // sample_w + 1
-                    pick.bind()
-                    # The step pass has bound "previous" to the table's slot since.
-                    pick.uniform_sampler("table", sample_table)
-                    pick.uniform_sampler("state", states[dst])
-                    pick.uniform_int("entry_range", (lo, hi))
-                    self._draw(
-                        targets[3],
-                        pick,
-                        pick_quad,
-                        (-1.0, 2.0 * r0 / sample_rows - 1.0, 1.0, 2.0 * r1 / sample_rows - 1.0),
-                    )
-                following = s - 1 if reverse else s + 1
-                if k == count - 1 or following // self.block != layer:
-                    x0 = (layer // per_column) * views * b2
-                    y0 = (layer % per_column) * b1
-                    rect = (
-                        2.0 * x0 / atlas_w - 1.0,
-                        2.0 * y0 / atlas_h - 1.0,
-                        2.0 * (x0 + views * b2) / atlas_w - 1.0,
-                        2.0 * (y0 + b1) / atlas_h - 1.0,
-                    )
-                    reduce.bind()
-                    reduce.uniform_sampler("state", states[dst])
-                    reduce.uniform_int("origin", (x0, y0))
-                    self._draw(targets[2], reduce, reduce_quad, rect)
-            if on_slice is not None:
-                return []
-            image = _to_numpy(atlas.read(), (atlas_h, atlas_w, 4))
-            sample_mass = None
-            if sampled:
-                picked = _to_numpy(sample_target.read(), (sample_rows, views, sample_w))
-                picked = picked.transpose(1, 0, 2).reshape(views, -1)[:, : self.sample_count]
-                sample_mass = np.empty_like(picked)
-                sample_mass[:, sample_order] = picked
-            elif self.samples is not None:
-                sample_mass = np.zeros((views, 0), dtype=np.float32)
-        finally:
-            gpu.shader.unbind()
-            owned.clear()  # GPUTexture has no free(): dropping the references frees them
-        layers = block_shape(self.shape, self.block)[axis]
+        return _Batch(axis, reverse, views, self.shape[axis], slice_shape, tiles, per_column, (atlas_w, atlas_h),
+                      table, samples)  # fmt: skip
+
+    def _passes(self, batch: _Batch) -> dict:
+        """The batch's targets (two ping-pong states, the atom atlas, the sample target) and its shaders,
+        with the uniforms that stay the same over the sweep."""
+        import gpu
+
+        (n1, n2), (atlas_w, atlas_h) = batch.slice_shape, batch.atlas_size
+        passes = {"params": gpu.types.GPUTexture((batch.views, 2), format="RGBA32F", data=_float_buffer(batch.params))}
+        passes["states"] = [gpu.types.GPUTexture((batch.views * n2, n1), format="RGBA32F") for _ in range(2)]
+        passes["atlas"] = gpu.types.GPUTexture((atlas_w, atlas_h), format="RGBA32F")
+        passes["targets"] = [gpu.types.GPUFrameBuffer(color_slots=(t,)) for t in (*passes["states"], passes["atlas"])]
+        if batch.samples is not None:
+            sample_w, sample_rows, table = batch.samples[:3]
+            passes["sampled"] = gpu.types.GPUTexture((batch.views * sample_w, sample_rows), format="R32F")
+            passes["targets"].append(gpu.types.GPUFrameBuffer(color_slots=(passes["sampled"],)))
+            pick = passes["pick"] = self._shader("sample")
+            passes["pick_quad"] = self._quad(pick)
+            pick.bind()
+            pick.uniform_int("slice_shape", (n1, n2))
+            pick.uniform_int("width", sample_w)
+            pick.uniform_int("table_width", int(table.width))
+        step, reduce = passes["step"], passes["reduce"] = self._shader("sweep"), self._shader("reduce")
+        passes["step_quad"], passes["reduce_quad"] = self._quad(step), self._quad(reduce)
+        gpu.state.blend_set("NONE")
+        gpu.state.depth_test_set("NONE")
+        step.bind()
+        step.uniform_sampler("volume", self._volume)
+        step.uniform_sampler("params", passes["params"])
+        step.uniform_int("slice_shape", (n1, n2))
+        step.uniform_int("axis", batch.axis)
+        reduce.bind()
+        reduce.uniform_int("slice_shape", (n1, n2))
+        reduce.uniform_int("tiles", batch.tiles)
+        reduce.uniform_int("block", self.block)
+        return passes
+
+    def _step_pass(self, passes: dict, batch: _Batch, k: int, s: int):
+        """Advance every view of the batch to slice ``s`` (the ``k``-th of the sweep); returns the new state."""
+        step, states = passes["step"], passes["states"]
+        previous = None if k == 0 else (s + 1 if batch.reverse else s - 1)
+        step.bind()
+        # NOTE: texture slots are global state, shared by the passes: the reduce and sample passes bind
+        # their "state" to slot 0, where GL keeps the 3D volume apart from it but Metal and Vulkan do not.
+        step.uniform_sampler("volume", self._volume)
+        step.uniform_sampler("previous", states[(k + 1) & 1])
+        step.uniform_int("slice", s)
+        step.uniform_int("first", int(k == 0))
+        step.uniform_int("fresh", int(previous is None or previous // self.block != s // self.block))
+        self._draw(passes["targets"][k & 1], step, passes["step_quad"])
+        return states[k & 1]
+
+    def _sample_pass(self, passes: dict, batch: _Batch, s: int, state) -> None:
+        """Copy u at the sampled voxels of slice ``s`` (if it holds any) into the sample target."""
+        sample_w, sample_rows, table, offsets, _ = batch.samples
+        if offsets[s + 1] <= offsets[s]:
+            return
+        lo, hi = int(offsets[s]), int(offsets[s + 1])
+        r0, r1 = lo // sample_w, (hi - 1) // sample_w + 1
+        pick = passes["pick"]
+        pick.bind()
+        # The step pass has bound "previous" to the table's slot since.
+        pick.uniform_sampler("table", table)
+        pick.uniform_sampler("state", state)
+        pick.uniform_int("entry_range", (lo, hi))
+        rect = (-1.0, 2.0 * r0 / sample_rows - 1.0, 1.0, 2.0 * r1 / sample_rows - 1.0)
+        self._draw(passes["targets"][3], pick, passes["pick_quad"], rect)
+
+    def _reduce_pass(self, passes: dict, batch: _Batch, layer: int, state) -> None:
+        """Add up the finished layer's tiles into its strip of the atom atlas."""
+        (b1, b2), (atlas_w, atlas_h) = batch.tiles, batch.atlas_size
+        x0, y0 = batch.strip_origin(layer)
+        rect = (
+            2.0 * x0 / atlas_w - 1.0,
+            2.0 * y0 / atlas_h - 1.0,
+            2.0 * (x0 + batch.views * b2) / atlas_w - 1.0,
+            2.0 * (y0 + b1) / atlas_h - 1.0,
+        )
+        reduce = passes["reduce"]
+        reduce.bind()
+        reduce.uniform_sampler("state", state)
+        reduce.uniform_int("origin", (x0, y0))
+        self._draw(passes["targets"][2], reduce, passes["reduce_quad"], rect)
+
+    def _read_back(self, passes: dict, batch: _Batch) -> tuple[np.ndarray, np.ndarray | None]:
+        """The atom atlas, and each view's u at the sampled voxels in ``samples`` order."""
+        atlas_w, atlas_h = batch.atlas_size
+        image = _to_numpy(passes["atlas"].read(), (atlas_h, atlas_w, 4))
+        if batch.samples is None:
+            return image, None if self.samples is None else np.zeros((batch.views, 0), dtype=np.float32)
+        sample_w, sample_rows, _, _, sample_order = batch.samples
+        picked = _to_numpy(passes["sampled"].read(), (sample_rows, batch.views, sample_w))
+        picked = picked.transpose(1, 0, 2).reshape(batch.views, -1)[:, : self.sample_count]
+        sample_mass = np.empty_like(picked)
+        sample_mass[:, sample_order] = picked
+        return image, sample_mass
+
+    def _summaries_of(self, image: np.ndarray, sample_mass, batch: _Batch) -> list[ViewSummary]:
+        """Each view's summary from the atom atlas: its strips in the original [x, y, z] block order."""
+        (b1, b2), views = batch.tiles, batch.views
+        layers = block_shape(self.shape, self.block)[batch.axis]
         sums = np.empty((views, layers, b1, b2, 2), dtype=np.float32)
         for layer in range(layers):
-            x0 = (layer // per_column) * views * b2
-            y0 = (layer % per_column) * b1
+            x0, y0 = batch.strip_origin(layer)
             strip = image[y0 : y0 + b1, x0 : x0 + views * b2, :2]
             sums[:, layer] = strip.reshape(b1, views, b2, 2).transpose(1, 0, 2, 3)
         # Block grid in sweep-axis order -> the original [x, y, z] block grid, flattened in C order.
-        sums = np.moveaxis(sums, 1, 1 + axis).reshape(views, -1, 2)
+        sums = np.moveaxis(sums, 1, 1 + batch.axis).reshape(views, -1, 2)
         return summaries_from_atoms(sums, sample_mass)
 
     # -- JS matrix ------------------------------------------------------------------------------------------------

@@ -4,14 +4,17 @@
 from __future__ import annotations
 
 import math
+from abc import abstractmethod
 
 import numpy as np
 
 from ..core.errors import ViewselError
+from ..core.measures import as_steps
 from ..core.visibility import block_shape, sweep_geometry
-from .base import ViewSummary, VisibilityBackend
+from .base import ViewSummary, VisibilityBackend, VolumeFields
 
-# Renderer strings of CPU rasterisers: GL there is slower than numpy (DESIGN.md section 5).
+# Renderer strings of CPU rasterisers: GL there runs 5-25x slower than the numpy backend (bench/bench_backends.py
+# measures it on Mesa llvmpipe), so ``auto`` never picks one.
 SOFTWARE_RENDERERS = ("llvmpipe", "softpipe", "swrast", "software", "lavapipe", "swiftshader", "microsoft basic")
 
 # Finite stand-in for log(0) (an opaque voxel): exp(-1e4 * exponent) is exactly 0 in float32, like numpy's exp(-inf).
@@ -43,26 +46,33 @@ def log_transmit(opacity: np.ndarray) -> np.ndarray:
 
 
 class GLBackend(VisibilityBackend):
-    """What the two GL backends share: how ``open`` starts, and one view's summary as a batch of one."""
+    """What the two GL backends share: how ``open`` starts, one view's summary as a batch of one, the JS steps."""
 
     supports_samples = True  # reports u at single voxels (``samples``) beside the block sums, as numpy does
+    samples: np.ndarray | None = None
+    has_weights = False
 
-    def begin_open(
-        self,
-        opacity: np.ndarray,
-        spacing,
-        inverse_weight: np.ndarray | None,
-        block: int,
-        samples: np.ndarray | None = None,
-    ) -> np.ndarray:
+    @abstractmethod
+    def _fits(self, shape, block: int | None) -> bool:
+        """Whether a volume of ``shape`` (with atom blocks of edge ``block``) fits this GPU."""
+
+    @abstractmethod
+    def js_matrix(self, probabilities: np.ndarray) -> np.ndarray:
+        """JS(i, j) in bits between the rows of ``probabilities`` (V, A), as ``core.measures.js_matrix``."""
+
+    def js_matrix_steps(self, probabilities: np.ndarray):
+        """``js_matrix`` in one pass on the GPU: nothing to yield on the way."""
+        return as_steps(self.js_matrix)(probabilities)
+
+    def begin_open(self, fields: VolumeFields) -> np.ndarray:
         """Record the geometry (and the flat [x, y, z] indices of the sampled voxels), refuse a volume too
         large for the GPU, and pack (log transmittance, 1/W) as a two-channel float32 [x, y, z] array for
         one 3D texture."""
-        self.shape = tuple(int(n) for n in opacity.shape)
-        self.spacing = tuple(float(s) for s in spacing)
-        self.block = int(block)
-        self.has_weights = inverse_weight is not None
-        self.samples = None if samples is None else np.asarray(samples, dtype=np.int64).ravel()
+        self.shape = fields.shape
+        self.spacing = fields.spacing
+        self.block = fields.block
+        self.has_weights = fields.inverse_weight is not None
+        self.samples = None if fields.samples is None else np.asarray(fields.samples, dtype=np.int64).ravel()
         if self.samples is not None and len(self.samples):
             if self.samples.min() < 0 or self.samples.max() >= int(np.prod(self.shape)):
                 raise ValueError("samples must be flat [x, y, z] indices of voxels inside the volume")
@@ -73,8 +83,15 @@ class GLBackend(VisibilityBackend):
                 f"the largest it takes is {edge}^3",
                 edge,
             )
-        weights = np.zeros(self.shape, np.float32) if inverse_weight is None else inverse_weight
-        return np.stack([log_transmit(opacity), np.asarray(weights, dtype=np.float32)], axis=-1)
+        weights = np.zeros(self.shape, np.float32) if fields.inverse_weight is None else fields.inverse_weight
+        return np.stack([log_transmit(fields.opacity), np.asarray(weights, dtype=np.float32)], axis=-1)
+
+    def max_resolution(self, block: int | None = None) -> int:
+        """The longest cube edge this GPU takes (the pipeline downsamples to it).
+
+        With ``block`` the per-view atom sums must fit too; without, atoms are assumed few (an atom budget).
+        """
+        return largest_cube(lambda n: self._fits((n, n, n), block))
 
     def summary(self, direction) -> ViewSummary:
         return next(iter(self.summaries([direction])))
@@ -82,8 +99,7 @@ class GLBackend(VisibilityBackend):
     @property
     def sample_count(self) -> int:
         """How many voxels are sampled (0 without ``samples``, or without 1/W: numpy reports none then either)."""
-        samples = getattr(self, "samples", None)
-        return 0 if samples is None or not self.has_weights else len(samples)
+        return 0 if self.samples is None or not self.has_weights else len(self.samples)
 
     def require_weights(self) -> None:
         if not self.has_weights:

@@ -17,14 +17,13 @@ import numpy as np
 
 from ..core.visibility import block_shape
 from . import shaders
-from .base import ViewSummary
+from .base import ViewSummary, VolumeFields
 from .common import (
     DEFAULT_MEMORY_BUDGET,
     GLBackend,
     atom_count,
     is_software_renderer,
     js_from_partials,
-    largest_cube,
     sample_slices,
     slice_texels,
     summaries_from_atoms,
@@ -111,13 +110,6 @@ class ModernGLBackend(GLBackend):
             and atoms_fit
         )
 
-    def max_resolution(self, block: int | None = None) -> int:
-        """The longest cube edge this GPU takes (the pipeline downsamples to it).
-
-        With ``block`` the per-view atom sums must fit too; without, atoms are assumed few (an atom budget).
-        """
-        return largest_cube(lambda n: self._fits((n, n, n), block))
-
     # -- programs -------------------------------------------------------------------------------------------------
 
     def _program(self, name: str, defines: dict[str, int]):
@@ -129,21 +121,14 @@ class ModernGLBackend(GLBackend):
 
     # -- the interface --------------------------------------------------------------------------------------------
 
-    def open(
-        self,
-        opacity: np.ndarray,
-        spacing,
-        inverse_weight: np.ndarray | None = None,
-        block: int = 1,
-        samples: np.ndarray | None = None,
-    ) -> None:
+    def open(self, fields: VolumeFields) -> None:
         import moderngl
 
         self.close_volume()
-        fields = self.begin_open(opacity, spacing, inverse_weight, block, samples)
+        packed = self.begin_open(fields)
         x, y, z = self.shape
         # numpy [x, y, z] in C order is GL (width, height, depth) = (z, y, x).
-        self._volume = self.ctx.texture3d((z, y, x), 2, np.ascontiguousarray(fields).tobytes(), dtype="f4")
+        self._volume = self.ctx.texture3d((z, y, x), 2, np.ascontiguousarray(packed).tobytes(), dtype="f4")
         self._volume.filter = (moderngl.NEAREST, moderngl.NEAREST)  # complete without mipmaps; texelFetch only
         self._volume.repeat_x = self._volume.repeat_y = self._volume.repeat_z = False
         if self.sample_count:

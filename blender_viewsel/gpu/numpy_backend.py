@@ -18,7 +18,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from ..core.visibility import block_shape, sweep_geometry
-from .base import ViewSummary, VisibilityBackend
+from .base import ViewSummary, VisibilityBackend, VolumeFields
 
 # The smallest float32 normal: log2 of a zero u stays finite and u log u stays 0.
 _TINY = np.float32(np.finfo(np.float32).tiny)
@@ -103,21 +103,15 @@ class NumpyBackend(VisibilityBackend):
         self.threads = max(1, threads or os.cpu_count() or 1)
         self._layouts: dict[int, _AxisLayout] = {}
 
-    def open(
-        self,
-        opacity: np.ndarray,
-        spacing,
-        inverse_weight: np.ndarray | None = None,
-        block: int = 1,
-        samples: np.ndarray | None = None,
-    ) -> None:
-        self.shape = tuple(opacity.shape)
-        self.spacing = tuple(float(s) for s in spacing)
-        self.block = int(block)
-        self._samples = None if samples is None else np.asarray(samples, dtype=np.int64)
+    def open(self, fields: VolumeFields) -> None:
+        self.shape = fields.shape
+        self.spacing = fields.spacing
+        self.block = fields.block
+        self._samples = None if fields.samples is None else np.asarray(fields.samples, dtype=np.int64)
         with np.errstate(divide="ignore"):
-            self._log_transmit = np.log1p(-np.clip(opacity, 0.0, 1.0, dtype=np.float32))
-        self._inverse = None if inverse_weight is None else np.asarray(inverse_weight, dtype=np.float32)
+            self._log_transmit = np.log1p(-np.clip(fields.opacity, 0.0, 1.0, dtype=np.float32))
+        inverse = fields.inverse_weight
+        self._inverse = None if inverse is None else np.asarray(inverse, dtype=np.float32)
         self._layouts = {}
 
     def close(self) -> None:

@@ -175,13 +175,13 @@ class _ImportUndo:
 
 def store_series_result(scene, obj, result) -> None:
     """Keep the result's JSON on the scene and show its plot (written as PNG in Blender's temp folder)."""
-    from ..core import timevarying
+    from ..core.drawing import write_entropy_plot
 
     props = scene.viewsel_series
     props.result_json = result.to_json()
     props.result_object = obj
     path = os.path.join(bpy.app.tempdir or bpy.utils.user_resource("DATAFILES"), "viewsel_series_plot.png")
-    timevarying.write_entropy_plot(result, path)
+    write_entropy_plot(result, path)
     image = bpy.data.images.get(PLOT_IMAGE)
     if image is None:
         image = bpy.data.images.load(path)

@@ -5,6 +5,7 @@ import bpy
 from bpy.props import BoolProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
+from ..core.formats import FILE_FILTER
 from .common import reports_errors
 
 
@@ -15,7 +16,7 @@ class VIEWSEL_OT_import_volume(bpy.types.Operator, ImportHelper):
     bl_label = "Import Volume"
     bl_options = {"REGISTER", "UNDO"}
 
-    filter_glob: StringProperty(default="*.vdb;*.npy;*.nrrd;*.nhdr;*.nii;*.nii.gz;*.raw", options={"HIDDEN"})
+    filter_glob: StringProperty(default=FILE_FILTER, options={"HIDDEN"})
     grid: StringProperty(name="Grid", description="VDB grid to show (empty: 'density' or the only float grid)")
     shape: StringProperty(name="Raw Shape", description="X,Y,Z of a .raw file")
     dtype: StringProperty(name="Raw Type", description="Element type of a .raw file (uint8, <u2, float32, ...)")

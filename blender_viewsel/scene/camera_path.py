@@ -16,31 +16,14 @@ step's file (from the sequence's frame start and offset); otherwise
 
 from __future__ import annotations
 
-import math
-
 import bpy
-from mathutils import Matrix, Quaternion, Vector
+from mathutils import Matrix
 
+from ..core import framing
 from ..core.errors import ViewselError
+from . import cameras
 
 RIG_TAG = "viewsel_path_of"  # custom property naming the volume (or "") a rig object belongs to
-_Z = Vector((0.0, 0.0, 1.0))
-
-
-def path_quaternions(directions) -> list[Quaternion]:
-    """Rotations taking +Z to each direction; each the smallest turn from the one before, signs kept consistent."""
-    quaternions: list[Quaternion] = []
-    for direction in directions:
-        target = Vector(direction).normalized()
-        if not quaternions:
-            quaternion = target.to_track_quat("Z", "Y")
-        else:
-            previous = quaternions[-1]
-            quaternion = (previous @ _Z).rotation_difference(target) @ previous
-            if quaternion.dot(previous) < 0:
-                quaternion.negate()
-        quaternions.append(quaternion.normalized())
-    return quaternions
 
 
 def step_frames(steps: list[dict], volume_object=None, scene=None, frames_per_step: int = 1) -> list[int]:
@@ -65,37 +48,6 @@ def step_frames(steps: list[dict], volume_object=None, scene=None, frames_per_st
     return [scene.frame_start + int(s["step"]) * frames_per_step for s in steps]
 
 
-def smaller_field_of_view(camera_data, scene) -> float:
-    """The narrower of the camera's horizontal and vertical fields of view (radians) at the render's aspect."""
-    render = scene.render
-    width = render.resolution_x * render.pixel_aspect_x
-    height = render.resolution_y * render.pixel_aspect_y
-    fit = camera_data.sensor_fit
-    if fit == "AUTO":
-        wide = camera_data.angle  # AUTO fits the sensor width to the longer side
-        return 2.0 * math.atan(math.tan(wide / 2.0) * min(width, height) / max(width, height))
-    if fit == "HORIZONTAL":
-        horizontal = camera_data.angle_x
-        return min(horizontal, 2.0 * math.atan(math.tan(horizontal / 2.0) * height / width))
-    vertical = camera_data.angle_y
-    return min(vertical, 2.0 * math.atan(math.tan(vertical / 2.0) * width / height))
-
-
-def framing_distance(radius: float, camera_data, scene) -> float:
-    """Distance at which a sphere of ``radius`` just fits the narrower field of view."""
-    return radius / math.sin(smaller_field_of_view(camera_data, scene) / 2.0)
-
-
-def _volume_frame(result, volume_object) -> tuple[Vector, Matrix, float]:
-    """World centre, object-to-world rotation part, and world bounding-sphere radius of the scored volume."""
-    matrix = volume_object.matrix_world.copy() if volume_object is not None else Matrix.Identity(4)
-    linear = matrix.to_3x3()
-    centre = matrix @ Vector(result.center)
-    # Half the box's diagonal: rotation and scale keep the grid a box, so this is its circumscribed sphere.
-    radius = 0.5 * (linear @ Vector(result.extent)).length
-    return centre, linear, radius
-
-
 def remove_camera_path(volume_object=None) -> None:
     """Delete the rig (Empty, camera and its data) made earlier for this volume."""
     owner = volume_object.name if volume_object is not None else ""
@@ -104,6 +56,24 @@ def remove_camera_path(volume_object=None) -> None:
         bpy.data.objects.remove(obj, do_unlink=True)
         if isinstance(data, bpy.types.Camera) and data.users == 0:
             bpy.data.cameras.remove(data)
+
+
+def _make_rig(name: str, volume: framing.PlacedVolume, scene) -> tuple[bpy.types.Object, bpy.types.Object]:
+    """The Empty at the volume's centre and its camera, at the framing distance on the Empty's +Z (unlinked)."""
+    camera_data = bpy.data.cameras.new(f"{name} Camera")
+    distance = framing.fit_distance(volume.radius, cameras.field_of_view(camera_data, scene))
+    camera_data.clip_start, camera_data.clip_end = framing.clip_planes(distance, volume.radius)
+    empty = bpy.data.objects.new(name, None)
+    empty.empty_display_type = "SPHERE"
+    empty.empty_display_size = volume.radius
+    empty.location = volume.world_centre
+    empty.rotation_mode = "QUATERNION"
+    camera = bpy.data.objects.new(f"{name} Camera", camera_data)
+    camera.parent = empty
+    camera.matrix_parent_inverse = Matrix.Identity(4)
+    camera.location = (0.0, 0.0, distance)  # looking down its -Z at the centre
+    camera.rotation_euler = (0.0, 0.0, 0.0)
+    return empty, camera
 
 
 def create_camera_path(
@@ -129,34 +99,20 @@ def create_camera_path(
     frame_of = {s.step: s.frame for s in result.series.steps}
     steps = [{"step": p.step, "frame": frame_of.get(p.step)} for p in path]
     frames = step_frames(steps, volume_object, scene, frames_per_step)
-    centre, linear, radius = _volume_frame(result, volume_object)
-    directions = [(linear @ Vector(p.direction)).normalized() for p in path]
+    volume = cameras.placed_volume(volume_object, result)
 
     remove_camera_path(volume_object)
     owner = volume_object.name if volume_object is not None else ""
     collection = volume_object.users_collection[0] if volume_object is not None else scene.collection
-
-    camera_data = bpy.data.cameras.new(f"{name} Camera")
-    distance = framing_distance(radius, camera_data, scene)
-    camera_data.clip_start = max(1e-3, 0.01 * radius)
-    camera_data.clip_end = 2.0 * (distance + radius)
-    empty = bpy.data.objects.new(name, None)
-    empty.empty_display_type = "SPHERE"
-    empty.empty_display_size = radius
-    empty.location = centre
-    empty.rotation_mode = "QUATERNION"
-    camera = bpy.data.objects.new(f"{name} Camera", camera_data)
-    camera.parent = empty
-    camera.matrix_parent_inverse = Matrix.Identity(4)
-    camera.location = (0.0, 0.0, distance)  # on the Empty's +Z, looking down -Z at the centre
-    camera.rotation_euler = (0.0, 0.0, 0.0)
+    empty, camera = _make_rig(name, volume, scene)
     for obj in (empty, camera):
         collection.objects.link(obj)
         obj[RIG_TAG] = owner
     empty["viewsel_frames"] = frames
     empty["viewsel_views"] = [p.view for p in path]
 
-    for frame, quaternion in zip(frames, path_quaternions(directions), strict=True):
+    rotations = framing.orbit_rotations(volume.direction([p.direction for p in path]))
+    for frame, quaternion in zip(frames, rotations, strict=True):
         empty.rotation_quaternion = quaternion
         empty.keyframe_insert("rotation_quaternion", frame=frame)
     for curve in rotation_fcurves(empty):

@@ -3,60 +3,46 @@
 
 from __future__ import annotations
 
-import math
-
 import bpy
-from mathutils import Matrix, Vector
+import numpy as np
+
+from ..core import framing
 
 COLLECTION = "Viewpoints"
 PROP_RANK = "viewsel_rank"
 PROP_VIEW = "viewsel_view"
 PROP_ENTROPY = "viewsel_entropy"
 PROP_SCENE = "viewsel_scene"  # on a "Viewpoints" collection: the scene it belongs to
-MARGIN = 1.05  # a little room around the bounding sphere
+_LENS = ("lens", "sensor_width", "sensor_height", "sensor_fit")
 
 
-def world_frame(obj, result):
-    """(centre, radius) of the volume's bounding sphere in world space."""
-    matrix = obj.matrix_world
-    centre = matrix @ Vector(result.center)
-    radius = 0.5 * Vector(result.extent).length * max(matrix.to_scale())
-    return centre, radius
+def placed_volume(obj, result) -> framing.PlacedVolume:
+    """The scored volume's box as ``obj`` places it in the world; None puts its object space at the origin."""
+    matrix = None if obj is None else np.array(obj.matrix_world)
+    return framing.PlacedVolume.of(result.center, result.extent, matrix)
 
 
-def world_direction(obj, direction) -> Vector:
-    """An object-space view direction in world space (rotation and scale of the object applied)."""
-    return (obj.matrix_world.to_3x3() @ Vector(direction)).normalized()
+def render_aspect(scene) -> float:
+    """Width over height of the scene's rendered picture, pixel aspect included."""
+    render = scene.render
+    return (render.resolution_x * render.pixel_aspect_x) / (render.resolution_y * render.pixel_aspect_y)
 
 
 def field_of_view(camera_data, scene) -> float:
-    """The narrower of the camera's two fields of view at the scene's render size (radians)."""
-    width = scene.render.resolution_x * scene.render.pixel_aspect_x
-    height = scene.render.resolution_y * scene.render.pixel_aspect_y
-    fit = camera_data.sensor_fit
-    if fit == "AUTO":  # the sensor width spans the longer side
-        fit, sensor = ("HORIZONTAL" if width >= height else "VERTICAL"), camera_data.sensor_width
+    """The narrower field of view (radians) of ``camera_data`` (None: a new camera's) at the scene's render size."""
+    if camera_data is None:  # what bpy.data.cameras.new would give, without making one
+        properties = bpy.types.Camera.bl_rna.properties
+        lens = {name: properties[name].default for name in _LENS}
     else:
-        sensor = camera_data.sensor_width if fit == "HORIZONTAL" else camera_data.sensor_height
-    fitted, other = (width, height) if fit == "HORIZONTAL" else (height, width)
-    half = math.atan(sensor / (2.0 * camera_data.lens))
-    half_other = math.atan(math.tan(half) * other / fitted)
-    return 2.0 * min(half, half_other)
+        lens = {name: getattr(camera_data, name) for name in _LENS}
+    return framing.field_of_view(aspect=render_aspect(scene), **lens)
 
 
-def frame_distance(radius: float, fov: float) -> float:
-    """Distance at which a sphere of ``radius`` just fits a field of view ``fov``, with a margin."""
-    return MARGIN * radius / math.sin(0.5 * fov)
-
-
-def place_camera(cam_obj, centre: Vector, direction: Vector, distance: float, radius: float) -> None:
-    cam_obj.location = centre + direction * distance
-    # Look back along the direction; Y up keeps the horizon level where it can.
-    rotation = (-direction).to_track_quat("-Z", "Y")
+def place_camera(cam_obj, shot: framing.Shot) -> None:
+    cam_obj.location = shot.location
     cam_obj.rotation_mode = "QUATERNION"
-    cam_obj.rotation_quaternion = rotation
-    cam_obj.data.clip_start = max(1e-3, 0.01 * (distance - radius))
-    cam_obj.data.clip_end = distance + 2.0 * radius
+    cam_obj.rotation_quaternion = shot.rotation
+    cam_obj.data.clip_start, cam_obj.data.clip_end = shot.clip_start, shot.clip_end
 
 
 def _is_viewpoints_name(name: str) -> bool:
@@ -130,7 +116,7 @@ def create_cameras(scene, obj, result) -> list[bpy.types.Object]:
     """One camera per representative, best first; replaces the cameras of an earlier run."""
     remove_cameras(scene)
     collection = _collection(scene)
-    centre, radius = world_frame(obj, result)
+    volume = placed_volume(obj, result)
     cameras = []
     for rank, index in enumerate(result.representatives, 1):
         view = result.views[index]
@@ -138,8 +124,7 @@ def create_cameras(scene, obj, result) -> list[bpy.types.Object]:
         data = bpy.data.cameras.new(name)
         cam = bpy.data.objects.new(name, data)
         collection.objects.link(cam)
-        distance = frame_distance(radius, field_of_view(data, scene))
-        place_camera(cam, centre, world_direction(obj, view.direction), distance, radius)
+        place_camera(cam, framing.camera_shot(volume, view.direction, field_of_view(data, scene)))
         cam[PROP_RANK] = rank
         cam[PROP_VIEW] = index
         cam[PROP_ENTROPY] = view.entropy
@@ -152,11 +137,3 @@ def create_cameras(scene, obj, result) -> list[bpy.types.Object]:
 def viewpoint_cameras(scene) -> list[bpy.types.Object]:
     """This scene's cameras made by the add-on, in rank order."""
     return sorted(_scene_cameras(scene), key=lambda o: o[PROP_RANK])
-
-
-def view_matrix(obj, result, index: int, scene) -> tuple[Vector, Matrix, float]:
-    """(centre, rotation, distance) of view ``index``, for the viewport."""
-    centre, radius = world_frame(obj, result)
-    direction = world_direction(obj, result.views[index].direction)
-    fov = 2.0 * math.atan(36.0 / (2.0 * 50.0))
-    return centre, (-direction).to_track_quat("-Z", "Y"), frame_distance(radius, fov)

@@ -83,8 +83,8 @@ class EvaluationJob(Job):
     """``pipeline.evaluate`` for one volume object (the active one unless given), with the panel's settings."""
 
     def __init__(self, context, obj=None, log=print):
+        from ..core.formats import read_importance
         from ..core.pipeline import evaluate
-        from ..core.readers import read_importance
         from ..core.view_sphere import parse_sphere
         from ..gpu import select_backend
 

@@ -6,13 +6,13 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from . import cameras, imaging
+from ..core import drawing, framing
+from . import cameras
 from . import material as material_module
 
 PROP_MAP = "viewsel_map"
 NAME = "ViewSel View Sphere"
 COLOUR_ATTRIBUTE = "viewsel_colour"
-RADIUS_FACTOR = 1.6  # outside the volume, inside the cameras (which stand at about 2.4 radii)
 
 
 def view_faces(result) -> tuple[np.ndarray, np.ndarray]:
@@ -63,17 +63,17 @@ def _material(name: str) -> bpy.types.Material:
 def create_map(scene, obj, result, by: str = "entropy") -> bpy.types.Object:
     """Make (or replace) the view-sphere mesh, with an empty at each representative, named by rank."""
     remove_map(scene)
-    centre, radius = cameras.world_frame(obj, result)
-    matrix = np.array(obj.matrix_world.to_3x3())
+    volume = cameras.placed_volume(obj, result)
+    # Between the volume and the cameras Create Cameras makes (a new camera's lens at the render size).
+    camera_distance = framing.fit_distance(volume.radius, cameras.field_of_view(None, scene))
+    radius = framing.guide_radius(volume.radius, camera_distance)
     triangles, shown = view_faces(result)
-    corners = triangles.reshape(-1, 3) @ matrix.T
-    corners /= np.linalg.norm(corners, axis=1, keepdims=True)
-    vertices = np.asarray(centre) + RADIUS_FACTOR * radius * corners
+    vertices = volume.point(triangles.reshape(-1, 3), radius)
     mesh = bpy.data.meshes.new(NAME)
     faces = np.arange(len(vertices)).reshape(-1, 3)
     mesh.from_pydata(vertices.tolist(), [], faces.tolist())
     mesh.update()
-    colours = imaging.view_colours(result, by)[shown]
+    colours = drawing.view_colours(result, by)[shown]
     attribute = mesh.attributes.new(COLOUR_ATTRIBUTE, "FLOAT_COLOR", "FACE")
     rgba = np.concatenate([colours, np.ones((len(colours), 1))], axis=1).astype(np.float32)
     attribute.data.foreach_set("color", rgba.ravel())
@@ -88,10 +88,8 @@ def create_map(scene, obj, result, by: str = "entropy") -> bpy.types.Object:
     for rank, index in enumerate(result.representatives, 1):
         marker = bpy.data.objects.new(f"Rank {rank}", None)
         marker.empty_display_type = "SPHERE"
-        marker.empty_display_size = 0.06 * RADIUS_FACTOR * radius
-        marker.location = centre + cameras.world_direction(obj, result.views[index].direction) * (
-            RADIUS_FACTOR * radius
-        )
+        marker.empty_display_size = 0.06 * radius
+        marker.location = volume.point(result.views[index].direction, radius)
         marker[PROP_MAP] = "marker"
         marker[cameras.PROP_RANK] = rank
         marker.hide_render = True
@@ -101,4 +99,4 @@ def create_map(scene, obj, result, by: str = "entropy") -> bpy.types.Object:
 
 
 def write_png(result, path, by: str = "entropy", width: int = 720):
-    return imaging.write_png(path, imaging.sphere_map_image(result, width, by))
+    return drawing.write_png(path, drawing.sphere_map_image(result, width, by))

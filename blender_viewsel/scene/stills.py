@@ -9,8 +9,9 @@ from pathlib import Path
 import bpy
 import numpy as np
 
+from ..core import drawing
 from ..core.errors import ViewselError
-from . import cameras, imaging
+from . import cameras
 from .material import use_nodes
 
 
@@ -132,4 +133,4 @@ def write_contact_sheet(stills, path) -> Path:
     """``stills`` as returned by render_stills; each labelled with its rank and entropy."""
     images = [_read_png(p) for p, _ in stills]
     labels = [still_label(cam) for _, cam in stills]
-    return imaging.write_png(path, imaging.contact_sheet(images, labels))
+    return drawing.write_png(path, drawing.contact_sheet(images, labels))

@@ -3,23 +3,29 @@
 
 from __future__ import annotations
 
+from ..core import framing
 from ..core.errors import ViewselError
 
 
-def _view_regions(context):
+def _views(context) -> list:
+    """(space, region_3d, window region) of each 3D viewport on the screen."""
     screen = getattr(context, "screen", None)
     if screen is None:
         return []
-    regions = []
+    views = []
     for area in screen.areas:
         if area.type == "VIEW_3D":
-            space = area.spaces.active
-            regions.append(space.region_3d)
-    return regions
+            window = next((r for r in area.regions if r.type == "WINDOW"), None)
+            if window is not None:
+                views.append((area.spaces.active, area.spaces.active.region_3d, window))
+    return views
 
 
 def look_through(context, index: int) -> bool:
-    """Turn the 3D views to view ``index`` of the stored result; False when there is no view to turn."""
+    """Turn the 3D views to view ``index`` of the stored result; False when there is no view to turn.
+
+    Each viewport frames the volume with its own lens and shape, perspective or orthographic.
+    """
     from . import cameras, evaluation
 
     scene = context.scene
@@ -33,14 +39,17 @@ def look_through(context, index: int) -> bool:
         return False
     if index >= len(result.views):
         return False
-    regions = _view_regions(context)
-    if not regions:
+    views = _views(context)
+    if not views:
         return False
-    centre, rotation, distance = cameras.view_matrix(obj, result, index, scene)
-    for region in regions:
+    volume = cameras.placed_volume(obj, result)
+    for space, region, window in views:
         if region.view_perspective == "CAMERA":
             region.view_perspective = "PERSP"
-        region.view_location = centre
-        region.view_rotation = rotation
-        region.view_distance = distance
+        aspect = window.width / window.height if min(window.width, window.height) > 0 else 1.0
+        orthographic = region.view_perspective == "ORTHO"
+        view = framing.viewport_view(volume, result.views[index].direction, space.lens, aspect, orthographic)
+        region.view_location = view.location
+        region.view_rotation = view.rotation
+        region.view_distance = view.distance
     return True

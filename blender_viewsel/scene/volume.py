@@ -83,18 +83,18 @@ def import_volume(context, path: str, *, grid: str | None = None, **read_options
     Everything that can fail (reading, writing) happens before any datablock is made, so a
     failure leaves the file as it was.
     """
-    from ..core import readers
+    from ..core.formats import read_volume, vdb
 
     path = os.fspath(path)
-    volume = readers.read_volume(path, grid=grid, **read_options)
+    volume = read_volume(path, grid=grid, **read_options)
     if path.lower().endswith(".vdb"):
         vdb_path = path
         # NOTE: the reader's own grid choice, so the material shows the grid that was read.
-        grid_name = readers.chosen_grid(path, grid)
+        grid_name = vdb.chosen_grid(path, grid)
     else:
         folder, stored = _made_volume_folder()
         name = _free_name(folder, volume.name)
-        readers.write_vdb(volume, folder / name)
+        vdb.write_vdb(volume, folder / name)
         vdb_path = stored.rstrip("/\\") + "/" + name if stored.startswith("//") else str(folder / name)
         grid_name = "density"
     data = bpy.data.volumes.new(volume.name)
@@ -141,13 +141,14 @@ def import_series(context, source: str, grid: str | None, written: list | None =
     appended to ``written`` when it is given; none are left behind when writing fails).
     Returns (object, steps). The object shows step i at frame ``scene.frame_start + i``.
     """
-    from ..core import readers, series
+    from ..core import series
+    from ..core.formats import vdb, volume_extension
 
     steps = series.read_series(source, grid=grid)
     first = Path(steps[0].source)
-    if readers.volume_extension(first) == ".vdb" and all(s.source.lower().endswith(".vdb") for s in steps):
+    if volume_extension(first) == ".vdb" and all(s.source.lower().endswith(".vdb") for s in steps):
         files = [Path(s.source) for s in steps]
-        grid_name = readers.chosen_grid(first, grid)
+        grid_name = vdb.chosen_grid(first, grid)
     else:
         folder, _ = _made_volume_folder()
         stem = _free_stem(folder, steps[0].name.rstrip("0123456789_-.") or "series")
@@ -155,7 +156,7 @@ def import_series(context, source: str, grid: str | None, written: list | None =
         try:
             for i, step in enumerate(steps):
                 target = folder / f"{stem}_{i + 1:04d}.vdb"
-                files.append(readers.write_vdb(step, target))
+                files.append(vdb.write_vdb(step, target))
         except BaseException:
             for done in [*files, target]:
                 if done is not None:
@@ -188,7 +189,7 @@ def vdb_path(obj) -> str:
 
 def read_object_volume(obj):
     """The VolumeData of a volume object, read from its .vdb (the grid the material shows)."""
-    from ..core.readers import read_volume
+    from ..core.formats import read_volume
 
     path = vdb_path(obj)
     if not obj.data.filepath or not os.path.isfile(path):

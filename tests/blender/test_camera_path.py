@@ -12,17 +12,18 @@ bpy = pytest.importorskip("bpy")
 
 from mathutils import Vector  # noqa: E402
 
-from blender_viewsel.core import readers, series  # noqa: E402
+from blender_viewsel.core import drawing, framing, series  # noqa: E402
 from blender_viewsel.core import timevarying as tv  # noqa: E402
 from blender_viewsel.core.errors import ViewselError  # noqa: E402
+from blender_viewsel.core.formats import vdb  # noqa: E402
 from blender_viewsel.core.pipeline import run  # noqa: E402
-from blender_viewsel.core.result import Result  # noqa: E402
+from blender_viewsel.core.result import Result, path_views  # noqa: E402
 from blender_viewsel.core.settings import SeriesOptions, Settings  # noqa: E402
 from blender_viewsel.core.transfer_function import parse_transfer_function  # noqa: E402
 from blender_viewsel.core.view_sphere import parse_sphere  # noqa: E402
 from blender_viewsel.core.volume import VolumeData  # noqa: E402
 from blender_viewsel.gpu import NumpyBackend  # noqa: E402
-from blender_viewsel.scene import camera_path  # noqa: E402
+from blender_viewsel.scene import camera_path, cameras  # noqa: E402
 
 pytestmark = pytest.mark.blender
 
@@ -54,10 +55,13 @@ def _world_camera(scene, camera, frame: float):
 
 
 def _check_rig(scene, result, empty, camera, frames, volume_object=None):
-    centre, linear, radius = camera_path._volume_frame(result, volume_object)
+    volume = cameras.placed_volume(volume_object, result)
+    centre = Vector(volume.world_centre)
     distance = camera.location.length
-    assert distance == pytest.approx(camera_path.framing_distance(radius, camera.data, scene))
-    assert distance * math.sin(camera_path.smaller_field_of_view(camera.data, scene) / 2) == pytest.approx(radius)
+    # The same framing as Create Cameras: the bounding sphere fills the narrower field of view but for the margin.
+    fov = cameras.field_of_view(camera.data, scene)
+    assert distance * math.sin(fov / 2) == pytest.approx(framing.MARGIN * volume.radius)
+    assert (camera.data.clip_start, camera.data.clip_end) == pytest.approx(framing.clip_planes(distance, volume.radius))
     curves = camera_path.rotation_fcurves(empty)
     assert len(curves) == 4
     for curve in curves:
@@ -66,7 +70,7 @@ def _check_rig(scene, result, empty, camera, frames, volume_object=None):
     assert np.all(np.sum(keys[1:] * keys[:-1], axis=1) >= 0)  # consecutive keys the short way: no flips
     for step, frame in zip(result.series.path, frames, strict=True):
         position, forward = _world_camera(scene, camera, frame)
-        expected = (linear @ Vector(step.direction)).normalized()
+        expected = Vector(volume.direction(step.direction))
         assert (position - centre).normalized().dot(expected) == pytest.approx(1.0, abs=1e-5)
         assert forward.dot(-expected) == pytest.approx(1.0, abs=1e-5)  # looking at the centre
     for frame in np.linspace(frames[0], frames[-1], 4 * len(frames)):  # between keys too: on the sphere
@@ -76,7 +80,7 @@ def _check_rig(scene, result, empty, camera, frames, volume_object=None):
 
 def test_path_keys_on_its_steps_without_a_volume_object():
     result = _result(_steps())
-    views = tv.path_views(result)
+    views = path_views(result)
     assert len(set(views)) > 1, "the synthetic series should make the path move"
     scene = bpy.context.scene
     scene.frame_start = 7
@@ -92,14 +96,14 @@ def test_path_keys_on_its_steps_without_a_volume_object():
 
 def test_path_follows_a_vdb_sequence_and_its_transform(tmp_path):
     try:
-        readers.import_openvdb()
+        vdb.import_openvdb()
     except ViewselError as error:
         pytest.skip(str(error))
     steps = _steps(3)
     names = []
     for number, step in zip((3, 4, 5), steps, strict=True):
         names.append(f"smoke_{number:04d}.vdb")
-        readers.write_vdb(step, tmp_path / names[-1])
+        vdb.write_vdb(step, tmp_path / names[-1])
     result = _result(series.read_series(tmp_path / names[0]))
     assert [s.frame for s in result.series.steps] == [3, 4, 5]
     bpy.ops.object.volume_import(
@@ -115,21 +119,13 @@ def test_path_follows_a_vdb_sequence_and_its_transform(tmp_path):
     scene = bpy.context.scene
     empty, camera = camera_path.create_camera_path(result, volume, scene)
     _check_rig(scene, result, empty, camera, [10.0, 11.0, 12.0], volume)
-    assert empty.location == (volume.matrix_world @ Vector(result.center))
+    assert tuple(empty.location) == pytest.approx(tuple(volume.matrix_world @ Vector(result.center)), abs=1e-5)
 
     longer = _result(_steps(5))
     for i, step in enumerate(longer.series.steps):
         step.frame = 3 + i
     with pytest.raises(ViewselError, match="volume sequence"):
         camera_path.create_camera_path(longer, volume, scene)
-
-
-def test_quaternions_take_the_short_way_around():
-    directions = [(1, 0, 0), (0, 1, 0), (-1, 0, 0), (0, -1, 0), (1, 0, 0), (0, 0, 1), (0, 0, -1)]
-    quaternions = camera_path.path_quaternions(directions)
-    for q, d in zip(quaternions, directions, strict=True):
-        assert (q @ Vector((0, 0, 1))).dot(Vector(d)) == pytest.approx(1.0, abs=1e-6)
-    assert all(a.dot(b) >= 0 for a, b in zip(quaternions[:-1], quaternions[1:], strict=True))
 
 
 def test_operators_evaluate_a_series_and_key_its_path(tmp_path, fast_settings):
@@ -145,7 +141,7 @@ def test_operators_evaluate_a_series_and_key_its_path(tmp_path, fast_settings):
     volume = bpy.context.active_object
     assert volume.data.is_sequence and volume.data.frame_duration == 3
     assert props.result_object == volume and props.plot_image is not None
-    assert tuple(props.plot_image.size) == tv.PLOT_SIZE
+    assert tuple(props.plot_image.size) == drawing.PLOT_SIZE
     # Evaluating the sequence object itself reads the files it shows and scores the same.
     first = props.result_json
     props.source = ""

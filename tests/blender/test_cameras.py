@@ -17,26 +17,43 @@ def _cameras():
     return cameras.viewpoint_cameras(bpy.context.scene)
 
 
-def _check_aim_and_framing(obj, result):
+def _box_corners(obj, result):
     from mathutils import Vector
 
+    signs = np.array(np.meshgrid([-0.5, 0.5], [-0.5, 0.5], [-0.5, 0.5], indexing="ij")).reshape(3, -1).T
+    local = np.asarray(result.center) + signs * np.asarray(result.extent)
+    return [obj.matrix_world @ Vector(corner) for corner in local]
+
+
+def _check_aim_and_framing(obj, result):
+    from bpy_extras.object_utils import world_to_camera_view
+    from mathutils import Vector
+
+    from blender_viewsel.core import framing
     from blender_viewsel.scene import cameras
 
-    centre, radius = cameras.world_frame(obj, result)
+    volume = cameras.placed_volume(obj, result)
+    centre = Vector(volume.world_centre)
     scene = bpy.context.scene
+    bpy.context.view_layer.update()
     for rank, (cam, index) in enumerate(zip(_cameras(), result.representatives, strict=True), 1):
-        bpy.context.view_layer.update()
         forward = cam.matrix_world.to_3x3() @ Vector((0, 0, -1))
         to_centre = centre - cam.matrix_world.translation
         assert math.degrees(forward.angle(to_centre)) < 0.5
         # Placed along the view's direction (object space -> world).
-        direction = cameras.world_direction(obj, result.views[index].direction)
+        direction = Vector(volume.direction(result.views[index].direction))
         assert math.degrees((-to_centre).angle(direction)) < 0.5
-        # The bounding sphere just fits the narrower field of view (with the margin).
+        # The bounding sphere fills the narrower field of view but for the margin.
         fov = cameras.field_of_view(cam.data, scene)
-        half_angle = math.asin(radius / to_centre.length)
-        assert half_angle < fov / 2 and half_angle > 0.85 * fov / 2
-        assert cam.data.clip_end > to_centre.length + radius
+        assert to_centre.length * math.sin(fov / 2) == pytest.approx(framing.MARGIN * volume.radius, rel=1e-5)
+        # Blender's own projection puts every corner of the box inside the picture, in front of the camera.
+        for corner in _box_corners(obj, result):
+            x, y, depth = world_to_camera_view(scene, cam, corner)
+            assert 0 < x < 1 and 0 < y < 1 and cam.data.clip_start < depth < cam.data.clip_end
+        # Read back from the camera object, it is the view it was made for.
+        seen = framing.seen_view(volume, np.array(cam.matrix_world), fov)
+        assert seen.direction == pytest.approx(result.views[index].direction, abs=1e-4)
+        assert seen.framing == pytest.approx(1.0, rel=1e-4) and not seen.inside
         assert cam.name.startswith(f"View {rank:02d} H ")
         assert f"{result.views[index].entropy:.3f}" in cam.name
 
@@ -58,6 +75,74 @@ def test_cameras_follow_a_moved_rotated_scaled_volume(scored):
     bpy.context.view_layer.update()
     bpy.ops.viewsel.create_cameras()
     _check_aim_and_framing(obj, result)
+
+
+def test_cameras_frame_a_sheared_volume(scored):
+    # A rotated volume under a parent's uneven scale: its box is slanted, and still fits every picture.
+    obj, result = scored
+    parent = bpy.data.objects.new("Stretch", None)
+    bpy.context.scene.collection.objects.link(parent)
+    parent.scale = (3.0, 0.5, 1.0)
+    obj.parent = parent
+    obj.rotation_euler = (0.4, -0.9, 0.7)
+    bpy.context.view_layer.update()
+    bpy.ops.viewsel.create_cameras()
+    _check_aim_and_framing(obj, result)
+
+
+@pytest.mark.parametrize("fit", ["AUTO", "HORIZONTAL", "VERTICAL"])
+@pytest.mark.parametrize("size,pixel_x", [((400, 100), 1.0), ((100, 300), 1.0), ((256, 256), 1.0), ((200, 200), 2.0)])
+def test_field_of_view_is_blenders_camera_frame(fit, size, pixel_x):
+    from blender_viewsel.scene import cameras
+
+    scene = bpy.context.scene
+    scene.render.resolution_x, scene.render.resolution_y = size
+    scene.render.pixel_aspect_x = pixel_x
+    data = bpy.data.cameras.new("Probe")
+    data.sensor_fit, data.sensor_width, data.sensor_height, data.lens = fit, 36.0, 30.0, 42.0
+    frame = data.view_frame(scene=scene)
+    narrower = min(max(abs(v.x / v.z) for v in frame), max(abs(v.y / v.z) for v in frame))
+    assert cameras.field_of_view(data, scene) == pytest.approx(2 * math.atan(narrower), rel=1e-6)
+    if fit == "AUTO":  # None reads what a new camera gets
+        fresh = bpy.data.cameras.new("Fresh")
+        assert cameras.field_of_view(None, scene) == pytest.approx(cameras.field_of_view(fresh, scene))
+
+
+def test_look_at_is_mathutils_track_quat():
+    from mathutils import Quaternion, Vector
+
+    from blender_viewsel.core import framing
+    from blender_viewsel.core.view_sphere import parse_sphere
+
+    random = np.random.default_rng(0).normal(size=(300, 3))
+    axes = np.vstack([np.eye(3), -np.eye(3), 2 * np.eye(3)])
+    for direction in np.vstack([random, axes, parse_sphere("octahedron:2").directions]):
+        expected = (-Vector(direction)).to_track_quat("-Z", "Y")
+        got = Quaternion(framing.look_at(direction / np.linalg.norm(direction)))
+        assert np.abs(np.array(got.to_matrix()) - np.array(expected.to_matrix())).max() < 1e-5, direction
+
+
+def test_look_through_frames_each_viewport_with_its_lens(scored):
+    from mathutils import Quaternion, Vector
+
+    from blender_viewsel.core import framing
+    from blender_viewsel.scene import cameras, viewport
+
+    obj, result = scored
+    spaces = [a.spaces.active for a in bpy.context.screen.areas if a.type == "VIEW_3D"]
+    assert spaces
+    spaces[0].lens = 24.0
+    assert viewport.look_through(bpy.context, 2)
+    volume = cameras.placed_volume(obj, result)
+    for area in [a for a in bpy.context.screen.areas if a.type == "VIEW_3D"]:
+        space, window = area.spaces.active, next(r for r in area.regions if r.type == "WINDOW")
+        region = space.region_3d
+        eye = Vector(region.view_location) + Quaternion(region.view_rotation) @ Vector((0, 0, region.view_distance))
+        to_eye = eye - Vector(volume.world_centre)
+        assert math.degrees(to_eye.angle(Vector(volume.direction(result.views[2].direction)))) < 0.01
+        fov = framing.viewport_field_of_view(space.lens, window.width / window.height)
+        assert to_eye.length * math.sin(fov / 2) == pytest.approx(framing.MARGIN * volume.radius, rel=1e-5)
+    assert not viewport.look_through(bpy.context, len(result.views))
 
 
 def test_rerun_replaces_cameras(scored):
@@ -108,6 +193,17 @@ def test_view_sphere_map(scored, tmp_path):
     assert len(markers) == len(result.representatives)
     bpy.ops.viewsel.view_sphere_map(colour_by="region")  # replaces
     assert len([o for o in bpy.data.objects if sphere_map.PROP_MAP in o.keys()]) == 1 + len(markers)
+    # The map sits between the volume and the cameras.
+    from mathutils import Vector
+
+    from blender_viewsel.scene import cameras
+
+    bpy.ops.viewsel.create_cameras()
+    sphere = next(o for o in bpy.data.objects if o.get(sphere_map.PROP_MAP) == "region")
+    volume = cameras.placed_volume(obj, result)
+    reach = {round((v.co - Vector(volume.world_centre)).length, 4) for v in sphere.data.vertices}
+    nearest_camera = min((c.location - Vector(volume.world_centre)).length for c in _cameras())
+    assert len(reach) == 1 and volume.radius < reach.pop() < nearest_camera
     png = tmp_path / "map.png"
     assert "FINISHED" in bpy.ops.viewsel.save_view_sphere_png(filepath=str(png))
     image = bpy.data.images.load(str(png))

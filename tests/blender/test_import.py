@@ -35,7 +35,7 @@ def _write(kind: str, folder: Path) -> tuple[Path, dict]:
         np.asfortranarray(data).ravel(order="F").astype(np.float32).tofile(path)
         return path, {"shape": "16,16,16", "dtype": "float32"}
     if kind == "vdb":
-        from blender_viewsel.core.readers import write_vdb
+        from blender_viewsel.core.formats.vdb import write_vdb
         from blender_viewsel.core.volume import VolumeData
 
         path = folder / "ball.vdb"

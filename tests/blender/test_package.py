@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -41,6 +42,7 @@ def test_manifest_version_matches_the_package():
     assert manifest["id"] == "blender_viewsel"
     assert manifest["blender_version_min"] == "4.5.0"
     assert "files" in manifest["permissions"]
+    assert project["project"]["requires-python"] == ">=3.11,<3.14"  # Blender's two Python lines
 
 
 def test_every_operator_and_panel_the_ui_names_is_registered():
@@ -64,7 +66,9 @@ def test_built_zip_installs_and_enables(tmp_path):
     assert (PACKAGE / "blender_manifest.toml").read_bytes() == manifest_before  # put back as it was
     assert not (PACKAGE / "wheels").exists()
     zips = sorted((tmp_path / "dist").glob("blender_viewsel-*.zip"))
-    assert len(zips) == 1, built.stdout
+    assert [z.name for z in zips] == [f"blender_viewsel-{blender_viewsel.__version__}.zip"], built.stdout
+    # Installing re-syncs the wheels of every extension Blender knows: only ever in this run's own user folder.
+    assert Path(bpy.utils.user_resource("EXTENSIONS")).is_relative_to(os.environ["BLENDER_USER_RESOURCES"])
 
     blender_viewsel.unregister()  # the source tree's copy steps aside for the installed one
     repo_dir = tmp_path / "repo"
@@ -102,20 +106,14 @@ def test_built_zip_installs_and_enables(tmp_path):
         blender_viewsel.register()
 
 
-def test_filled_manifest_lists_wheels_and_platforms():
-    sys.path.insert(0, str(ROOT))
-    try:
-        import build_addon
-    finally:
-        sys.path.remove(str(ROOT))
-    text = (PACKAGE / "blender_manifest.toml").read_text()
-    filled = tomllib.loads(
-        build_addon.filled_manifest(text, ["./wheels/scipy-1.17.1-cp311-cp311-win_amd64.whl"], ["windows-x64"])
-    )
-    assert filled["wheels"] == ["./wheels/scipy-1.17.1-cp311-cp311-win_amd64.whl"]
-    assert filled["platforms"] == ["windows-x64"]
-    assert filled["permissions"] == tomllib.loads(text)["permissions"]
-    assert not any(w.startswith("./wheels/numpy") for w in filled["wheels"])
+def test_blender_keeps_only_the_newest_version_of_a_wheel_name():
+    """Why each pure wheel is one version for both Python lines: both pass Blender's Python check, and of two
+    wheels with one name it extracts only the newest (wheel_manager.wheel_list_deduplicate_as_skip_set)."""
+    from _bpy_internal.extensions import wheel_manager
+
+    older, newer = "/ext/wheels/nibabel-5.3.3-py3-none-any.whl", "/ext/wheels/nibabel-5.5.0-py3-none-any.whl"
+    scipy = "/ext/wheels/scipy-1.17.1-cp311-cp311-win_amd64.whl"
+    assert wheel_manager.wheel_list_deduplicate_as_skip_set([("ext", [older, newer, scipy])]) == {older}
 
 
 class _Layout:

@@ -39,12 +39,3 @@ def test_render_stills_and_contact_sheet(scored, tmp_path):
 def test_render_needs_cameras(scored, tmp_path):
     with pytest.raises(RuntimeError, match="Create Cameras first"):
         bpy.ops.viewsel.render_stills(directory=str(tmp_path))
-
-
-def test_contact_sheet_labels():
-    from blender_viewsel.scene import imaging
-
-    stills = [np.zeros((20, 30, 4)) for _ in range(5)]
-    sheet = imaging.contact_sheet(stills, [f"#{k} H=1.234" for k in range(1, 6)])
-    assert sheet.shape[1] == 4 * (30 + 4) + 4
-    assert sheet.max() == 1.0  # the white label text is there

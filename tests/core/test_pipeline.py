@@ -10,13 +10,14 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from blender_viewsel.core import pipeline, settings
+from blender_viewsel.core import atoms, pipeline, settings
 from blender_viewsel.core.errors import ViewselError
 from blender_viewsel.core.pipeline import Progress, evaluate, run
 from blender_viewsel.core.settings import Settings
 from blender_viewsel.core.transfer_function import parse_transfer_function
 from blender_viewsel.core.view_sphere import from_directions, parse_sphere
 from blender_viewsel.core.volume import VolumeData, downsample
+from blender_viewsel.gpu.base import VolumeFields
 from blender_viewsel.gpu.numpy_backend import NumpyBackend
 
 RAMP = parse_transfer_function("ramp")
@@ -71,6 +72,23 @@ def test_result_shape(lopsided_result):
     assert r.settings["atom_block"] == 1
 
 
+def test_the_steps_called_one_by_one_give_the_result_of_evaluate(lopsided_result):
+    """The skeleton is pure steps: prepare, sweep, JS matrix, measures, Result; a prepared volume scores again."""
+    volume = VolumeData(lopsided(), source="synthetic.npy")
+    sphere, settings, backend = parse_sphere("octahedron:1"), Settings(partitions=3), NumpyBackend(threads=2)
+    prepared = run(pipeline.prepare(pipeline.SingleVolume(volume, RAMP, settings, backend), sphere, backend))
+    with backend:
+        scores = run(pipeline.sweep_views(backend, prepared, sphere))
+        js = run(pipeline.view_distances(backend, scores))
+    found = pipeline.view_measures(js, sphere, scores.total, settings)
+    result = pipeline.assemble_result(prepared, sphere, pipeline.Outcome(scores, found, None, backend.name), {})
+    assert result.to_json(timings=False) == lopsided_result.to_json(timings=False)
+    (step,) = prepared.volumes()
+    with backend:
+        backend.open(step.fields)
+        assert backend.summary(sphere.directions[5]).entropy == lopsided_result.views[5].entropy
+
+
 def test_progress_is_reported_and_ends_at_the_result():
     volume = VolumeData(lopsided(16))
     steps = []
@@ -117,7 +135,7 @@ def test_more_regions_than_views():
 
 def direct_entropies(data, directions, inverse):
     backend = NumpyBackend(threads=1)
-    backend.open(RAMP.opacity(data), (1.0, 1.0, 1.0))
+    backend.open(VolumeFields(RAMP.opacity(data)))
     out = []
     for d in directions:
         u = backend.visibility(d).astype(np.float64) * inverse
@@ -194,7 +212,7 @@ def test_atom_budget_coarse_js_is_close_to_exact():
 
 def brute_force_js(data, directions, inverse):
     backend = NumpyBackend(threads=1)
-    backend.open(RAMP.opacity(data), (1.0, 1.0, 1.0))
+    backend.open(VolumeFields(RAMP.opacity(data)))
     q = []
     for d in directions:
         u = backend.visibility(d).astype(np.float64).ravel() * inverse.ravel()
@@ -355,7 +373,7 @@ def test_memory_check_passes_when_memory_is_unknown(monkeypatch):
 def test_nan_voxels_read_with_nan_as_zero_get_zero_opacity(tmp_path):
     """The reader's note says NaN/Inf voxels are 'treated as 0 opacity': they must be, whatever the TF gives the
     lowest value."""
-    from blender_viewsel.core.readers import read_volume
+    from blender_viewsel.core.formats import read_volume
 
     data = lopsided(12)
     holes = np.zeros(data.shape, dtype=bool)
@@ -374,12 +392,12 @@ def test_nan_voxels_read_with_nan_as_zero_get_zero_opacity(tmp_path):
 def _js(data, plan, directions, tf):
     opacity, inverse = pipeline.prepare_fields(VolumeData(data), tf, Settings())
     with NumpyBackend(threads=2) as backend:
-        backend.open(opacity, (1.0, 1.0, 1.0), inverse, plan.block, plan.samples)
+        backend.open(VolumeFields(opacity, (1.0, 1.0, 1.0), inverse, plan.block, plan.samples))
         summaries = list(backend.summaries(directions))
     scale = np.array([1.0 / s.sigma for s in summaries])[:, None]
     masses = np.stack([s.atom_mass[plan.kept_blocks] for s in summaries]) * scale
     samples = None if plan.samples is None else np.stack([s.sample_mass for s in summaries]) * scale
-    return run(pipeline.js_for_plan(masses, samples, plan))
+    return run(atoms.js_for_plan(masses, samples, plan))
 
 
 def test_sampled_merging_loss_brings_block_js_close_to_exact():
@@ -393,9 +411,9 @@ def test_sampled_merging_loss_brings_block_js_close_to_exact():
     directions = parse_sphere("octahedron:1").directions
     _, inverse = pipeline.prepare_fields(VolumeData(data), tf, Settings())
     kept = int((inverse > 0).sum())
-    exact_plan = pipeline.plan_atoms(inverse, kept)
-    corrected_plan = pipeline.plan_atoms(inverse, kept // 4)
-    blocks_plan = pipeline.plan_atoms(inverse, kept // 4, samples=False)
+    exact_plan = atoms.plan_atoms(inverse, kept)
+    corrected_plan = atoms.plan_atoms(inverse, kept // 4)
+    blocks_plan = atoms.plan_atoms(inverse, kept // 4, samples=False)
     assert exact_plan.method == "exact"
     assert corrected_plan.block > 1 and corrected_plan.period is not None
     assert corrected_plan.atoms <= kept // 4
@@ -408,7 +426,7 @@ def test_sampled_merging_loss_brings_block_js_close_to_exact():
 
 def test_a_backend_too_small_for_the_volume_scores_a_copy_and_says_why():
     class SmallBackend(NumpyBackend):
-        def max_resolution(self):
+        def max_resolution(self, block=None):
             return 12
 
     volume = VolumeData(lopsided(24), source="synthetic.npy")
@@ -428,9 +446,9 @@ def test_default_atom_budget_grows_with_the_volume_within_bounds():
 
 def test_downsampled_scoring_sweeps_opacity_per_coarse_voxel():
     class Spy(NumpyBackend):
-        def open(self, opacity, spacing, *args, **kwargs):
-            self.seen = (float(opacity.max()), tuple(spacing))
-            super().open(opacity, spacing, *args, **kwargs)
+        def open(self, fields):
+            self.seen = (float(fields.opacity.max()), fields.spacing)
+            super().open(fields)
 
     data = np.full((32, 32, 32), 0.5, dtype=np.float32)
     data[16:] = 1.0  # two values, one opacity

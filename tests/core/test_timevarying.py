@@ -10,12 +10,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from blender_viewsel import cli
+from blender_viewsel.core import drawing, path_search
 from blender_viewsel.core import timevarying as tv
 from blender_viewsel.core.errors import ViewselError
 from blender_viewsel.core.pipeline import evaluate, run
-from blender_viewsel.core.png import decode_png
+from blender_viewsel.core.result import conditional_entropies, path_views
 from blender_viewsel.core.settings import SeriesOptions, Settings
 from blender_viewsel.core.transfer_function import parse_transfer_function
 from blender_viewsel.core.view_sphere import parse_sphere
@@ -58,7 +60,7 @@ def moving():
     """Slab on x for three steps, then on y for three: per-step best views far apart."""
     steps = _slab_series([0, 0, 0, 1, 1, 1])
     free = _evaluate(steps, path_penalty=0.0, max_turn=180.0)
-    return steps, free, tv.conditional_entropies(free)
+    return steps, free, conditional_entropies(free)
 
 
 def test_total_is_the_sum_of_conditional_entropies(moving):
@@ -77,7 +79,7 @@ def test_still_series_scores_as_its_static_step(k):
     static = run(evaluate(volume, RAMP, SPHERE, NumpyBackend(), SETTINGS))
     expected = np.array([v.entropy for v in static.views])
     result = _evaluate([volume] * 3, k=k)
-    entropy = tv.conditional_entropies(result)
+    entropy = conditional_entropies(result)
     for step in entropy:
         np.testing.assert_allclose(step, expected, rtol=0, atol=2e-5)
     assert [s.kept_voxels for s in result.series.steps] == [result.series.steps[0].kept_voxels] * 3
@@ -86,24 +88,24 @@ def test_still_series_scores_as_its_static_step(k):
 def test_zero_penalty_follows_the_per_step_best(moving):
     _, result, entropy = moving
     best = entropy.argmax(axis=1)
-    angles = tv.angle_matrix(SPHERE.directions)
+    angles = path_search.angle_matrix(SPHERE.directions)
     # The premise: the best view jumps between far-apart samples when the slab moves.
     assert math.degrees(angles[best[2], best[3]]) > 45
-    assert tv.path_views(result) == best.tolist()
+    assert path_views(result) == best.tolist()
 
 
 def test_huge_penalty_keeps_one_fixed_view(moving):
     steps, _, _ = moving
     result = _evaluate(steps, path_penalty=1e6, max_turn=180.0)
-    assert tv.path_views(result) == [result.series.best_fixed.view] * len(steps)
+    assert path_views(result) == [result.series.best_fixed.view] * len(steps)
     assert result.series.path_summary.motion_radians == 0.0
 
 
 @pytest.mark.parametrize("max_turn", [20.0, 45.0])
 def test_no_step_turns_faster_than_max_turn(moving, max_turn):
     _, free, entropy = moving
-    views, _ = tv.best_path(entropy, SPHERE.directions, 0.0, max_turn)
-    angles = np.degrees(tv.angle_matrix(SPHERE.directions))
+    views, _ = path_search.best_path(entropy, SPHERE.directions, 0.0, max_turn)
+    angles = np.degrees(path_search.angle_matrix(SPHERE.directions))
     assert all(angles[a, b] <= max_turn + 1e-6 for a, b in zip(views[:-1], views[1:], strict=True))
     result = _evaluate(moving[0], path_penalty=0.0, max_turn=max_turn)
     assert max(p.turn_degrees for p in result.series.path) <= max_turn + 1e-6
@@ -115,14 +117,14 @@ def test_dp_path_matches_brute_force():
     directions /= np.linalg.norm(directions, axis=1, keepdims=True)
     entropy = rng.random((5, 6)) * 3
     for penalty, max_turn in ((0.0, 180.0), (0.8, 70.0), (2.5, 120.0), (0.3, 1.0)):
-        views, score = tv.best_path(entropy, directions, penalty, max_turn)
-        angles = np.degrees(tv.angle_matrix(directions))
+        views, score = path_search.best_path(entropy, directions, penalty, max_turn)
+        angles = np.degrees(path_search.angle_matrix(directions))
         best = -np.inf
         for path in itertools.product(range(6), repeat=5):
             if all(angles[a, b] <= max_turn for a, b in zip(path[:-1], path[1:], strict=True) if a != b):
-                best = max(best, tv.path_score(entropy, directions, path, penalty))
+                best = max(best, path_search.path_score(entropy, directions, path, penalty))
         assert score == pytest.approx(best, abs=1e-9)
-        assert tv.path_score(entropy, directions, views, penalty) == pytest.approx(best, abs=1e-9)
+        assert path_search.path_score(entropy, directions, views, penalty) == pytest.approx(best, abs=1e-9)
 
 
 def test_segments(moving):
@@ -136,16 +138,16 @@ def test_segments(moving):
         block = entropy[segment.start : segment.end + 1]
         assert segment.view == int(np.argmax(block.sum(axis=0)))
         assert segment.entropy == pytest.approx(block.sum(axis=0).max())
-    assert [(a, b) for a, b, _ in tv.find_segments(entropy, 4)] == [(0, 1), (2, 3), (4, 4), (5, 5)]
+    assert [(a, b) for a, b, _ in path_search.find_segments(entropy, 4)] == [(0, 1), (2, 3), (4, 4), (5, 5)]
     # One odd step does not cut a run: it joins its neighbour.
     noisy = np.zeros((5, 3))
     noisy[:, 0] = 1.0
     noisy[2, 1] = 2.0
-    assert tv.find_segments(noisy) == [(0, 4, 0)]
+    assert path_search.find_segments(noisy) == [(0, 4, 0)]
     noisy[:, 2] = 1.0 - 1e-7  # a tie within rounding does not cut either
-    assert tv.find_segments(noisy) == [(0, 4, 0)]
+    assert path_search.find_segments(noisy) == [(0, 4, 0)]
     noisy[3:, 2] = 3.0
-    assert tv.find_segments(noisy) == [(0, 2, 0), (3, 4, 2)]
+    assert path_search.find_segments(noisy) == [(0, 2, 0), (3, 4, 2)]
 
 
 def test_json_sections(moving):
@@ -185,11 +187,11 @@ def test_bad_series_and_options():
 def test_plot_png(moving, tmp_path):
     _, result, _ = moving
     path = tmp_path / "plot.png"
-    tv.write_entropy_plot(result, path)
-    image = decode_png(path.read_bytes())
-    assert image.shape == (tv.PLOT_SIZE[1], tv.PLOT_SIZE[0], 4)
+    drawing.write_entropy_plot(result, path)
+    image = np.asarray(Image.open(path))
+    assert image.shape == (drawing.PLOT_SIZE[1], drawing.PLOT_SIZE[0], 4)
     colours = {tuple(c) for c in image.reshape(-1, 4)[::7]}
-    assert tv._PATH in colours and tv._FIXED in colours
+    assert drawing._PATH in colours and drawing._FIXED in colours
 
 
 def test_cli_on_a_folder_and_on_netcdf(tmp_path):
@@ -202,7 +204,7 @@ def test_cli_on_a_folder_and_on_netcdf(tmp_path):
     assert cli.main(argv, log=lambda *a, **k: lines.append(a)) == 0
     data = json.loads(out.read_text())
     assert len(data["segments"]) == 2 and len(data["path"]) == 3
-    assert decode_png(plot.read_bytes()).shape[2] == 4
+    assert Image.open(plot).mode == "RGBA"
     argv = ["evaluate", str(DATA / "contour.cdf"), "--grid", "T", "--sphere", "octahedron:0", "--backend", "numpy"]
     argv += ["--quiet", "--partitions", "2", "--json", str(out)]
     assert cli.main(argv, log=lambda *a, **k: lines.append(a)) == 0
@@ -216,5 +218,5 @@ def test_json_round_trip(moving, tmp_path):
     path = tmp_path / "series.json"
     result.write(str(path))
     back = Result.read(str(path))
-    np.testing.assert_allclose(tv.conditional_entropies(back), entropy, atol=1e-6)
-    assert tv.path_views(back) == tv.path_views(result)
+    np.testing.assert_allclose(conditional_entropies(back), entropy, atol=1e-6)
+    assert path_views(back) == path_views(result)

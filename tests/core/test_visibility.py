@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from blender_viewsel.core.visibility import block_shape, sweep_geometry
-from blender_viewsel.gpu.base import summarize
+from blender_viewsel.gpu.base import VolumeFields, summarize
 from blender_viewsel.gpu.numpy_backend import NumpyBackend
 
 AXIS_DIRECTIONS = [(axis, sign) for axis in range(3) for sign in (1, -1)]
@@ -21,7 +21,7 @@ def axis_direction(axis: int, sign: int) -> np.ndarray:
 
 def visibility(opacity, direction, spacing=(1.0, 1.0, 1.0)) -> np.ndarray:
     backend = NumpyBackend(threads=1)
-    backend.open(np.asarray(opacity, dtype=np.float32), spacing)
+    backend.open(VolumeFields(np.asarray(opacity, dtype=np.float32), spacing))
     try:
         return backend.visibility(np.asarray(direction, dtype=np.float64))
     finally:
@@ -254,7 +254,7 @@ def test_summary_matches_the_reference_reduction(block, kept_fraction):
     opacity, inverse = random_fields(shape, kept_fraction, seed=int(kept_fraction * 100) + block)
     backend = NumpyBackend(threads=1)
     with backend:
-        backend.open(opacity, (1.0, 1.3, 0.8), inverse, block)
+        backend.open(VolumeFields(opacity, (1.0, 1.3, 0.8), inverse, block))
         for d in DIRECTIONS:
             got = backend.summary(np.asarray(d, dtype=np.float64))
             want = summarize(backend.visibility(np.asarray(d, dtype=np.float64)), inverse, block)
@@ -275,7 +275,7 @@ def test_summary_with_mixed_dense_and_sparse_slices():
     backend = NumpyBackend(threads=2)
     with backend:
         for block in (1, 2, 3):
-            backend.open(opacity, (1.0, 1.0, 1.0), inverse, block)
+            backend.open(VolumeFields(opacity, (1.0, 1.0, 1.0), inverse, block))
             directions = [np.asarray(d, dtype=np.float64) for d in DIRECTIONS]
             for d, got in zip(directions, backend.summaries(directions), strict=True):
                 want = summarize(backend.visibility(d), inverse, block)
@@ -289,7 +289,7 @@ def test_summaries_in_order_and_same_as_one_at_a_time():
     directions = [np.asarray(d, dtype=np.float64) for d in DIRECTIONS]
     backend = NumpyBackend(threads=3)
     with backend:
-        backend.open(opacity, (1.0, 1.0, 1.0), inverse, 2)
+        backend.open(VolumeFields(opacity, (1.0, 1.0, 1.0), inverse, 2))
         streamed = list(backend.summaries(directions))
         single = [backend.summary(d) for d in directions]
     assert [s.sigma for s in streamed] == [s.sigma for s in single]
@@ -303,7 +303,7 @@ def test_summary_entropy_of_a_fully_visible_uniform_volume_is_log2_of_the_kept_c
     inverse[1:5, 1:5, 1:5] = 2.0
     backend = NumpyBackend(threads=1)
     with backend:
-        backend.open(np.zeros(shape, dtype=np.float32), (1, 1, 1), inverse, 1)
+        backend.open(VolumeFields(np.zeros(shape, dtype=np.float32), (1, 1, 1), inverse, 1))
         s = backend.summary(np.array([0.0, 0.0, 1.0]))
     assert s.sigma == pytest.approx(64 * 2.0)
     assert s.entropy == pytest.approx(np.log2(64), abs=1e-6)
@@ -317,7 +317,7 @@ def test_closing_the_summaries_early_stops_the_remaining_views():
 
     opacity = np.full((64, 64, 64), 0.05, dtype=np.float32)
     backend = NumpyBackend(threads=2)
-    backend.open(opacity, (1.0, 1.0, 1.0), np.ones_like(opacity), 4)
+    backend.open(VolumeFields(opacity, (1.0, 1.0, 1.0), np.ones_like(opacity), 4))
     directions = tessellate("octahedron", 3).directions  # 512 views
     stream = backend.summaries(directions)
     next(stream)

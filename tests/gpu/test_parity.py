@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from blender_viewsel.core.errors import ViewselError
+from blender_viewsel.core.progress import run
 from blender_viewsel.gpu import BACKENDS, FallbackBackend, NumpyBackend, VolumeTooLargeForGPU, select_backend
-from blender_viewsel.gpu.base import VisibilityBackend
+from blender_viewsel.gpu.base import VisibilityBackend, VolumeFields
 
 # Every major axis and both signs, and oblique views whose look-back offsets reach past one texel.
 DIRECTIONS = [
@@ -41,9 +42,9 @@ def make_volume(shape, seed=0):
 
 def opened(backend, shape, block=1, seed=0, weights=True):
     opacity, inverse = make_volume(shape, seed)
-    backend.open(opacity, SPACING, inverse if weights else None, block=block)
+    backend.open(VolumeFields(opacity, SPACING, inverse if weights else None, block=block))
     reference = NumpyBackend(threads=1)
-    reference.open(opacity, SPACING, inverse if weights else None, block=block)
+    reference.open(VolumeFields(opacity, SPACING, inverse if weights else None, block=block))
     return reference
 
 
@@ -108,12 +109,12 @@ def test_too_large_volume_says_what_fits(moderngl_context):
     limit = backend.max_resolution()
     assert limit == 20
     with pytest.raises(VolumeTooLargeForGPU) as caught:
-        backend.open(make_volume((21, 21, 21))[0], SPACING)
+        backend.open(VolumeFields(make_volume((21, 21, 21))[0], SPACING))
     assert caught.value.max_resolution == 20 and isinstance(caught.value, ViewselError)
     # Wrapped, the run goes on on numpy.
     messages = []
     wrapped = FallbackBackend(backend, log=messages.append)
-    wrapped.open(make_volume((21, 21, 21))[0], SPACING)
+    wrapped.open(VolumeFields(make_volume((21, 21, 21))[0], SPACING))
     assert wrapped.name == "numpy" and len(messages) == 1 and "\n" not in messages[0]
     assert wrapped.max_resolution() is None
 
@@ -139,9 +140,9 @@ class _Flaky(VisibilityBackend):
         self.good = good
         self.closed = False
 
-    def open(self, opacity, spacing, inverse_weight=None, block=1):
+    def open(self, fields):
         self.reference = NumpyBackend(threads=1)
-        self.reference.open(opacity, spacing, inverse_weight, block)
+        self.reference.open(fields)
 
     def visibility(self, direction):
         raise RuntimeError("lost the device")
@@ -156,15 +157,38 @@ class _Flaky(VisibilityBackend):
         self.closed = True
 
 
+def test_a_backend_gets_every_optional_capability_by_default():
+    """The contract declares a default for each capability: a backend with only the required methods runs."""
+    backend = _Flaky(good=10)
+    assert not backend.supports_samples and backend.max_resolution() is None and backend.failure is None
+    assert backend.renderer is None and not backend.is_software
+    opacity, inverse = make_volume((6, 7, 8))
+    backend.open(VolumeFields(opacity, SPACING, inverse, block=2))
+    p = np.stack([s.atom_mass / s.sigma for s in backend.summaries(DIRECTIONS[:4])])
+    assert np.abs(run(backend.js_matrix_steps(p)) - js_reference(p)).max() <= 1e-5
+
+
+def test_a_js_matrix_that_fails_on_the_gpu_is_computed_on_numpy():
+    class NoJS(_Flaky):
+        def js_matrix_steps(self, probabilities):
+            raise RuntimeError("GL_OUT_OF_MEMORY")
+
+    messages = []
+    backend = FallbackBackend(NoJS(good=10), log=messages.append)
+    p = np.random.default_rng(4).dirichlet(np.ones(50), size=5)
+    assert np.abs(run(backend.js_matrix_steps(p)) - js_reference(p)).max() <= 1e-5
+    assert len(messages) == 1 and "JS matrix on flaky failed" in messages[0] and backend.name == "flaky"
+
+
 def test_fallback_mid_run_finishes_on_numpy():
     opacity, inverse = make_volume((10, 11, 12))
     messages = []
     backend = FallbackBackend(_Flaky(good=3), log=messages.append)
-    backend.open(opacity, SPACING, inverse, block=2)
+    backend.open(VolumeFields(opacity, SPACING, inverse, block=2))
     assert backend.name == "flaky"
     got = list(backend.summaries(DIRECTIONS))
     reference = NumpyBackend()
-    reference.open(opacity, SPACING, inverse, block=2)
+    reference.open(VolumeFields(opacity, SPACING, inverse, block=2))
     want = list(reference.summaries(DIRECTIONS))
     assert [g.entropy for g in got] == pytest.approx([w.entropy for w in want], abs=1e-9)
     assert backend.name == "numpy" and backend.primary.closed
@@ -174,13 +198,13 @@ def test_fallback_mid_run_finishes_on_numpy():
 
 def test_fallback_at_start():
     class Broken(_Flaky):
-        def open(self, *args, **kwargs):
+        def open(self, fields):
             raise RuntimeError("no context")
 
     messages = []
     backend = FallbackBackend(Broken(good=0), log=messages.append)
     opacity, inverse = make_volume((6, 7, 8))
-    backend.open(opacity, SPACING, inverse, block=2)
+    backend.open(VolumeFields(opacity, SPACING, inverse, block=2))
     assert backend.name == "numpy" and backend.summary((0, 1, 0)).sigma > 0 and len(messages) == 1
 
 
@@ -216,10 +240,10 @@ def test_explicit_moderngl_is_wrapped(moderngl_context):
         assert isinstance(backend, FallbackBackend) and backend.name == "moderngl"
         assert reason.startswith("moderngl")
         opacity, inverse = make_volume((8, 9, 10))
-        backend.open(opacity, SPACING, inverse, block=2)
+        backend.open(VolumeFields(opacity, SPACING, inverse, block=2))
         summaries = list(backend.summaries(DIRECTIONS[:3]))
         p = np.stack([s.atom_mass / s.sigma for s in summaries])
-        assert np.abs(backend.js_matrix(p) - js_reference(p)).max() <= 1e-5
+        assert np.abs(run(backend.js_matrix_steps(p)) - js_reference(p)).max() <= 1e-5
         assert backend.name == "moderngl" and backend.failure is None
     finally:
         backend.close()
@@ -264,9 +288,9 @@ def test_blender_atom_atlas_wraps_into_columns(blender_gpu):
         # More sampled voxels than the texture is wide: the sample target and its table wrap into rows.
         opacity, inverse = make_volume((12, 14, 16), seed=6)
         samples = random_samples((12, 14, 16), 300, seed=11)
-        backend.open(opacity, SPACING, inverse, block=2, samples=samples)
+        backend.open(VolumeFields(opacity, SPACING, inverse, block=2, samples=samples))
         assert backend._sample_layout(1)[0] > 1
-        reference.open(opacity, SPACING, inverse, block=2, samples=samples)
+        reference.open(VolumeFields(opacity, SPACING, inverse, block=2, samples=samples))
         for g, w in zip(backend.summaries(DIRECTIONS), reference.summaries(DIRECTIONS), strict=True):
             np.testing.assert_allclose(g.sample_mass, w.sample_mass, rtol=1e-5, atol=1e-9)
     finally:
@@ -274,7 +298,7 @@ def test_blender_atom_atlas_wraps_into_columns(blender_gpu):
 
 
 def test_a_run_that_falls_back_records_numpy_and_why():
-    from blender_viewsel.core.pipeline import evaluate, run
+    from blender_viewsel.core.pipeline import evaluate
     from blender_viewsel.core.settings import Settings
     from blender_viewsel.core.transfer_function import parse_transfer_function
     from blender_viewsel.core.view_sphere import tessellate
@@ -303,27 +327,23 @@ def test_sample_mass_matches_numpy(gl_backend, shape, block):
     opacity, inverse = make_volume(shape, seed=8)
     samples = random_samples(shape, 300, seed=9)
     gl_backend.max_batch = 4
-    gl_backend.open(opacity, SPACING, inverse, block=block, samples=samples)
+    gl_backend.open(VolumeFields(opacity, SPACING, inverse, block=block, samples=samples))
     reference = NumpyBackend(threads=1)
-    reference.open(opacity, SPACING, inverse, block=block, samples=samples)
+    reference.open(VolumeFields(opacity, SPACING, inverse, block=block, samples=samples))
     got = list(gl_backend.summaries(DIRECTIONS))
     for direction, g, w in zip(DIRECTIONS, got, reference.summaries(DIRECTIONS), strict=True):
         assert g.sample_mass.shape == w.sample_mass.shape == samples.shape
         np.testing.assert_allclose(g.sample_mass, w.sample_mass, rtol=1e-5, atol=1e-9, err_msg=str(direction))
         np.testing.assert_allclose(g.atom_mass, w.atom_mass, rtol=1e-4, atol=1e-6 * w.atom_mass.max())
     # Without samples there is no sample_mass; with none asked for, an empty one.
-    gl_backend.open(opacity, SPACING, inverse, block=block)
+    gl_backend.open(VolumeFields(opacity, SPACING, inverse, block=block))
     assert gl_backend.summary(DIRECTIONS[0]).sample_mass is None
-    gl_backend.open(opacity, SPACING, inverse, block=block, samples=np.zeros(0, np.int64))
+    gl_backend.open(VolumeFields(opacity, SPACING, inverse, block=block, samples=np.zeros(0, np.int64)))
     assert gl_backend.summary(DIRECTIONS[6]).sample_mass.shape == (0,)
 
 
 class _FlakySampled(_Flaky):
     supports_samples = True
-
-    def open(self, opacity, spacing, inverse_weight=None, block=1, samples=None):
-        self.reference = NumpyBackend(threads=1)
-        self.reference.open(opacity, spacing, inverse_weight, block, samples=samples)
 
 
 def test_fallback_passes_samples_on():
@@ -332,18 +352,18 @@ def test_fallback_passes_samples_on():
     assert not FallbackBackend(_Flaky(good=0)).supports_samples
     backend = FallbackBackend(_FlakySampled(good=3), log=lambda message: None)
     assert backend.supports_samples
-    backend.open(opacity, SPACING, inverse, block=2, samples=samples)
+    backend.open(VolumeFields(opacity, SPACING, inverse, block=2, samples=samples))
     got = list(backend.summaries(DIRECTIONS))
     assert backend.name == "numpy"  # the last views ran on numpy, opened again with the samples
     reference = NumpyBackend(threads=1)
-    reference.open(opacity, SPACING, inverse, block=2, samples=samples)
+    reference.open(VolumeFields(opacity, SPACING, inverse, block=2, samples=samples))
     for g, w in zip(got, reference.summaries(DIRECTIONS), strict=True):
         np.testing.assert_array_equal(g.sample_mass, w.sample_mass)
 
 
 def test_pipeline_with_samples_matches_numpy(gl_backend):
     """Blocks plus sampled voxels (a small atom budget): the same JS-derived instability as on numpy."""
-    from blender_viewsel.core.pipeline import evaluate, run
+    from blender_viewsel.core.pipeline import evaluate
     from blender_viewsel.core.settings import Settings
     from blender_viewsel.core.transfer_function import parse_transfer_function
     from blender_viewsel.core.view_sphere import tessellate
@@ -363,3 +383,20 @@ def test_pipeline_with_samples_matches_numpy(gl_backend):
     g = np.array([v.instability for v in got.views], dtype=float)
     w = np.array([v.instability for v in want.views], dtype=float)
     assert np.all(np.isfinite(w)) and np.abs(g - w).max() <= 1e-4
+
+
+def test_auto_tries_blenders_gpu_only_inside_blender(monkeypatch):
+    """The bpy module imported in a plain Python process (for openvdb, say) does not count as Blender."""
+    import sys
+    from types import SimpleNamespace
+
+    from blender_viewsel import gpu
+
+    monkeypatch.setitem(sys.modules, "bpy", SimpleNamespace(app=SimpleNamespace(module=True)))
+    assert not gpu._inside_blender()
+    with pytest.raises(RuntimeError, match="not running inside Blender"):
+        gpu._start_blender(asked=False)
+    monkeypatch.setitem(sys.modules, "bpy", SimpleNamespace(app=SimpleNamespace(module=False)))
+    assert gpu._inside_blender()
+    monkeypatch.delitem(sys.modules, "bpy")
+    assert not gpu._inside_blender()

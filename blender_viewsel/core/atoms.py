@@ -1,0 +1,182 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""How the JS matrix sums voxels: the atom plan, and the per-view atom masses a run gathers for it.
+
+An atom is a voxel, or a block of voxels whose q-masses are summed per view when the voxels are too
+many for the JS matrix. A single volume's JS is between its views' q (``ViewMasses``, with the merging
+loss estimated from a lattice of sampled voxels); a series' between its views' time-averaged q
+(``TimeAveragedQ``). Both take one ``ViewSummary`` per view and step, then give the JS matrix as a
+generator of the share done (``js_steps``, fed the backend's ``js_matrix_steps``).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import measures
+from .errors import ViewselError
+from .visibility import block_shape
+
+MAX_PERIOD = 6  # sparser lattices than 1 block in 216 estimate the merging loss too coarsely
+
+
+@dataclass(frozen=True)
+class AtomPlan:
+    """How the JS matrix sums voxels: blocks of ``block`` voxels, and a lattice of sampled blocks.
+
+    ``kept_blocks`` are the flat indices (block grid, C order) of the blocks
+    holding kept voxels: the columns stored per view. ``samples`` are the
+    flat [x, y, z] indices of the kept voxels inside the sampled blocks
+    (every ``period``-th block along each axis), whose masses the backend
+    reports one by one; ``sample_columns`` the sampled blocks' columns;
+    ``sampled_fraction`` their share of the kept blocks.
+    """
+
+    block: int
+    grid: tuple[int, int, int]
+    kept_blocks: np.ndarray
+    period: int | None = None
+    samples: np.ndarray | None = None
+    sample_columns: np.ndarray | None = None
+    sampled_fraction: float = 1.0
+
+    @property
+    def atoms(self) -> int:
+        return len(self.kept_blocks) + (0 if self.samples is None else len(self.samples))
+
+    @property
+    def method(self) -> str:
+        if self.block == 1:
+            return "exact"
+        if self.period is None:
+            return f"{self.block}^3-voxel blocks"
+        return f"{self.block}^3-voxel blocks, merging loss from 1 in {self.period}^3 blocks"
+
+
+def plan_atoms(inverse_weight: np.ndarray, budget: int, samples: bool = True) -> AtomPlan:
+    """The finest atoms within ``budget``: voxels if they fit, else blocks plus a lattice of voxel samples.
+
+    Voxels where ``inverse_weight`` > 0 are kept. Blocks take at most three quarters of the budget; the
+    densest lattice whose voxels fit in the rest is sampled.
+    """
+    if budget < 1:
+        raise ViewselError(f"--atom-budget must be at least 1, got {budget}")
+    kept = inverse_weight > 0
+    block = 1
+    while True:
+        grid = block_shape(kept.shape, block)
+        padded = np.zeros(tuple(g * block for g in grid), dtype=np.int32)
+        padded[: kept.shape[0], : kept.shape[1], : kept.shape[2]] = kept
+        counts = padded.reshape(grid[0], block, grid[1], block, grid[2], block).sum(axis=(1, 3, 5))
+        kept_blocks = np.flatnonzero(counts)
+        if len(kept_blocks) <= (budget if block == 1 else budget * 3 // 4) or block >= max(kept.shape):
+            break
+        block += 1
+    if block == 1 or not samples:
+        return AtomPlan(block, grid, kept_blocks)
+    for period in range(2, MAX_PERIOD + 1):
+        lattice = np.zeros(grid, dtype=bool)
+        lattice[period // 2 :: period, period // 2 :: period, period // 2 :: period] = True
+        lattice &= counts > 0
+        if lattice.any() and len(kept_blocks) + int(counts[lattice].sum()) <= budget:
+            in_lattice = np.repeat(np.repeat(np.repeat(lattice, block, 0), block, 1), block, 2)
+            voxels = np.flatnonzero(in_lattice[: kept.shape[0], : kept.shape[1], : kept.shape[2]] & kept)
+            columns = np.searchsorted(kept_blocks, np.flatnonzero(lattice))
+            fraction = float(lattice.sum()) / len(kept_blocks)
+            return AtomPlan(block, grid, kept_blocks, period, voxels, columns, fraction)
+    return AtomPlan(block, grid, kept_blocks)
+
+
+def js_for_plan(masses: np.ndarray, sample_masses: np.ndarray | None, plan: AtomPlan, js=measures.js_matrix_steps):
+    """The JS matrix over the plan's atoms, as a generator of fractions done (see ``measures.js_matrix_steps``).
+
+    ``masses`` are (V, kept blocks), normalised per view.
+    """
+    if sample_masses is None:
+        return (yield from js(masses))
+    return (
+        yield from measures.corrected_block_js(
+            masses, sample_masses, masses[:, plan.sample_columns], plan.sampled_fraction, js
+        )
+    )
+
+
+class SummedMasses(ABC):
+    """Per view, q summed over each atom of ``plan``, gathered one ``ViewSummary`` at a time."""
+
+    def __init__(self, plan: AtomPlan, views: int):
+        self.plan = plan
+        self.views = views
+
+    @abstractmethod
+    def add(self, view: int, summary) -> None:
+        """Take one view's summary (of one step)."""
+
+    @abstractmethod
+    def js_steps(self, js=measures.js_matrix_steps):
+        """The JS matrix between the views, as a generator of fractions done; ``js`` computes one."""
+
+    @property
+    @abstractmethod
+    def atoms(self) -> int:
+        """How many atoms the JS matrix sums over."""
+
+    @property
+    def method(self) -> str:
+        """How the JS matrix sums voxels, for the Result's settings."""
+        return self.plan.method
+
+
+class ViewMasses(SummedMasses):
+    """A single volume's: each view's q per kept block (and per sampled voxel), normalised per view, float32."""
+
+    def __init__(self, plan: AtomPlan, views: int):
+        super().__init__(plan, views)
+        self.masses = np.empty((views, len(plan.kept_blocks)), dtype=np.float32)
+        self.sample_masses = None if plan.samples is None else np.empty((views, len(plan.samples)), np.float32)
+
+    def add(self, view: int, summary) -> None:
+        # NOTE: divided by sigma here so that float32 keeps full relative precision at any scale.
+        scale = 1.0 / summary.sigma if summary.sigma > 0 else 0.0
+        self.masses[view] = summary.atom_mass[self.plan.kept_blocks] * scale
+        if self.sample_masses is not None:
+            self.sample_masses[view] = summary.sample_mass * scale
+
+    def js_steps(self, js=measures.js_matrix_steps):
+        return (yield from js_for_plan(self.masses, self.sample_masses, self.plan, js))
+
+    @property
+    def atoms(self) -> int:
+        return self.plan.atoms
+
+
+class TimeAveragedQ(SummedMasses):
+    """A series': each view's q per kept block, summed over the steps (float64); blocks only, no samples."""
+
+    def __init__(self, plan: AtomPlan, views: int):
+        super().__init__(plan, views)
+        self.summed = np.zeros((views, len(plan.kept_blocks)))
+        self._atoms: int | None = None
+
+    def add(self, view: int, summary) -> None:
+        if summary.sigma > 0:
+            self.summed[view] += summary.atom_mass[self.plan.kept_blocks] * (1.0 / summary.sigma)
+
+    def js_steps(self, js=measures.js_matrix_steps):
+        probabilities = measures.atom_probabilities(self.summed[:, self.summed.any(axis=0)])
+        self.summed = None  # the sums are spent: free them before the JS matrix needs its memory
+        self._atoms = int(probabilities.shape[1])
+        return (yield from js(probabilities))
+
+    @property
+    def atoms(self) -> int:
+        """The atoms seen at some step (known once ``js_steps`` has run)."""
+        if self._atoms is None:
+            raise RuntimeError("the atoms of the time-averaged q are counted by js_steps")
+        return self._atoms
+
+    @property
+    def method(self) -> str:
+        return "exact" if self.plan.block == 1 else f"{self.plan.method} of the time-averaged q"

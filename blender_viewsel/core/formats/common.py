@@ -1,0 +1,155 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""What every format module shares: the ``Format`` record it declares, and the checks every volume passes.
+
+A format's reader returns a ``Frame`` (the array as the file holds it, with its spacing and origin);
+the registry then runs ``finish_volume`` on it, so size, type and NaN checks are the same for all.
+Checks that only make sense for one format (its header, its layout on disk) live in that format's module.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ViewselError
+from ..volume import VolumeData
+
+ORIENTATION_NOTE = "the file's orientation (axis flips or rotation) is not applied; axes follow the voxel index order"
+
+
+@dataclass(frozen=True)
+class ReadOptions:
+    """What the caller said about a file: a VDB grid or NetCDF variable, a .raw file's layout, NaN handling."""
+
+    grid: str | None = None
+    shape: object = None
+    dtype: object = None
+    nan_as_zero: bool = False
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One 3D array as a format's reader found it, before the checks every volume passes."""
+
+    data: np.ndarray
+    spacing: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    step: int | None = None  # the step taken from a 4D file; None for a 3D one
+
+
+# read(path, step, options, notes) -> Frame: one volume, or one step of a 4D file; notes collects what to tell.
+Reader = Callable[[Path, int | None, ReadOptions, list[str]], Frame]
+# time_steps(path) -> the length of the file's time axis from its header only, or None for one 3D volume.
+StepCounter = Callable[[Path], int | None]
+# read_series(path, options) -> every step of a file that holds a whole time series.
+SeriesReader = Callable[[Path, ReadOptions], list[VolumeData]]
+
+
+@dataclass(frozen=True)
+class Format:
+    """One file format, as the registry sees it.
+
+    A format holds a time series in one file when it has ``time_steps`` (a 4D file, read a step at a
+    time) or ``read_series`` (the file is a series, read whole). Without ``read`` it is never read as
+    one volume; a series of files of any format with ``read`` is the series module's business.
+    """
+
+    name: str  # for people: "NRRD"
+    extensions: tuple[str, ...]  # lower case with the dot; the longest match over all formats wins
+    read: Reader | None = None
+    time_steps: StepCounter | None = None
+    read_series: SeriesReader | None = None
+
+
+def check_file(path: Path) -> None:
+    if not path.exists():
+        raise ViewselError("no such file", path)
+    if path.is_dir():
+        raise ViewselError("is a directory, not a volume file", path)
+
+
+def describe_error(e: BaseException) -> str:
+    text = str(e).strip().splitlines()[0] if str(e).strip() else ""
+    return f"{type(e).__name__}: {text}" if text else type(e).__name__
+
+
+def as_numeric(data: np.ndarray, path: Path) -> np.ndarray:
+    # Only bool/int/float convert to float32 without losing meaning (complex would drop its imaginary part).
+    if data.dtype.kind not in "biuf":
+        raise ViewselError(f"voxel type {data.dtype} is not a real number type", path)
+    return data
+
+
+def step_index(shape: tuple[int, ...], step: int | None, path: Path, axis: int = 3) -> int | None:
+    """The step to take along ``axis`` of a 4D ``shape`` (None for a 3D one), or the error ``step`` earns."""
+    if len(shape) == 3:
+        if step not in (None, 0):
+            raise ViewselError(f"--step {step} given, but the file holds one 3D volume, not a time series", path)
+        return None
+    if len(shape) == 4:
+        count = shape[axis]
+        index = 0 if step is None else int(step)
+        if count == 0:
+            raise ViewselError(f"empty time series (shape {shape})", path)
+        if index >= count:
+            raise ViewselError(f"--step {index} is out of range: the file has {count} steps (0..{count - 1})", path)
+        return index
+    raise ViewselError(f"expected a 3D volume or a 4D time series, got shape {shape}", path)
+
+
+def pick_step(data: np.ndarray, step: int | None, path: Path, axis: int | None) -> tuple[np.ndarray, int | None]:
+    """Return (3D frame, step) for a 3D or 4D array; ``axis`` is the time axis of a 4D one (default last)."""
+    axis = 3 if axis is None else axis
+    index = step_index(tuple(data.shape), step, path, axis)
+    if index is None:
+        return data, None
+    return np.take(data, index, axis=axis), index
+
+
+def finish_volume(
+    data: np.ndarray, path: Path, nan_as_zero: bool, notes: list[str]
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Check size and finiteness; return C-contiguous float32 and the mask of empty (NaN/Inf) voxels or None."""
+    if data.ndim != 3:
+        raise ViewselError(f"expected a 3D volume, got shape {tuple(data.shape)}", path)
+    if data.size == 0:
+        raise ViewselError(f"empty volume (shape {tuple(data.shape)})", path)
+    data = np.ascontiguousarray(as_numeric(data, path), dtype=np.float32)
+    finite = np.isfinite(data)
+    bad = int(data.size - np.count_nonzero(finite))
+    if bad:
+        if not nan_as_zero:
+            raise ViewselError(f"{bad} voxels are NaN or Inf; pass --nan-as-zero to treat them as empty", path)
+        if bad == data.size:
+            raise ViewselError("every voxel is NaN or Inf", path)
+        # The lowest finite value keeps the transfer function's range intact; 0 could lie outside the data's
+        # range. The returned mask gives these voxels zero opacity and keeps them out of the histogram.
+        low = float(data[finite].min())
+        if not data.flags.writeable or not data.flags.owndata:
+            data = data.copy()
+        data[~finite] = low
+        notes.append(f"{bad} NaN/Inf voxels treated as 0 opacity")
+        return data, ~finite
+    return data, None
+
+
+def clean_spacing(values, path: Path, notes: list[str]) -> tuple[float, float, float]:
+    out = []
+    for v in values:
+        v = float(v)
+        out.append(v if math.isfinite(v) and v > 0 else None)
+    if any(v is None for v in out):
+        notes.append(f"voxel spacing missing or invalid in {path.name}; using 1 on those axes")
+    return tuple(1.0 if v is None else v for v in out)
+
+
+def is_axis_aligned(matrix: np.ndarray) -> bool:
+    """True when the 3x3 direction matrix (rows = axes) is diagonal with positive entries."""
+    diag = np.diag(matrix)
+    off = matrix - np.diag(diag)
+    scale = max(float(np.abs(diag).max()), 1e-30)
+    return bool(np.all(diag > 0) and np.abs(off).max() <= 1e-6 * scale)

@@ -1,0 +1,35 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""NumPy ``.npy``: one array, already ``a[x, y, z]``; a 4D array is a time series along its last axis."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ViewselError
+from .common import Format, Frame, ReadOptions, as_numeric, describe_error, pick_step
+
+
+def read(path: Path, step: int | None, options: ReadOptions, notes: list[str]) -> Frame:
+    try:
+        # mmap, so picking one step of a big 4D file reads only that step.
+        data = np.load(path, allow_pickle=False, mmap_mode="r")
+    except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
+        raise ViewselError(f"cannot read as .npy ({describe_error(e)})", path) from None
+    if not isinstance(data, np.ndarray):
+        raise ViewselError("expected one array, not an archive", path)
+    as_numeric(data, path)
+    frame, step_used = pick_step(data, step, path, axis=None)
+    try:
+        return Frame(np.array(frame, dtype=np.float32), step=step_used)
+    except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
+        raise ViewselError(f"cannot read as .npy ({describe_error(e)})", path) from None
+
+
+def time_steps(path: Path) -> int | None:
+    shape = tuple(np.load(path, allow_pickle=False, mmap_mode="r").shape)
+    return shape[-1] if len(shape) == 4 else None
+
+
+FORMAT = Format(name="NumPy", extensions=(".npy",), read=read, time_steps=time_steps)

@@ -1,0 +1,106 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""A user's session with the built extension, run by test_installed_extension.py in an environment with bpy only.
+
+    python installed_session.py REPORT.json EXTENSION.zip OTHER.zip TOOTH.nrrd SMALL.nii WORKDIR
+
+Installs another extension that bundles a wheel (the user's own), then ours, into the default local
+repository; imports and evaluates the tooth through the installed add-on, creates the cameras, imports a
+NIfTI file, uninstalls ours and writes what it saw to REPORT.json. Asserts nothing itself.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+DEVELOPER_PACKAGES = ("scipy", "moderngl", "glcontext", "nrrd", "nibabel", "PIL", "dask", "blender_viewsel")
+BUNDLED = {"scipy": "scipy", "moderngl": "moderngl", "nrrd": "pynrrd", "nibabel": "nibabel", "PIL": "pillow"}
+
+
+def _origins(site_packages: Path) -> dict[str, str]:
+    """For each bundled module: where it was imported from, relative to the extensions' site-packages."""
+    import importlib
+
+    found = {}
+    for module in BUNDLED:
+        path = Path(importlib.import_module(module).__file__).resolve()
+        found[module] = path.relative_to(site_packages).as_posix() if path.is_relative_to(site_packages) else str(path)
+    return found
+
+
+def _evaluate(module_name: str, tooth: str, nifti: str, workdir: Path) -> dict:
+    """Import, evaluate and frame the tooth through the installed add-on's operators, then import a NIfTI file."""
+    import bpy
+
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.wm.save_as_mainfile(filepath=str(workdir / "session.blend"))
+    settings = bpy.context.scene.viewsel
+    settings.sphere, settings.partitions, settings.backend, settings.max_resolution = "octahedron:1", 3, "numpy", 32
+    steps = {"import": bpy.ops.viewsel.import_volume(filepath=tooth)}
+    steps["evaluate"] = bpy.ops.viewsel.evaluate_views()
+    steps["cameras"] = bpy.ops.viewsel.create_cameras()
+    result = json.loads(settings.result_json)
+    viewpoints = bpy.data.collections.get("Viewpoints")
+    cameras = [o.name for o in viewpoints.objects if o.type == "CAMERA"] if viewpoints else []
+    steps["nifti"] = bpy.ops.viewsel.import_volume(filepath=nifti)
+    return {
+        "steps": {name: sorted(value) for name, value in steps.items()},
+        "representatives": result["representatives"],
+        "scored_shape": result["scored_shape"],
+        "cameras": cameras,
+        "ran_from": str(Path(sys.modules[module_name].__file__).resolve().parent),
+        "nifti_object": bpy.context.active_object.name if bpy.context.active_object else None,
+    }
+
+
+def _registered() -> dict:
+    import bpy
+
+    return {
+        "types": sorted(name for name in dir(bpy.types) if name.startswith("VIEWSEL_")),
+        "scene_property": hasattr(bpy.types.Scene, "viewsel"),
+        "addons": sorted(
+            addon.module for addon in bpy.context.preferences.addons if addon.module.endswith(".blender_viewsel")
+        ),
+    }
+
+
+def _installed_wheels(site_packages: Path) -> list[str]:
+    return sorted(p.name for p in site_packages.glob("*.dist-info")) if site_packages.is_dir() else []
+
+
+def main(report_path: str, extension: str, other: str, tooth: str, nifti: str, workdir: str) -> None:
+    report = {"before_bpy": {name: importlib.util.find_spec(name) is not None for name in DEVELOPER_PACKAGES}}
+    import bpy
+
+    report["user_folder"] = bpy.utils.resource_path("USER")
+    repo = next(r for r in bpy.context.preferences.extensions.repos if r.module == "user_default")
+    site_packages = Path(bpy.utils.user_resource("EXTENSIONS"), ".local", "lib",
+                         f"python{sys.version_info[0]}.{sys.version_info[1]}", "site-packages").resolve()  # fmt: skip
+    report["install_other"] = sorted(
+        bpy.ops.extensions.package_install_files(filepath=other, repo=repo.module, enable_on_install=True)
+    )
+    report["install"] = sorted(
+        bpy.ops.extensions.package_install_files(filepath=extension, repo=repo.module, enable_on_install=True)
+    )
+    module_name = f"bl_ext.{repo.module}.blender_viewsel"
+    report["wheels_installed"] = _installed_wheels(site_packages)
+    report["imported_from"] = _origins(site_packages)
+    report["registered"] = _registered()
+    report["session"] = _evaluate(module_name, tooth, nifti, Path(workdir))
+    report["repo_directory"] = str(Path(repo.directory).resolve())
+    index = list(bpy.context.preferences.extensions.repos).index(repo)
+    report["uninstall"] = sorted(bpy.ops.extensions.package_uninstall(repo_index=index, pkg_id="blender_viewsel"))
+    report["after"] = _registered()
+    report["after"]["package_folder"] = (Path(repo.directory) / "blender_viewsel").exists()
+    report["wheels_after"] = _installed_wheels(site_packages)
+    import viewsel_probe_dependency
+
+    report["other_wheel_value"] = viewsel_probe_dependency.VALUE
+    Path(report_path).write_text(json.dumps(report, indent=1), encoding="utf-8")
+
+
+if __name__ == "__main__":
+    main(*sys.argv[1:])
