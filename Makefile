@@ -27,7 +27,7 @@ PYTHON311 = $(shell tools/find_python.sh 3.11)
 # Every bpy process gets a fresh, private Blender user folder, removed afterwards: never ~/.config/blender.
 # (pytest makes its own in tests/conftest.py.)
 SANDBOX = unset BLENDER_USER_CONFIG BLENDER_USER_SCRIPTS BLENDER_USER_EXTENSIONS BLENDER_USER_DATAFILES; \
-	export BLENDER_USER_RESOURCES="$$(mktemp -d)"; trap 'rm -rf "$$BLENDER_USER_RESOURCES"' EXIT;
+	export BLENDER_USER_RESOURCES="$$(mktemp -d "$${TMPDIR:-/tmp}/viewsel-blender-user.XXXXXX")"; trap 'rm -rf "$$BLENDER_USER_RESOURCES"' EXIT;
 
 # pytest exits 5 when it collects nothing (e.g. a tier filtered away): say so, do not fail.
 define pytest

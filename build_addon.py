@@ -3,8 +3,8 @@
 
 Each zip carries the wheels Blender does not ship (numpy is Blender's own) for both of Blender's
 Python lines side by side: cp311 (Blender 4.5 LTS, 5.0) and cp313 (5.1 to 5.3). At install Blender
-extracts only the wheels for its own Python and platform. Downloads are cached in build/wheels.
-The committed manifest is put back byte for byte afterwards.
+extracts only the wheels for its own Python and platform. Downloads are cached in build/wheels; the
+zips are built from a copy of the package, with the manifest's ``platforms`` and ``wheels`` filled in.
 
     python build_addon.py                          # dist/blender_viewsel-0.1.0-<platform>.zip for each platform
     python build_addon.py --platforms linux-x64    # one platform
@@ -19,6 +19,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 import tomllib
 from pathlib import Path
 
@@ -30,9 +31,11 @@ WHEEL_CACHE = ROOT / "build" / "wheels"
 # Blender's Python lines, each with the requirements file whose pins its compiled wheels follow.
 PYTHON_LINES = {"3.11": ROOT / "requirements-py311.txt", "3.13": ROOT / "requirements.txt"}
 COMPILED = ("scipy", "moderngl", "glcontext", "pillow")
-# NOTE: Blender keeps only the newest version of a wheel name among those it may install, and a pure
-# wheel passes its Python check on both lines: so each pure package is one version for both lines.
-# nibabel 5.5 asks for numpy >= 2; 5.3.3 asks for >= 1.22 and passes the suite on numpy 2.5.5 too.
+# NOTE: at install Blender drops the wheels for another Python or platform (bl_pkg/bl_extension_ops.py,
+# _extensions_wheel_filter_for_this_system), then of the wheels left with one name extracts only the newest
+# (_bpy_internal/extensions/wheel_manager.py, wheel_list_deduplicate_as_skip_set). A pure wheel passes the
+# filter on both lines, so each pure package is one version that works on both: nibabel 5.5 asks for
+# numpy >= 2, 5.3.3 for >= 1.22, and 5.3.3 passes the suite on numpy 2.5.5 too.
 PURE_WHEELS = (
     "pynrrd==1.1.3",
     "nibabel==5.3.3",
@@ -96,7 +99,12 @@ def _fetch(requirements: list[str], folder: Path, python: str, platform_tags: li
     folder.mkdir(parents=True, exist_ok=True)
     missing = [r for r in requirements if not _cached(folder, r)]
     if missing:
-        _pip_download(missing, folder, python, platform_tags)
+        # Downloaded beside the cache and moved in whole, so that a build running at the same time never
+        # takes a half-written wheel for a cached one.
+        with tempfile.TemporaryDirectory(dir=folder) as download:
+            _pip_download(missing, Path(download), python, platform_tags)
+            for wheel in Path(download).glob("*.whl"):
+                os.replace(wheel, folder / wheel.name)
     found = {r: _cached(folder, r) for r in requirements}
     absent = [r for r, wheels in found.items() if not wheels]
     if absent:
@@ -143,48 +151,44 @@ def blender_ext() -> Path:
     raise SystemExit("build_addon: Blender's extension builder ships in the bpy wheel: pip install bpy")
 
 
-def _run_builder(output_dir: Path, manifest: dict) -> list[Path]:
+def _run_builder(source: Path, output_dir: Path, manifest: dict) -> list[Path]:
     """Blender's builder, one zip per platform the manifest lists (named as the builder names them)."""
     command = [
         sys.executable,
         str(blender_ext()),
         "build",
         "--source-dir",
-        str(PACKAGE),
+        str(source),
         "--output-dir",
         str(output_dir),
     ]
-    stem = f"{manifest['id']}-{manifest['version']}"
     platforms = manifest.get("platforms", [])
     if platforms:
         command.append("--split-platforms")
     subprocess.run(command, check=True)
+    stem = f"{manifest['id']}-{manifest['version']}"
     names = [f"{stem}-{p.replace('-', '_')}.zip" for p in platforms] or [f"{stem}.zip"]
     return [output_dir / name for name in names]
 
 
 def build(output_dir: Path, platforms: list[str], wheels: bool = True) -> list[Path]:
-    """The zips, one per platform (one zip for every platform without wheels)."""
+    """The zips, one per platform (one zip for every platform without wheels).
+
+    Built from a copy of the package, so that the source tree is never touched (two builds may run at once).
+    """
     output_dir.mkdir(parents=True, exist_ok=True)
-    original = MANIFEST.read_bytes()
-    wheel_dir = PACKAGE / "wheels"
-    if wheel_dir.exists():
-        shutil.rmtree(wheel_dir)
-    try:
+    with tempfile.TemporaryDirectory(prefix="viewsel-build-") as staging:
+        source = Path(staging) / PACKAGE.name
+        shutil.copytree(PACKAGE, source, ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "wheels"))
         names = []
         if wheels:
-            wheel_dir.mkdir()
+            (source / "wheels").mkdir()
             for wheel in download_wheels(platforms):
-                shutil.copy2(wheel, wheel_dir / wheel.name)
+                shutil.copy2(wheel, source / "wheels" / wheel.name)
                 names.append(f"./wheels/{wheel.name}")
-        text = filled_manifest(original.decode("utf-8"), names, platforms if wheels else [])
-        MANIFEST.write_text(text, encoding="utf-8")
-        return _run_builder(output_dir, tomllib.loads(text))
-    finally:
-        # Put the committed manifest back byte for byte, and leave no wheels in the source tree.
-        MANIFEST.write_bytes(original)
-        if wheel_dir.exists():
-            shutil.rmtree(wheel_dir)
+        text = filled_manifest(MANIFEST.read_text(encoding="utf-8"), names, platforms if wheels else [])
+        (source / MANIFEST.name).write_text(text, encoding="utf-8")
+        return _run_builder(source, output_dir, tomllib.loads(text))
 
 
 def main(argv=None) -> int:
