@@ -72,11 +72,13 @@ test-blender: venv
 test-package: venv
 	$(call pytest,tests/package)
 
+# The tooth's dentin translucent (0.015 a voxel), its enamel nearly opaque: both show, lit and coloured by the
+# bone look, the cap over the dentin. Stills 512 x 384 at 16 Cycles samples, denoised: about a minute on 2 CPU cores.
 demo: venv
 	mkdir -p out
-	$(SANDBOX) $(PY) -m blender_viewsel evaluate data/tooth.nrrd --tf 0.4:0,0.6:0.6,1:0.9 --partitions 5 \
-		--json out/result.json --blend out/demo.blend --render out/stills --map out/view_sphere.png \
-		--resolution 128 --samples 8
+	$(SANDBOX) $(PY) -m blender_viewsel evaluate data/tooth.nrrd --tf 0.45:0,0.55:0.015,0.75:0.03,0.85:0.7,1:0.9 \
+		--partitions 5 --json out/result.json --blend out/demo.blend --render out/stills --map out/view_sphere.png \
+		--look bone --resolution 512 --aspect 4:3 --samples 16 --sheet-map --tour
 
 bench: venv
 	$(SANDBOX) $(PY) bench/bench_pipeline.py

@@ -1,12 +1,22 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Engine benchmark: visibility and full-pipeline time, peak memory, and JS accuracy.
+"""Engine benchmark: whole command-line runs against the memory floor measured in the same run, and JS accuracy.
 
-Prints, for 128 views on the numpy backend, the bundled tooth CT resampled to
-64^3, 128^3 and 256^3 (each size in its own process so peak memory is its
-own), then the JS matrix of the default method against the exact one (single
-voxel atoms) on the tooth at its native 103 x 94 x 161.
+1. Three volumes side by side at 128^3, 128 views (octahedron:2), numpy backend: the bundled tooth CT
+   (sparse, resampled), a dense smooth random field (generated, seeded) and the bundled bonsai CT
+   (downsampled). Each is one ``python -m blender_viewsel evaluate`` process, timed from its start to its
+   exit (the best of ``--repeat``), with its peak RSS and the split the Result records. The floor is one
+   read and write pass over the same number of float32 voxels (``np.multiply(a, 1.0001, out=b)``, the best
+   of 20), measured here: a run of 128 views is compared with 128 such passes.
+2. The dense field at 256^3 (target: under 15 s within 2 GiB).
+3. One view of the dense 256^3 field, on a backend already opened (target: under 50 ms).
+4. The default JS matrix against the exact one (single-voxel atoms), with the error the run estimates, on
+   the bonsai at 256^3 (1.9 M kept voxels), the dense field at 128^3 and the tooth: on every ``every``-th
+   view, all pairs of them.
 
-    .venv/bin/python bench/bench_pipeline.py [--sizes 64,128,256] [--no-accuracy]
+    .venv/bin/python bench/bench_pipeline.py [--repeat 3] [--no-accuracy] [--dense-size 256]
+
+The machine's load (``os.getloadavg``) is printed beside the figures: on a shared machine, judge by the
+ratios to the floor, which is measured in the same run.
 """
 
 from __future__ import annotations
@@ -15,11 +25,10 @@ import argparse
 import json
 import os
 import platform
-import resource
 import subprocess
 import sys
+import tempfile
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -27,118 +36,211 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from blender_viewsel.core import measures  # noqa: E402
 from blender_viewsel.core.atoms import ViewMasses, plan_atoms  # noqa: E402
 from blender_viewsel.core.formats import read_volume  # noqa: E402
-from blender_viewsel.core.pipeline import evaluate, prepare_fields, run  # noqa: E402
+from blender_viewsel.core.pipeline import prepare_fields, run  # noqa: E402
 from blender_viewsel.core.settings import Settings, default_atom_budget  # noqa: E402
 from blender_viewsel.core.transfer_function import parse_transfer_function  # noqa: E402
 from blender_viewsel.core.view_sphere import tessellate  # noqa: E402
+from blender_viewsel.core.volume import VolumeData, downsample  # noqa: E402
 from blender_viewsel.gpu.base import VolumeFields  # noqa: E402
 from blender_viewsel.gpu.numpy_backend import NumpyBackend  # noqa: E402
 
-TOOTH = ROOT / "data" / "tooth.nrrd"
-TF = "0.3:0,0.5:0.6,1:0.9"
+SPHERE = "octahedron:2"
+VIEWS = 128
+# name: (transfer function, what it is)
+VOLUMES = {
+    "tooth": ("0.3:0,0.5:0.6,1:0.9", "bundled tooth CT resampled to N^3 (sparse)"),
+    "dense": ("0.45:0,0.6:0.3,1:0.8", "smooth random field, gaussian sigma N/32, seed 0 (dense)"),
+    "bonsai": ("0.12:0,0.3:0.3,1:0.8", "bundled bonsai CT, block-averaged to N^3"),
+}
 
 
-def tooth_at(size: int):
+def volume(name: str, size: int) -> VolumeData:
     from scipy import ndimage
 
-    volume = read_volume(TOOTH)
-    zoom = [size / n for n in volume.shape]
-    data = ndimage.zoom(volume.data, zoom, order=1, prefilter=False).astype(np.float32)
-    return volume.with_data(data, name=f"tooth@{size}")
+    if name == "dense":
+        rng = np.random.default_rng(0)
+        field = ndimage.gaussian_filter(rng.standard_normal((size,) * 3).astype(np.float32), size / 32)
+        field = (field - field.min()) / (field.max() - field.min())
+        return VolumeData(field.astype(np.float32), name=f"dense@{size}")
+    if name == "bonsai":
+        return downsample(read_volume(ROOT / "data" / "bonsai.nrrd"), size)
+    tooth = read_volume(ROOT / "data" / "tooth.nrrd")
+    zoom = [size / n for n in tooth.shape]
+    return tooth.with_data(ndimage.zoom(tooth.data, zoom, order=1, prefilter=False).astype(np.float32))
 
 
-def one_size(size: int) -> dict:
-    volume = tooth_at(size)
-    tf = parse_transfer_function(TF)
+def memory_floor(voxels: int) -> float:
+    """Seconds of one read and write pass over ``voxels`` float32 values: the best of 20."""
+    a = np.random.default_rng(0).random(voxels, dtype=np.float32)
+    b = np.empty_like(a)
+    best = np.inf
+    for _ in range(20):
+        start = time.perf_counter()
+        np.multiply(a, np.float32(1.0001), out=b)
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def cli_run(path: Path, tf: str, repeat: int, package: Path = ROOT) -> dict:
+    """The best of ``repeat`` command-line runs of the package in ``package``: wall seconds from process start to
+    exit, peak RSS, timings."""
+    best = None
+    for _ in range(repeat):
+        out = path.with_suffix(".json")
+        argv = [sys.executable, "-m", "blender_viewsel", "evaluate", str(path), "--tf", tf, "--sphere", SPHERE,
+                "--partitions", "5", "--backend", "numpy", "--quiet", "--json", str(out)]  # fmt: skip
+        start = time.perf_counter()
+        process = subprocess.Popen(argv, cwd=package, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        _, status, usage = os.wait4(process.pid, 0)
+        wall = time.perf_counter() - start
+        process.returncode = os.waitstatus_to_exitcode(status)
+        if process.returncode:
+            raise RuntimeError(f"{' '.join(argv)} failed: {process.stderr.read().decode()}")
+        process.stderr.close()
+        result = json.loads(out.read_text())
+        row = {"wall": wall, "peak_mib": usage.ru_maxrss / 1024, "timings": result["timings"],
+               "atoms": result["settings"]["atoms"], "js": result["settings"]["js_method"],
+               "js_error": result["settings"].get("js_error"), "shape": result["shape"]}  # fmt: skip
+        if best is None or wall < best["wall"]:
+            best = row
+    return best
+
+
+def print_runs(rows: dict, floor: float, size: int) -> None:
+    voxels, pairs = size**3, VIEWS * (VIEWS - 1) // 2
+    print(f"floor: one pass over {size}^3 float32 = {floor * 1e3:.3f} ms; {VIEWS} passes = {VIEWS * floor:.3f} s")
+    print(f"{'volume':>16} {'total s':>8} {'x floor':>8} {'start+read':>10} {'prepare':>8} {'visib.':>7} {'JS':>6} "
+          f"{'regions':>7} {'peak MiB':>9} {'ns/voxel-view':>13} {'ns/pair-atom':>12} {'atoms':>7} "
+          f"{'JS error':>8}")  # fmt: skip
+    for name, r in rows.items():
+        t = r["timings"]
+        start = r["wall"] - t["total"]
+        print(f"{name:>16} {r['wall']:>8.2f} {r['wall'] / (VIEWS * floor):>8.1f} {start:>10.2f} {t['prepare']:>8.2f} "
+              f"{t['visibility']:>7.2f} {t['js_matrix']:>6.2f} {t['regions']:>7.2f} {r['peak_mib']:>9.0f} "
+              f"{t['visibility'] / (VIEWS * voxels) * 1e9:>13.2f} {t['js_matrix'] / (pairs * r['atoms']) * 1e9:>12.2f} "
+              f"{r['atoms']:>7} {r['js_error']!s:>8}")  # fmt: skip
+    for name, r in rows.items():
+        t = r["timings"]
+        share = {k: t[k] / r["wall"] for k in ("visibility", "js_matrix")}
+        print(f"  {name}: sweep {share['visibility']:.0%}, JS {share['js_matrix']:.0%} of the run ({r['js']})")
+
+
+def single_view(size: int) -> tuple[float, float]:
+    """(ms of the first view, with its axis's layout; ms of the next, best of 5) on the dense field."""
+    data = volume("dense", size)
+    tf = parse_transfer_function(VOLUMES["dense"][0])
+    opacity, inverse = prepare_fields(data, tf, Settings())
+    plan = plan_atoms(inverse, default_atom_budget(data.data.size))
+    direction = tessellate("octahedron", 2).directions[5]
+    with NumpyBackend() as backend:
+        backend.open(VolumeFields(opacity, data.spacing, inverse, plan.block, plan.samples))
+        start = time.perf_counter()
+        backend.summary(direction)
+        first = time.perf_counter() - start
+        best = np.inf
+        for _ in range(5):
+            start = time.perf_counter()
+            backend.summary(direction)
+            best = min(best, time.perf_counter() - start)
+    return first * 1e3, best * 1e3
+
+
+def masses_for(opacity, inverse, spacing, plan, directions) -> ViewMasses:
+    masses = ViewMasses(plan, len(directions))
+    with NumpyBackend() as backend:
+        backend.open(VolumeFields(opacity, spacing, inverse, plan.block, plan.samples))
+        order = backend.sweep_order(directions)
+        for view, summary in zip(order, backend.summaries(directions[order]), strict=True):
+            masses.add(view, summary)
+    return masses
+
+
+def accuracy(data: VolumeData, tf: str, every: int, budgets) -> dict:
+    """Max |JS - exact JS| over all pairs of every ``every``-th view, with the error each run estimates."""
+    opacity, inverse = prepare_fields(data, parse_transfer_function(tf), Settings())
     sphere = tessellate("octahedron", 2)
+    directions = sphere.directions[::every]
+    kept = int((inverse > 0).sum())
+    exact_masses = masses_for(opacity, inverse, data.spacing, plan_atoms(inverse, kept), directions)
     start = time.perf_counter()
-    result = run(evaluate(volume, tf, sphere, NumpyBackend(), Settings()))
-    total = time.perf_counter() - start
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
-    return {
-        "size": size,
-        "visibility_s": result.timings["visibility"],
-        "pipeline_s": total,
-        "peak_mib": peak,
-        "atoms": result.settings["atoms"],
-        "js": result.settings["js_method"],
-    }
-
-
-def accuracy(volume, budgets=None, every: int = 1) -> dict:
-    """Max |JS - exact JS| over all pairs of every ``every``-th of 128 views, for the pipeline's atoms."""
-    tf = parse_transfer_function(TF)
-    opacity, inverse = prepare_fields(volume, tf, Settings())
-    sphere = tessellate("octahedron", 2)
-    sphere = replace(sphere, directions=sphere.directions[::every])
-    exact_plan = plan_atoms(inverse, int((inverse > 0).sum()))
-    exact, exact_seconds = _js_of_plan(volume, opacity, inverse, exact_plan, sphere)
-    out = {
-        "exact_s": exact_seconds,
-        "kept_voxels": exact_plan.atoms,
-        "js_median": float(np.median(exact[np.triu_indices(len(exact), 1)])),
-    }
-    rows = []
-    for budget in budgets or (1 << 18, 1 << 17, 1 << 16):
+    exact = run(measures.js_matrix_steps(exact_masses.masses))
+    out = {"kept": kept, "views": len(directions), "exact_s": time.perf_counter() - start,
+           "median": float(np.median(exact[np.triu_indices(len(exact), 1)])), "rows": []}  # fmt: skip
+    del exact_masses
+    for budget in budgets:
         plan = plan_atoms(inverse, budget)
-        corrected, seconds = _js_of_plan(volume, opacity, inverse, plan, sphere)
-        plain, _ = _js_of_plan(volume, opacity, inverse, plan_atoms(inverse, budget, samples=False), sphere)
-        rows.append((budget, plan.method, float(np.abs(corrected - exact).max()), seconds,
-                     float(np.abs(plain - exact).max())))  # fmt: skip
-    out["rows"] = rows
+        masses = masses_for(opacity, inverse, data.spacing, plan, directions)
+        start = time.perf_counter()
+        js = run(masses.js_steps())
+        seconds = time.perf_counter() - start
+        out["rows"].append((budget, plan.method, plan.atoms, float(np.abs(js - exact).max()), masses.error, seconds))
     return out
 
 
-def _js_of_plan(volume, opacity, inverse, plan, sphere):
-    """The pipeline's JS matrix for one atom plan, and the seconds it took (visibility excluded)."""
-    masses = ViewMasses(plan, sphere.count)
-    with NumpyBackend() as backend:
-        backend.open(VolumeFields(opacity, volume.spacing, inverse, plan.block, plan.samples))
-        for view, summary in enumerate(backend.summaries(sphere.directions)):
-            masses.add(view, summary)
-    start = time.perf_counter()
-    js = run(masses.js_steps())
-    return js, time.perf_counter() - start
+def print_accuracy(name: str, data: VolumeData, tf: str, every: int, budgets) -> None:
+    acc = accuracy(data, tf, every, budgets)
+    shape = "x".join(map(str, data.shape))
+    print(f"{name} {shape}, --tf {tf}: {acc['kept']} kept voxels, {acc['views']} views (every {every}th), "
+          f"median JS {acc['median']:.3f} bits; exact JS of these views {acc['exact_s']:.1f} s")  # fmt: skip
+    for budget, method, atoms, error, estimated, seconds in acc["rows"]:
+        verdict = "ok" if error <= 1e-3 else "over 1e-3"
+        print(f"  --atom-budget {budget:>7}: {method}, {atoms} atoms: max |JS - exact| {error:.1e} bits ({verdict}), "
+              f"estimated {estimated:.1e}; JS of these views {seconds:.1f} s")  # fmt: skip
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--sizes", default="64,128,256")
-    parser.add_argument("--one", type=int, help=argparse.SUPPRESS)
+    parser.add_argument("--repeat", type=int, default=3, help="runs of each volume; the fastest counts")
+    parser.add_argument("--size", type=int, default=128)
+    parser.add_argument("--dense-size", type=int, default=256, help="the large dense run (0: none)")
     parser.add_argument("--no-accuracy", action="store_true")
+    parser.add_argument("--compare", type=Path, help="also run the package in this folder (a checkout before a change)")
     args = parser.parse_args()
-    if args.one:
-        print(json.dumps(one_size(args.one)))
-        return
-    cpu = platform.processor() or platform.machine()
-    print(f"machine: {cpu}, {os.cpu_count()} cores, Python {platform.python_version()}")
-    print(f"volume: bundled tooth CT resampled to N^3, --tf {TF}, 128 views (octahedron:2), numpy backend")
-    print(f"{'size':>6} {'visibility s':>13} {'pipeline s':>11} {'peak MiB':>9} {'atoms':>8}  JS")
-    for size in (int(s) for s in args.sizes.split(",")):
-        line = (
-            subprocess.run([sys.executable, __file__, "--one", str(size)], capture_output=True, text=True, check=True)
-            .stdout.strip()
-            .splitlines()[-1]
-        )
-        row = json.loads(line)
-        print(
-            f"{row['size']:>5}^3 {row['visibility_s']:>13.2f} {row['pipeline_s']:>11.2f} {row['peak_mib']:>9.0f} "
-            f"{row['atoms']:>8}  {row['js']}"
-        )
+    import scipy
+
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; Python "
+          f"{platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}")  # fmt: skip
+    print(f"load average (1, 5, 15 min): {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print(f"{VIEWS} views ({SPHERE}), numpy backend, whole runs: python -m blender_viewsel evaluate ... --partitions 5")
+    for name, (tf, what) in VOLUMES.items():
+        print(f"  {name}: {what}, --tf {tf}")
+    with tempfile.TemporaryDirectory() as folder:
+        paths = {}
+        for name in VOLUMES:
+            paths[name] = Path(folder) / f"{name}.npy"
+            np.save(paths[name], volume(name, args.size).data)
+        rows = {}
+        for name in VOLUMES:
+            rows[name] = cli_run(paths[name], VOLUMES[name][0], args.repeat)
+            if args.compare:
+                rows[f"{name} (compare)"] = cli_run(paths[name], VOLUMES[name][0], args.repeat, args.compare)
+        print_runs(rows, memory_floor(args.size**3), args.size)
+        if args.dense_size:
+            path = Path(folder) / "dense-large.npy"
+            np.save(path, volume("dense", args.dense_size).data)
+            large = cli_run(path, VOLUMES["dense"][0], 1)
+            print_runs({"dense": large}, memory_floor(args.dense_size**3), args.dense_size)
+            print(f"  dense {args.dense_size}^3: {large['wall']:.1f} s (target < 15 s), "
+                  f"peak {large['peak_mib']:.0f} MiB (target < 2048)")  # fmt: skip
+            path.unlink()
+    if args.dense_size:
+        first, warm = single_view(args.dense_size)
+        print(f"one view of the dense {args.dense_size}^3 field: {warm:.0f} ms (first, with its axis layout: "
+              f"{first:.0f} ms; target < 50 ms)")  # fmt: skip
     if not args.no_accuracy:
-        # At 256^3 the exact matrix of all 128 views would not fit: every 8th view, all 120 pairs of them.
-        for volume, every in ((read_volume(TOOTH), 1), (tooth_at(128), 1), (tooth_at(256), 8)):
-            default = default_atom_budget(int(np.prod(volume.shape)))
-            acc = accuracy(volume, every=every, budgets=(default,) if every > 1 else None)
-            shape = "x".join(map(str, volume.shape))
-            print(f"JS accuracy, tooth at {shape}, {128 // every} views ({acc['kept_voxels']} kept voxels, "
-                  f"median JS {acc['js_median']:.3f}):")  # fmt: skip
-            print(f"  exact (voxel atoms): {acc['exact_s']:.1f} s")
-            for budget, method, err, seconds, plain in acc["rows"]:
-                print(f"  --atom-budget {budget}: {method}: max |dJS| {err:.2e} bits in {seconds:.1f} s")
-                print(f"      the same blocks without the sampled correction: {plain:.2e}")
+        print("JS accuracy: the default plan (and twice its budget) against single-voxel atoms")
+        bonsai = read_volume(ROOT / "data" / "bonsai.nrrd")
+        default = default_atom_budget(int(np.prod(bonsai.shape)))
+        print_accuracy("bonsai", bonsai, VOLUMES["bonsai"][0], 8, (default, 2 * default))
+        dense = volume("dense", 128)
+        default = default_atom_budget(128**3)
+        print_accuracy("dense", dense, VOLUMES["dense"][0], 4, (default, 2 * default))
+        tooth = read_volume(ROOT / "data" / "tooth.nrrd")
+        print_accuracy("tooth", tooth, VOLUMES["tooth"][0], 2, (default_atom_budget(0),))
+    print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 
 if __name__ == "__main__":

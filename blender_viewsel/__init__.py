@@ -7,10 +7,10 @@ Only ``register()`` and ``unregister()`` live here. Nothing is imported at modul
 
 __version__ = "0.1.0"
 
-# Registered in this order, unregistered in reverse. The series modules belong to the
-# time-series work and are registered once they exist.
+# Registered in this order, unregistered in reverse; each module has a ``classes`` tuple.
 _MODULES = (
     "scene.properties",
+    "scene.series",
     "ops.import_volume",
     "ops.apply_preset",
     "ops.evaluate_views",
@@ -21,11 +21,11 @@ _MODULES = (
     "ops.set_active_camera",
     "ops.evaluate_series",
     "ops.create_camera_path",
+    "ops.create_tour",
     "ui.lists",
     "ui.panels",
     "ui.series_panel",
 )
-_OPTIONAL = {"ops.evaluate_series", "ops.create_camera_path", "ui.series_panel"}
 
 _registered: tuple = ()
 _cli_command = None
@@ -33,31 +33,22 @@ _cli_command = None
 
 def _classes() -> tuple:
     import importlib
-    import importlib.util
 
-    found = []
-    for name in _MODULES:
-        # NOTE: only a module that is not there is skipped; one that fails to import raises.
-        if name in _OPTIONAL and importlib.util.find_spec(f"{__package__}.{name}") is None:
-            continue
-        found.extend(importlib.import_module(f".{name}", __package__).classes)
-    return tuple(found)
+    return tuple(cls for name in _MODULES for cls in importlib.import_module(f".{name}", __package__).classes)
 
 
 def register() -> None:
     global _registered, _cli_command
     import bpy
 
-    from .scene import properties
-
     classes = _classes()
     done = []
     try:
         for cls in classes:
+            # A PropertyGroup's own register() adds its pointer on Scene (Scene.viewsel, Scene.viewsel_series).
             bpy.utils.register_class(cls)
             done.append(cls)  # recorded at once, so a failure further on can undo it
             _registered = tuple(done)
-        properties.register_properties()
         from .cli import blender_command
 
         _cli_command = bpy.utils.register_cli_command("viewsel", blender_command)
@@ -74,12 +65,9 @@ def unregister() -> None:
     global _registered, _cli_command
     import bpy
 
-    from .scene import properties
-
     if _cli_command is not None:
         bpy.utils.unregister_cli_command(_cli_command)
         _cli_command = None
-    properties.unregister_properties()
     for cls in reversed(_registered):
         bpy.utils.unregister_class(cls)
     _registered = ()

@@ -2,14 +2,18 @@
 """Command line: ``python -m blender_viewsel evaluate ...`` and ``blender -b --command viewsel ...``.
 
 One parser serves both. ``main(argv)`` returns the exit code: 0 on success,
-2 on bad input (a one-line message on stderr, never a traceback).
+2 on bad input or an output that cannot be written (a one-line message on stderr,
+never a traceback), 130 when interrupted.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import sys
 import time
+import warnings
 
 from .core.errors import USER_ERRORS, ViewselError, user_error
 
@@ -17,59 +21,72 @@ EXIT_BAD_INPUT = 2
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .core.formats import volume_help
-    from .core.noteworthiness import DEFAULT_BINS, DEFAULT_OPACITY_THRESHOLD, IMPORTANCE_MODES
-    from .core.partition import REPRESENTATIVES
-    from .core.transfer_function import PRESET_HELP
-    from .core.view_sphere import DEFAULT_SPHERE
-    from .gpu import BACKENDS
-
+    """The parser of ``python -m`` and ``blender -b --command viewsel``; the options' arguments are generated."""
     parser = argparse.ArgumentParser(
         prog="blender_viewsel", description="Suggest camera views for volume rendering (Bordoloi & Shen 2005)."
     )
     commands = parser.add_subparsers(dest="command", required=True)
     ev = commands.add_parser("evaluate", help="score views of a volume (or a time series)")
-    ev.add_argument("volume", nargs="+", help=volume_help())
+    _input_arguments(ev)
+    _view_arguments(ev)
+    _series_arguments(ev)
+    _output_arguments(ev)
+    _scene_arguments(ev)
+    _cluster_arguments(ev)
+    _batch_parser(commands)
+    return parser
 
+
+# Settings options the help lists with reading or the transfer function; the others under "measures and regions".
+_SETTINGS_ELSEWHERE = ("max_resolution", "bins", "opacity_threshold", "importance_mode")
+
+
+def _input_arguments(ev) -> None:
+    from .core.formats import volume_help
+    from .core.settings import ReadingOptions, Settings
+    from .core.transfer_function import PRESET_HELP
+
+    ev.add_argument("volume", nargs="+", help=volume_help())
     read = ev.add_argument_group("reading")
-    read.add_argument("--grid", help="VDB grid (default 'density' or the only float grid); NetCDF variable")
-    read.add_argument("--step", type=int, help="take one step of a 4D file")
-    read.add_argument("--shape", help="X,Y,Z of a .raw file")
-    read.add_argument("--dtype", help="element type of a .raw file (uint8, <u2, float32, ...)")
-    read.add_argument("--nan-as-zero", action="store_true", help="treat NaN/Inf voxels as empty")
-    read.add_argument("--max-resolution", type=int, help="score a copy downsampled to this longest axis")
+    add_options(read, *ReadingOptions.described(), Settings.described_option("max_resolution"))
+    read.add_argument(
+        "--no-series",
+        action="store_true",
+        help="score the one file given, even when numbered siblings beside it (scan1.npy, scan2.npy) make a series",
+    )
 
     tf = ev.add_argument_group("transfer function and noteworthiness")
     tf.add_argument("--tf", default="ramp", help=f"V:A,V:A,... over [0,1], or a preset: {PRESET_HELP}")
     tf.add_argument("--tf-range", help="LO,HI: data values mapped to 0 and 1 (default: min,max)")
-    tf.add_argument("--bins", type=int, default=DEFAULT_BINS, help="histogram bins for value information")
-    tf.add_argument("--opacity-threshold", type=float, default=DEFAULT_OPACITY_THRESHOLD)
+    add_options(tf, Settings.described_option("bins"), Settings.described_option("opacity_threshold"))
     tf.add_argument("--importance", help="importance volume on the same grid")
-    tf.add_argument("--importance-mode", choices=IMPORTANCE_MODES, default="multiply")
+    add_options(tf, Settings.described_option("importance_mode"))
+
+
+def _view_arguments(ev) -> None:
+    from .core.settings import Settings, ViewOptions
 
     views = ev.add_argument_group("views")
     where = views.add_mutually_exclusive_group()
-    where.add_argument("--sphere", help=f"octahedron:N or icosahedron:N (default {DEFAULT_SPHERE})")
+    add_options(where, ViewOptions.described_option("sphere"))
     where.add_argument("--views", type=int, help="pick the tessellation nearest this many views")
     where.add_argument("--directions", help=".npy (V, 3) array of directions toward the camera")
-    views.add_argument("--backend", choices=BACKENDS, default="auto")
+    add_options(views, ViewOptions.described_option("backend"))
 
     regions = ev.add_argument_group("measures and regions")
-    regions.add_argument("--partitions", type=int, help="number of view regions K (default 5, or one per view)")
-    regions.add_argument("--representative", choices=REPRESENTATIVES, default="entropy")
-    regions.add_argument("--likelihood-threshold", type=float, help="JS bits (default: 10th percentile)")
-    regions.add_argument("--separation", type=float, help="JS bits between representatives (default: as above)")
-    regions.add_argument("--angular-weight", type=float, default=0.0, help="blend of angle into the distance")
-    regions.add_argument(
-        "--atom-budget", type=int, help="most atoms in the JS matrix (default: 2^18, 2^19 past 2^24 voxels)"
-    )
+    add_options(regions, *(o for o in Settings.described() if o.name not in _SETTINGS_ELSEWHERE))
+
+
+def _series_arguments(ev) -> None:
+    from .core.settings import SeriesOptions
 
     series = ev.add_argument_group("time series")
-    series.add_argument("--k", type=float, default=0.9, help="weight of change in noteworthiness (0 < k < 1)")
-    series.add_argument("--segments", type=int, help="best view per segment (default: where the best changes)")
-    series.add_argument("--path-penalty", type=float, default=0.5, help="bits per radian of camera motion")
-    series.add_argument("--max-turn", type=float, default=30.0, help="degrees of camera motion per step")
+    add_options(series, *SeriesOptions.described())
     series.add_argument("--plot", help="PNG of conditional entropy over time")
+
+
+def _output_arguments(ev) -> None:
+    from .core.settings import StillsOptions
 
     out = ev.add_argument_group("output")
     out.add_argument("--json", help="write the result here")
@@ -78,10 +95,39 @@ def build_parser() -> argparse.ArgumentParser:
     out.add_argument("--blend", help="(needs bpy) import, make cameras and save this .blend")
     out.add_argument("--render", help="(needs bpy) render stills of the cameras into this folder")
     out.add_argument("--map", help="(needs bpy) write the view-sphere map PNG here")
-    out.add_argument("--resolution", type=int, default=128, help="still size in pixels")
-    out.add_argument("--samples", type=int, default=8, help="Cycles samples per still")
-    out.add_argument("--engine", choices=("CYCLES", "BLENDER_EEVEE_NEXT", "EEVEE"), default="CYCLES")
-    return parser
+    add_options(out, *StillsOptions.described())
+
+
+def add_options(group, *options) -> None:
+    """An argparse argument per described option (``core.options.Option``) that has a command-line flag."""
+    for option in options:
+        if not option.cli:
+            continue
+        if option.kind is bool:
+            group.add_argument(option.flag, action="store_true", help=option_help(option))
+            continue
+        closed = bool(option.choices) and not option.open_choices
+        group.add_argument(
+            option.flag,
+            type=option.parse_choice if closed else option.kind,
+            choices=option.values if closed else None,
+            default=option.default,
+            help=option_help(option),
+        )
+
+
+def option_help(option) -> str:
+    """An option's help for ``--help``: what it is, its unit, then its range, its choices and its default."""
+    text = option.help + (f", in {option.unit}" if option.unit else "")
+    notes = [option.range_text()]
+    if not option.open_choices:
+        notes += [f"{c.value}: {c.help}" for c in option.choices if c.help]
+    if option.default is None:
+        notes.append(f"default: {option.automatic_means}" if option.automatic_means else "")
+    elif option.kind is not bool:
+        notes.append(f"default: {option.default}")
+    notes = [note for note in notes if note]
+    return (text + (f" ({'; '.join(notes)})" if notes else "")).replace("%", "%%")  # argparse formats help with %
 
 
 class ProgressBar:
@@ -143,17 +189,42 @@ def evaluate_command(args, log=print) -> int:
     from .core.transfer_function import parse_transfer_function, parse_value_range
     from .gpu import select_backend
 
+    _import_in_background("scipy.cluster.hierarchy")  # the regions' clustering: 0.4 s of imports
+    check_outputs(args, (*args.volume, args.importance, args.directions))
+    check_scene_options(args)  # before the work, not after it, when the scene is built
     tf = parse_transfer_function(args.tf, parse_value_range(args.tf_range))
     sphere = load_sphere(args)
     settings = Settings.from_options(args)
+    _check_no_series(args)
     if len(args.volume) > 1 or _is_series(args):
         return _evaluate_series(args, tf, sphere, settings, log)
+    if args.plot:
+        raise ViewselError(
+            f"--plot draws each step's entropy over time: it needs a time series, and {args.volume[0]} is one volume"
+        )
+    if args.scheduler:
+        return _evaluate_volume_on_cluster(args, tf, sphere, settings, log)
     volume = _read_one(args)
     importance = read_importance(args.importance, volume, **read_kwargs(args)) if args.importance else None
     backend, reason = select_backend(args.backend, log=lambda m: log(m, file=sys.stderr))
     log(f"backend: {reason}", file=sys.stderr)
     result = drain(evaluate(volume, tf, sphere, backend, settings, importance), ProgressBar(enabled=not args.quiet))
     return _finish(args, result, log)
+
+
+def _import_in_background(module: str) -> None:
+    """Import ``module`` on a thread, while the run reads and sweeps (mostly numpy, which releases the GIL).
+
+    A failure is left to the import where the module is used, which reports it in one line.
+    """
+    import importlib
+    import threading
+
+    def load():
+        with contextlib.suppress(Exception):
+            importlib.import_module(module)
+
+    threading.Thread(target=load, name=f"import {module}", daemon=True).start()
 
 
 def _read_one(args):
@@ -173,7 +244,33 @@ def _read_one(args):
 def _is_series(args) -> bool:
     from .core import series
 
-    return args.step is None and series.is_series(args.volume[0], grid=args.grid)
+    return not args.no_series and args.step is None and series.is_series(args.volume[0], grid=args.grid)
+
+
+def _check_no_series(args) -> None:
+    """``--no-series`` scores one file as one volume: not several files, nor a whole series without ``--step``."""
+    from .core.formats import count_steps, is_series_file
+
+    if not args.no_series:
+        return
+    if len(args.volume) > 1:
+        raise ViewselError(f"--no-series scores one file, and {len(args.volume)} were given")
+    path = args.volume[0]
+    if args.step is None and is_series_file(path):
+        raise ViewselError("--no-series: the file holds a whole time series; pick one of its steps with --step", path)
+    steps = count_steps(path) if args.step is None and not is_series_file(path) else 1
+    if steps > 1:
+        raise ViewselError(f"--no-series: the file holds {steps} steps; pick one with --step", path)
+
+
+def check_outputs(args, inputs) -> None:
+    """Refuse, before any work, an output that cannot be written or would overwrite one of ``inputs``."""
+    from .core.paths import check_output
+
+    for option, value in (("--json", args.json), ("--plot", args.plot), ("--map", args.map), ("--blend", args.blend)):
+        check_output(value, option, inputs)
+    check_output(args.render, "--render", inputs, folder=True)
+    check_tour_output(args, inputs)
 
 
 def _evaluate_series(args, tf, sphere, settings, log) -> int:
@@ -183,29 +280,147 @@ def _evaluate_series(args, tf, sphere, settings, log) -> int:
 
     if args.importance:
         raise ViewselError("--importance is for a single volume; a time series weighs voxels by their change")
+    # A numbered file that became a series because of its siblings is said at once, and kept in the result.
+    guessed = series.sequence_note(args.volume[0]) if len(args.volume) == 1 else None
+    told = (guessed,) if guessed else ()
+    for note in told:
+        log(f"note: {note}", file=sys.stderr)
+    if args.scheduler:
+        return _evaluate_series_on_cluster(args, tf, sphere, settings, told, log)
     steps = series.read_series(args.volume, **read_kwargs(args))
+    check_outputs(args, [step.source for step in steps])
     backend, reason = select_backend(args.backend, log=lambda m: log(m, file=sys.stderr))
     log(f"backend: {reason}", file=sys.stderr)
-    options = SeriesOptions(k=args.k, segments=args.segments, path_penalty=args.path_penalty, max_turn=args.max_turn)
+    options = SeriesOptions.from_options(args)
     generator = timevarying.evaluate_series(steps, tf, sphere, backend, settings, options)
     result = drain(generator, ProgressBar(enabled=not args.quiet))
     if args.plot:
         drawing.write_entropy_plot(result, args.plot)
-    return _finish(args, result, log)
+    return _finish(args, result, log, told)
 
 
-def _finish(args, result, log) -> int:
+def _finish(args, result, log, told=()) -> int:
+    """Tell the notes, print the table, write the files; ``told`` are notes said already, kept in the result."""
     for note in result.notes:
         log(f"note: {note}", file=sys.stderr)
-    log(format_table(result))
+    result.notes[:0] = told
+    table_failed = _print_table(format_table(result), log)
     if args.json:
         result.write(args.json, timings=not args.no_timings)
         log(f"wrote {args.json}", file=sys.stderr)
-    if args.blend or args.render or args.map:
-        from .scene import headless
-
-        headless.build_scene(args, result, log)
+    if wants_scene(args):
+        build_scene(args, result, log)
+    if table_failed is not None:
+        raise table_failed
     return 0
+
+
+def _print_table(text: str, log) -> ViewselError | None:
+    """Print on stdout; a closed or full stdout is returned, not raised, so that the files are still written."""
+    try:
+        log(text)
+        if sys.stdout is not None:
+            sys.stdout.flush()
+    except OSError as error:
+        return _stdout_failed(error)
+    return None
+
+
+def _stdout_failed(error: OSError) -> ViewselError:
+    """The error to report for a stdout that cannot be written (``| head -c 0``, ``>/dev/full``).
+
+    NOTE: stdout is then pointed at /dev/null, so that Python's own flush at exit does not fail again
+    with an "Exception ignored" traceback.
+    """
+    with contextlib.suppress(OSError, AttributeError, ValueError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    return ViewselError(f"cannot write to standard output ({error.strerror or error})")
+
+
+def _scene_arguments(ev) -> None:
+    """The scene's look and its tour (with bpy); the stills' options are among the outputs'."""
+    from .core.settings import LookOptions, TourOptions
+
+    scene = ev.add_argument_group("look and tour (need bpy)")
+    add_options(scene, *LookOptions.described())
+    scene.add_argument("--tour", action="store_true", help="key a tour of the representative views into the scene")
+    scene.add_argument(
+        "--render-tour", metavar="FILE.mp4|FOLDER/", help="render the tour (keyed as --tour) to a video, or PNG frames"
+    )
+    add_options(scene, *TourOptions.described())
+
+
+def wants_scene(args) -> bool:
+    """Whether the run builds a scene (``--blend``, ``--render``, ``--map``, ``--tour``, ``--render-tour``)."""
+    return bool(args.blend or args.render or args.map or args.tour or args.render_tour)
+
+
+def check_scene_options(args) -> None:
+    """Refuse bad stills, tour or look options before any work."""
+    from .core.settings import LookOptions, StillsOptions, TourOptions
+
+    for options in (StillsOptions, TourOptions, LookOptions):
+        options.from_options(args).check_values()
+
+
+def check_tour_output(args, inputs) -> None:
+    """``--render-tour``: a video file, or a folder for its frames (``FOLDER/``)."""
+    from .core.paths import check_output
+    from .core.tour import is_frames_folder
+
+    if args.render_tour is not None:
+        check_output(args.render_tour, "--render-tour", inputs, folder=is_frames_folder(args.render_tour))
+
+
+def scene_inputs(args):
+    """What ``--blend/--render/--map/--tour/--render-tour`` build, as the scene builder takes it
+    (``scene.headless.SceneInputs``)."""
+    from .core.settings import LookOptions, ReadingOptions, StillsOptions, TourOptions
+    from .scene.headless import SceneInputs
+
+    return SceneInputs(
+        sources=tuple(args.volume),
+        reading=ReadingOptions.from_options(args),
+        transfer_function=args.tf,
+        blend=args.blend,
+        render=args.render,
+        map=args.map,
+        stills=StillsOptions.from_options(args),
+        look=LookOptions.from_options(args).look,
+        tour=TourOptions.from_options(args) if args.tour or args.render_tour else None,
+        render_tour=args.render_tour,
+    )
+
+
+def build_scene(args, result, log) -> None:
+    """The scene half of a run, with the add-on registered for it when it is not (the bpy module from Python)."""
+    from .scene import headless
+
+    with addon_registered():
+        headless.build_scene(scene_inputs(args), result, log)
+
+
+@contextlib.contextmanager
+def addon_registered():
+    """The add-on registered while the block runs (for ``Scene.viewsel``: the saved .blend keeps the results).
+
+    Inside Blender with the add-on enabled it is registered already and stays so; from plain Python it is
+    registered here and unregistered afterwards.
+    """
+    import bpy
+
+    from . import register, unregister
+
+    registered_here = not hasattr(bpy.types.Scene, "viewsel")
+    if registered_here:
+        register()
+    try:
+        yield
+    finally:
+        if registered_here:
+            unregister()
 
 
 def format_table(result) -> str:
@@ -228,23 +443,162 @@ def format_table(result) -> str:
     return "\n".join(lines)
 
 
+# ----------------------------------------------------------------------------- on a Dask cluster, and batches
+
+
+def _cluster_arguments(parser) -> None:
+    from .core.cluster import ClusterOptions
+
+    add_options(parser.add_argument_group("cluster (needs dask[distributed])"), *ClusterOptions.described())
+
+
+@contextlib.contextmanager
+def _connected(args, log):
+    """The Dask cluster ``--scheduler`` names (None without it), for the run in the block."""
+    if not args.scheduler:
+        yield None
+        return
+    from .core import cluster
+
+    with cluster.connect(args.scheduler, args.scheduler_timeout) as connection:
+        workers = connection.workers
+        log(f"scheduler: {args.scheduler}, {workers} workers; backend: {args.backend} on each", file=sys.stderr)
+        yield connection
+
+
+def _evaluate_volume_on_cluster(args, tf, sphere, settings, log) -> int:
+    """One volume on the cluster: its workers read it (``_read_one``, as here) and its importance themselves."""
+    import functools
+
+    from .core import cluster
+    from .core.formats import read_importance
+
+    read = functools.partial(_read_one, args)
+    weigh = functools.partial(read_importance, args.importance, **read_kwargs(args)) if args.importance else None
+    with _connected(args, log) as connection:
+        run = cluster.evaluate_volume(connection, read, tf, sphere, settings, args.backend, weigh)
+        result = drain(run, ProgressBar(enabled=not args.quiet))
+    return _finish(args, result, log)
+
+
+def _evaluate_series_on_cluster(args, tf, sphere, settings, told, log) -> int:
+    """A series on the cluster: the steps are found here from names and headers, read by the workers."""
+    from .core import cluster, drawing
+    from .core.settings import SeriesOptions
+
+    sources = cluster.series_sources(args.volume, **read_kwargs(args))
+    check_outputs(args, [source.path for source in sources])
+    options = SeriesOptions.from_options(args)
+    with _connected(args, log) as connection:
+        run = cluster.evaluate_series(connection, sources, tf, sphere, settings, options, args.backend)
+        result = drain(run, ProgressBar(enabled=not args.quiet))
+    if args.plot:
+        drawing.write_entropy_plot(result, args.plot)
+    return _finish(args, result, log, told)
+
+
+def _batch_parser(commands) -> None:
+    from .core.settings import ReadingOptions, Settings
+    from .core.transfer_function import PRESET_HELP
+
+    batch = commands.add_parser("evaluate-batch", help="score every volume of a folder, each on its own")
+    batch.add_argument("folder", help="a folder of volume files (each one volume, not a series)")
+    batch.add_argument("--out", required=True, help="folder for one result JSON per volume and summary.tsv")
+    read = batch.add_argument_group("reading")
+    add_options(read, *ReadingOptions.described(), Settings.described_option("max_resolution"))
+    tf = batch.add_argument_group("transfer function and noteworthiness")
+    tf.add_argument("--tf", default="ramp", help=f"V:A,V:A,... over [0,1], or a preset: {PRESET_HELP}")
+    tf.add_argument("--tf-range", help="LO,HI: data values mapped to 0 and 1 (default: each volume's min,max)")
+    add_options(tf, Settings.described_option("bins"), Settings.described_option("opacity_threshold"))
+    _view_arguments(batch)
+    out = batch.add_argument_group("output")
+    out.add_argument("--no-timings", action="store_true", help="leave timings out (byte-for-byte reproducible)")
+    out.add_argument("--quiet", action="store_true", help="no progress bar")
+    _cluster_arguments(batch)
+
+
+def batch_command(args, log=print) -> int:
+    """``evaluate-batch``: a Result per volume, the summary table on stdout and in ``--out``; 2 if any failed."""
+    from .core import batch
+    from .core.paths import check_output
+    from .core.settings import Settings
+    from .core.transfer_function import parse_transfer_function, parse_value_range
+
+    tf = parse_transfer_function(args.tf, parse_value_range(args.tf_range))
+    sphere = load_sphere(args)
+    settings = Settings.from_options(args)
+    files = batch.batch_files(args.folder)
+    check_output(args.out, "--out", files, folder=True)
+    reading = read_kwargs(args) | {"step": args.step}
+    with _connected(args, log) as connection:
+        run = batch.evaluate_batch(
+            files, args.out, tf, sphere, settings, reading, args.backend, connection, not args.no_timings,
+            log=lambda message: log(message, file=sys.stderr),
+        )  # fmt: skip
+        entries = drain(run, ProgressBar(enabled=not args.quiet))
+    failed = _print_table(batch.summary_text(entries, not args.no_timings, separator="  "), log)
+    done = sum(entry.result is not None for entry in entries)
+    log(f"wrote {done} of {len(entries)} results and {batch.SUMMARY} in {args.out}", file=sys.stderr)
+    if failed is not None:
+        raise failed
+    return 0 if done == len(entries) else EXIT_BAD_INPUT
+
+
 def main(argv: list[str] | None = None, log=print) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        if args.command == "evaluate":
-            return evaluate_command(args, log)
-    except USER_ERRORS as error:
-        log(f"error: {user_error(error)}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except MemoryError:
-        log("error: out of memory; try --max-resolution with a smaller size", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        log("cancelled", file=sys.stderr)
-        return 130
-    parser.error(f"unknown command {args.command}")
+    _keep_standard_streams()
+    with warnings.catch_warnings():
+        warnings.showwarning = _warning_as_note(log)
+        try:
+            parser = build_parser()  # inside the try: its imports take most of the start-up, and Ctrl-C may come
+            args = _parse(parser, argv)
+            if args.command == "evaluate":
+                return evaluate_command(args, log)
+            if args.command == "evaluate-batch":
+                return batch_command(args, log)
+            parser.error(f"unknown command {args.command}")
+        except USER_ERRORS as error:
+            log(f"error: {user_error(error)}", file=sys.stderr)
+        except MemoryError:
+            log("error: out of memory; try --max-resolution with a smaller size", file=sys.stderr)
+        except KeyboardInterrupt:
+            log("cancelled", file=sys.stderr)
+            return 130
     return EXIT_BAD_INPUT
+
+
+def _parse(parser, argv):
+    try:
+        return parser.parse_args(argv)
+    except OSError as error:  # --help into a closed or full stdout
+        raise _stdout_failed(error) from None
+
+
+def _keep_standard_streams() -> None:
+    """Point a closed stdout or stderr (``2>&-``) at /dev/null.
+
+    Messages then go nowhere instead of failing (the exit code still tells), and no file opened later
+    takes the free descriptor: C libraries would write their warnings into it.
+    """
+    for fd, name in ((1, "stdout"), (2, "stderr")):
+        try:
+            os.fstat(fd)
+        except OSError:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            if devnull != fd:
+                os.dup2(devnull, fd)
+                os.close(devnull)
+        if getattr(sys, name) is None:
+            setattr(sys, name, open(fd, "w", closefd=False))  # noqa: SIM115 -- lives as long as the process
+
+
+def _warning_as_note(log):
+    """``warnings.showwarning`` for a run: a library's warning becomes one ``note:`` line, not two with code."""
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        text = " ".join(str(message).strip().split("\n")[0].split())
+        log(f"note: {category.__name__}: {text}", file=sys.stderr)
+
+    return show
 
 
 def blender_command(argv: list[str]) -> int:

@@ -17,9 +17,19 @@ import numpy as np
 
 from . import measures
 from .errors import ViewselError
-from .visibility import block_shape
+from .visibility import block_shape, block_sums
 
 MAX_PERIOD = 6  # sparser lattices than 1 block in 216 estimate the merging loss too coarsely
+SAMPLE_GROUPS = 4  # the lattice is cut into this many groups, whose spread gives the standard error
+# Per lattice period p: the sampled blocks (i, j, k) are those with i + a j + b k = N / 2 (mod N = p^3).
+# Unlike a cubic lattice (every p-th block along each axis), such a lattice samples every layer of
+# blocks along every axis, 1 block in N of it: where the visible mass (and with it the merging loss)
+# crowds into the first layers behind a face, a cubic lattice misses them or hits them too often.
+# (a, b) give the longest shortest vector for each N (a search over the residues prime to N).
+LATTICE_STEPS = {2: (3, 5), 3: (4, 10), 4: (5, 13), 5: (6, 49), 6: (7, 41)}
+# Atoms are stored tile by tile, tiles of TILE^3 atoms: atoms near each other in space then share the JS
+# matrix's chunks, and a chunk no view but a few sees costs the pairs of those few (``measures``).
+TILE = 8
 
 
 @dataclass(frozen=True)
@@ -27,11 +37,12 @@ class AtomPlan:
     """How the JS matrix sums voxels: blocks of ``block`` voxels, and a lattice of sampled blocks.
 
     ``kept_blocks`` are the flat indices (block grid, C order) of the blocks
-    holding kept voxels: the columns stored per view. ``samples`` are the
+    holding kept voxels, in tile order (``TILE``): the columns stored per view. ``samples`` are the
     flat [x, y, z] indices of the kept voxels inside the sampled blocks
-    (every ``period``-th block along each axis), whose masses the backend
+    (1 block in ``period``^3, see ``LATTICE_STEPS``), whose masses the backend
     reports one by one; ``sample_columns`` the sampled blocks' columns;
-    ``sampled_fraction`` their share of the kept blocks.
+    ``sample_groups`` and ``sample_column_groups`` the group (0 .. SAMPLE_GROUPS - 1)
+    of each sampled voxel and block (both sorted by group).
     """
 
     block: int
@@ -40,7 +51,8 @@ class AtomPlan:
     period: int | None = None
     samples: np.ndarray | None = None
     sample_columns: np.ndarray | None = None
-    sampled_fraction: float = 1.0
+    sample_groups: np.ndarray | None = None
+    sample_column_groups: np.ndarray | None = None
 
     @property
     def atoms(self) -> int:
@@ -67,38 +79,71 @@ def plan_atoms(inverse_weight: np.ndarray, budget: int, samples: bool = True) ->
     block = 1
     while True:
         grid = block_shape(kept.shape, block)
-        padded = np.zeros(tuple(g * block for g in grid), dtype=np.int32)
-        padded[: kept.shape[0], : kept.shape[1], : kept.shape[2]] = kept
-        counts = padded.reshape(grid[0], block, grid[1], block, grid[2], block).sum(axis=(1, 3, 5))
+        counts = block_sums(kept, block)
         kept_blocks = np.flatnonzero(counts)
         if len(kept_blocks) <= (budget if block == 1 else budget * 3 // 4) or block >= max(kept.shape):
             break
         block += 1
+    kept_blocks = kept_blocks[np.argsort(_tiles(kept_blocks, grid), kind="stable")]
     if block == 1 or not samples:
         return AtomPlan(block, grid, kept_blocks)
     for period in range(2, MAX_PERIOD + 1):
-        lattice = np.zeros(grid, dtype=bool)
-        lattice[period // 2 :: period, period // 2 :: period, period // 2 :: period] = True
+        lattice, groups = _lattice(grid, period)
         lattice &= counts > 0
         if lattice.any() and len(kept_blocks) + int(counts[lattice].sum()) <= budget:
-            in_lattice = np.repeat(np.repeat(np.repeat(lattice, block, 0), block, 1), block, 2)
-            voxels = np.flatnonzero(in_lattice[: kept.shape[0], : kept.shape[1], : kept.shape[2]] & kept)
-            columns = np.searchsorted(kept_blocks, np.flatnonzero(lattice))
-            fraction = float(lattice.sum()) / len(kept_blocks)
-            return AtomPlan(block, grid, kept_blocks, period, voxels, columns, fraction)
+            return _sampled_plan(kept, block, grid, kept_blocks, period, lattice, groups)
     return AtomPlan(block, grid, kept_blocks)
 
 
+def _lattice(grid: tuple[int, int, int], period: int) -> tuple[np.ndarray, np.ndarray]:
+    """The sampled blocks of a ``grid`` at 1 in ``period``^3 (bool), and each block's group (int)."""
+    n = period**3
+    a, b = LATTICE_STEPS[period]
+    i, j, k = np.indices(grid)
+    residue = i + a * j + b * k
+    # NOTE: the groups are interleaved runs of the lattice, so that each covers the whole volume.
+    return residue % n == n // 2, ((residue // n) % SAMPLE_GROUPS).astype(np.int8)
+
+
+def _tiles(flat: np.ndarray, grid) -> np.ndarray:
+    """The tile (C order over the grid of ``TILE``-edged tiles) of each of the flat indices ``flat`` of ``grid``."""
+    coords = np.unravel_index(flat, grid)
+    return np.ravel_multi_index(tuple(c // TILE for c in coords), tuple(-(-g // TILE) for g in grid))
+
+
+def _sampled_plan(kept, block, grid, kept_blocks, period, lattice, groups) -> AtomPlan:
+    """The plan of ``kept_blocks`` with the kept voxels of the ``lattice`` blocks sampled."""
+
+    def per_voxel(blocks: np.ndarray) -> np.ndarray:
+        full = np.repeat(np.repeat(np.repeat(blocks, block, 0), block, 1), block, 2)
+        return full[: kept.shape[0], : kept.shape[1], : kept.shape[2]]
+
+    # By group, so that each group's columns are one run of the sample masses; by tile within a group.
+    voxels = np.flatnonzero(per_voxel(lattice) & kept)
+    voxel_groups = per_voxel(groups).ravel()[voxels]
+    voxels = voxels[np.lexsort((_tiles(voxels, kept.shape), voxel_groups))]
+    sampled = np.flatnonzero(lattice)
+    block_groups = groups.ravel()[sampled]
+    sampled = sampled[np.lexsort((_tiles(sampled, grid), block_groups))]
+    column = np.empty(int(np.prod(grid)), dtype=np.intp)
+    column[kept_blocks] = np.arange(len(kept_blocks))
+    return AtomPlan(
+        block, grid, kept_blocks, period, voxels, column[sampled],
+        per_voxel(groups).ravel()[voxels], groups.ravel()[sampled],
+    )  # fmt: skip
+
+
 def js_for_plan(masses: np.ndarray, sample_masses: np.ndarray | None, plan: AtomPlan, js=measures.js_matrix_steps):
-    """The JS matrix over the plan's atoms, as a generator of fractions done (see ``measures.js_matrix_steps``).
+    """The JS matrix over the plan's atoms and its estimated error in bits (0 where it is exact, None where
+    unknown: blocks without samples), as a generator of fractions done (see ``measures.js_matrix_steps``).
 
     ``masses`` are (V, kept blocks), normalised per view.
     """
     if sample_masses is None:
-        return (yield from js(masses))
+        return (yield from js(masses)), (0.0 if plan.block == 1 else None)
     return (
         yield from measures.corrected_block_js(
-            masses, sample_masses, masses[:, plan.sample_columns], plan.sampled_fraction, js
+            masses, sample_masses, masses[:, plan.sample_columns], plan.sample_groups, plan.sample_column_groups, js
         )
     )
 
@@ -109,6 +154,8 @@ class SummedMasses(ABC):
     def __init__(self, plan: AtomPlan, views: int):
         self.plan = plan
         self.views = views
+        # The JS matrix's estimated error in bits, once ``js_steps`` has run (None: not known).
+        self.error: float | None = 0.0 if plan.block == 1 else None
 
     @abstractmethod
     def add(self, view: int, summary) -> None:
@@ -145,7 +192,8 @@ class ViewMasses(SummedMasses):
             self.sample_masses[view] = summary.sample_mass * scale
 
     def js_steps(self, js=measures.js_matrix_steps):
-        return (yield from js_for_plan(self.masses, self.sample_masses, self.plan, js))
+        matrix, self.error = yield from js_for_plan(self.masses, self.sample_masses, self.plan, js)
+        return matrix
 
     @property
     def atoms(self) -> int:

@@ -9,8 +9,18 @@ from .errors import ViewselError
 from .transfer_function import value_index
 
 DEFAULT_BINS = 256
+# 2^16 bins tell every value of 16-bit data apart; the add-on's Bins property stops there too.
+MAX_BINS = 1 << 16
 DEFAULT_OPACITY_THRESHOLD = 1e-3
 IMPORTANCE_MODES = ("multiply", "replace")
+
+
+def check_bins(bins: int) -> None:
+    """Refuse a histogram too coarse to tell values apart, or finer than any value's information needs."""
+    if bins < 2:
+        raise ViewselError(f"--bins must be at least 2, got {bins}")
+    if bins > MAX_BINS:
+        raise ViewselError(f"--bins must be at most {MAX_BINS} (2^16, one bin per value of 16-bit data), got {bins}")
 
 
 def value_information(data: np.ndarray, bins: int = DEFAULT_BINS, empty: np.ndarray | None = None) -> np.ndarray:
@@ -18,8 +28,7 @@ def value_information(data: np.ndarray, bins: int = DEFAULT_BINS, empty: np.ndar
 
     ``empty`` voxels (no value) stay out of the histogram and get I = 0.
     """
-    if bins < 2:
-        raise ViewselError(f"--bins must be at least 2, got {bins}")
+    check_bins(bins)
     valued = data if empty is None else data[~empty]
     if valued.size == 0:
         return np.zeros(data.shape, dtype=np.float32)

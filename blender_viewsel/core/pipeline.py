@@ -31,6 +31,7 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 
 from ..gpu.base import VisibilityBackend, VolumeFields
+from ..gpu.numpy_backend import LAYOUT_CACHE_BYTES
 from . import measures
 from .atoms import AtomPlan, SummedMasses, ViewMasses, plan_atoms
 from .errors import ViewselError
@@ -44,15 +45,19 @@ from .view_sphere import ViewSphere
 from .visibility import rescaled_opacity
 from .volume import VolumeData, downsample
 
-# Bytes of working memory per voxel: the float32 fields (data, opacity,
-# information, weight, 1/W, log transmittance) and the per-axis permuted copies.
-_BYTES_PER_VOXEL = 4 * 14
-# Per atom and view: the float32 masses and the JS matrix's float32 working copy.
+# Bytes of working memory per voxel: the float32 fields a run holds (data, opacity, 1/W, log transmittance),
+# those alive while they are made (information, noteworthiness), the kept mask; and the numpy backend's
+# per-axis copies (log transmittance and 1/W, rows padded: 8 bytes), of three axes, or of the axis swept and
+# the next where three would not fit its cache (``LAYOUT_CACHE_BYTES``).
+_BYTES_PER_VOXEL = 4 * 6 + 1
+_BYTES_PER_VOXEL_AND_AXIS = 4 * 2
+# Per atom and view: the float32 masses, and the summaries of the views in flight.
 _BYTES_PER_ATOM_AND_VIEW = 4 * 2
 # Seconds per atom and pair of views of the numpy JS matrix on a slow CPU core, to refuse runs that
 # would take hours rather than start them.
 _JS_SECONDS_PER_ATOM_PAIR = 2e-9
 MAX_JS_SECONDS = 600  # ten minutes of view distances is the most a run may ask for
+JS_ERROR_TARGET = 1e-3  # bits: a JS matrix estimated to miss the exact one by more says so in a note
 
 
 # ----------------------------------------------------------------------------- what a run can afford
@@ -64,22 +69,31 @@ def check_memory(shape: tuple[int, int, int], views: int, budget: int, source: s
     if available is None:
         return
     voxels = int(np.prod(shape))
-    per_views = views * min(budget, voxels) * _BYTES_PER_ATOM_AND_VIEW
-    needed = voxels * _BYTES_PER_VOXEL + per_views
+    needed = _needed_memory(voxels, views, budget)
     if needed <= available:
         return
-    # The atoms per view are at most the voxels: solve with atoms = voxels, then with atoms = budget.
-    fitting_voxels = available / (_BYTES_PER_VOXEL + views * _BYTES_PER_ATOM_AND_VIEW)
-    if fitting_voxels > budget:
-        fitting_voxels = (available - views * budget * _BYTES_PER_ATOM_AND_VIEW) / _BYTES_PER_VOXEL
-    if fitting_voxels < 8:
+    # The longest axis that fits, shrunk as ``downsample`` shrinks the volume to it.
+    edge = max(shape)
+    while edge > 2 and _needed_memory(_downsampled_voxels(shape, edge), views, budget) > available:
+        edge = min(edge - 1, int(edge * 0.95))
+    if edge <= 2:
         advice = f"try a smaller --atom-budget (now {budget}) or fewer views (now {views})"
     else:
-        advice = f"try --max-resolution {max(2, int(max(shape) * (fitting_voxels / voxels) ** (1 / 3)))}"
+        advice = f"try --max-resolution {edge}"
     raise ViewselError(
         f"volume {'x'.join(map(str, shape))} needs about {_size(needed)}, {_size(available)} is free; {advice}",
         source or None,
     )
+
+
+def _downsampled_voxels(shape, edge: int) -> int:
+    return int(np.prod([max(1, round(n * edge / max(shape))) for n in shape]))
+
+
+def _needed_memory(voxels: int, views: int, budget: int) -> int:
+    axes = 3 if 3 * _BYTES_PER_VOXEL_AND_AXIS * voxels <= LAYOUT_CACHE_BYTES else 2
+    per_voxel = _BYTES_PER_VOXEL + axes * _BYTES_PER_VOXEL_AND_AXIS
+    return voxels * per_voxel + views * min(budget, voxels) * _BYTES_PER_ATOM_AND_VIEW
 
 
 def check_js_time(views: int, atoms: int) -> None:
@@ -179,8 +193,10 @@ class FieldProvider(ABC):
         """What gathers the views' atom masses for the JS matrix."""
 
     def resolved(self, budget: int, masses: SummedMasses) -> dict:
-        """This run's own entries in the Result's ``settings``."""
-        return {"atom_budget": budget, "js_method": masses.method, "importance": None}
+        """This run's own entries in the Result's ``settings`` (``js_error``: the JS matrix's estimated error in
+        bits, 0 when exact, None when unknown)."""
+        error = None if masses.error is None else float(f"{masses.error:.2g}")
+        return {"atom_budget": budget, "js_method": masses.method, "js_error": error, "importance": None}
 
     def notes(self, kept_counts: list[int]) -> list[str]:
         return list(self.scored[0].notes)
@@ -194,12 +210,16 @@ class SingleVolume(FieldProvider):
     """One volume: a series of one step with the static noteworthiness, optionally weighted by importance."""
 
     def __init__(self, volume: VolumeData, tf: TransferFunction, settings: Settings, backend: VisibilityBackend,
-                 importance: VolumeData | None = None):  # fmt: skip
-        scored = scored_copy(volume, settings, backend)
-        if importance is not None and scored is not volume:
-            importance = downsample(importance, max(scored.shape))
+                 importance: VolumeData | None = None, *, scored: VolumeData | None = None,
+                 value_range: tuple[float, float] | None = None):  # fmt: skip
+        """``scored`` and ``value_range`` where they were found elsewhere already (by the workers of a cluster)."""
+        if scored is None:
+            scored = scored_copy(volume, settings, backend)
+            if importance is not None and scored is not volume:
+                importance = downsample(importance, max(scored.shape))
         self.importance = importance
-        super().__init__([volume], [scored], tf, settings, tf.resolved_range(volume.data))
+        value_range = tf.resolved_range(volume.data) if value_range is None else value_range
+        super().__init__([volume], [scored], tf, settings, value_range)
         self._fields: tuple[np.ndarray, np.ndarray] | None = None
 
     def fields(self) -> Iterator[tuple[np.ndarray, np.ndarray]]:
@@ -307,11 +327,12 @@ def sweep_views(backend: VisibilityBackend, prepared: PreparedRun, sphere: ViewS
     masses = prepared.provider.masses(prepared.plan, views)
     for i, volume in enumerate(prepared.volumes()):
         backend.open(volume.fields)
-        for j, summary in enumerate(backend.summaries(sphere.directions)):
+        order = backend.sweep_order(sphere.directions)
+        for done, (j, summary) in enumerate(zip(order, backend.summaries(sphere.directions[order]), strict=True)):
             entropy[i, j] = summary.entropy
             masses.add(j, summary)
-            where = f"view {j + 1}/{views}" if steps == 1 else f"step {i + 1}/{steps}, view {j + 1}/{views}"
-            yield Progress(0.9 * (i * views + j + 1) / (steps * views), where)
+            where = f"view {done + 1}/{views}" if steps == 1 else f"step {i + 1}/{steps}, view {done + 1}/{views}"
+            yield Progress(0.9 * (i * views + done + 1) / (steps * views), where)
     return ViewScores(entropy, masses)
 
 
@@ -400,6 +421,11 @@ def assemble_result(prepared: PreparedRun, sphere: ViewSphere, outcome: Outcome,
         scores.masses.atoms,
     ) | provider.resolved(prepared.budget, scores.masses)  # fmt: skip
     notes = provider.notes(prepared.kept_counts)
+    if scores.masses.error is not None and scores.masses.error > JS_ERROR_TARGET:
+        notes.append(
+            f"the view distances (JS) are within about {scores.masses.error:.1g} bits of exact, short of "
+            f"{JS_ERROR_TARGET:g}: a larger --atom-budget (now {prepared.budget}) brings them closer"
+        )
     if outcome.failure:
         notes.append(f"the GPU backend failed, numpy finished the run: {outcome.failure}")
     per_step = None if outcome.section is None else scores.entropy

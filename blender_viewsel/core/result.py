@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
 from .errors import ViewselError
+from .paths import write_atomically
 
 SCHEMA = "blender_viewsel.result/1"
 _DIGITS = 6  # decimals kept in the JSON: stable across runs, far below any threshold used
@@ -146,12 +146,9 @@ class Result:
         return json.dumps(self.to_dict(timings), indent=1, allow_nan=False) + "\n"
 
     def write(self, path: str, timings: bool = True) -> None:
-        try:
-            os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-            with open(path, "w", encoding="utf-8") as handle:
-                handle.write(self.to_json(timings))
-        except OSError as error:
-            raise ViewselError(f"cannot write result ({error.strerror})", path) from None
+        """Write the JSON, making its folder; a failed write leaves an earlier file at ``path`` as it was."""
+        text = self.to_json(timings).encode("utf-8")
+        write_atomically(path, lambda handle: handle.write(text), "result")
 
     @classmethod
     def from_dict(cls, data: dict) -> Result:

@@ -15,11 +15,13 @@ from __future__ import annotations
 
 import os
 import re
+import stat
 from pathlib import Path
 
 from . import formats
 from .errors import ViewselError
 from .formats import ReadOptions, check_file, read_volume, volume_extension
+from .paths import file_status, os_error, user_path
 from .volume import VolumeData
 
 # The last run of digits in a file name is its frame number (Blender's rule for sequences too).
@@ -53,27 +55,45 @@ def _pattern(path: Path) -> tuple[str, str] | None:
     return None
 
 
+def _list_folder(folder: Path) -> list[str]:
+    try:
+        return sorted(os.listdir(folder))
+    except OSError as error:
+        raise os_error(error, folder, "cannot list the folder") from None
+
+
+def _is_regular(path: Path) -> bool:
+    """Whether ``path`` is a regular file; a FIFO or device in a folder is passed over, never opened."""
+    status = file_status(path)
+    return status is not None and stat.S_ISREG(status.st_mode)
+
+
 def _numbered_siblings(folder: Path, prefix: str, suffix: str) -> dict[int, Path]:
     """Frame number -> file for every ``prefix<digits>suffix`` in ``folder``."""
     regex = re.compile(re.escape(prefix) + r"(\d+)" + re.escape(suffix) + "$")
     frames: dict[int, Path] = {}
-    try:
-        entries = sorted(os.listdir(folder))
-    except OSError as error:
-        raise ViewselError(f"cannot list the folder ({error.strerror})", folder) from None
-    for entry in entries:
+    for entry in _list_folder(folder):
         match = regex.match(entry)
-        if match and (folder / entry).is_file():
+        if match and _is_regular(folder / entry):
             frames.setdefault(int(match.group(1)), folder / entry)
     return frames
+
+
+def _siblings(path: Path) -> dict[int, Path] | None:
+    """The numbered sequence a file's own frame number puts it in (itself included), or None without one."""
+    parts = _split_number(path)
+    if parts is None:
+        return None
+    prefix, _, suffix = parts
+    return _numbered_siblings(path.parent, prefix, suffix)
 
 
 def sequence_files(path) -> list[Path]:
     """The files of the numbered sequence ``path`` belongs to (or names by a pattern), in frame order.
 
-    A gap in the frame numbers is an error that names the first missing frame's file.
+    A gap in the frame numbers is an error that names ``path`` and the first missing frame's file.
     """
-    path = Path(os.fspath(path)).expanduser()
+    path = user_path(path)
     folder = path.parent
     pattern = _pattern(path)
     if pattern is not None:
@@ -93,7 +113,9 @@ def sequence_files(path) -> list[Path]:
         name = f"{prefix}{missing[0]:0{width}d}{suffix}"
         more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
         raise ViewselError(
-            f"frame {missing[0]} of the sequence {numbers[0]}..{numbers[-1]} is missing: no {name}{more}", folder
+            f"frame {missing[0]} of the numbered sequence {numbers[0]}..{numbers[-1]} in {folder} is missing: "
+            f"no {name}{more}",
+            path,
         )
     return [frames[n] for n in numbers]
 
@@ -107,8 +129,8 @@ def frame_number(path) -> int | None:
 def _folder_files(folder: Path) -> list[Path]:
     files = [
         folder / entry
-        for entry in os.listdir(folder)
-        if (folder / entry).is_file() and volume_extension(folder / entry) in formats.SUPPORTED_EXTENSIONS
+        for entry in _list_folder(folder)
+        if volume_extension(folder / entry) in formats.SUPPORTED_EXTENSIONS and _is_regular(folder / entry)
     ]
     if not files:
         raise ViewselError(f"no volume files ({', '.join(formats.SUPPORTED_EXTENSIONS)}) in the folder", folder)
@@ -128,22 +150,38 @@ def _step_count_4d(path: Path) -> int | None:
 
 def is_series(path, grid: str | None = None) -> bool:
     """Whether ``path`` alone names a time series (see the module docstring)."""
-    path = Path(os.fspath(path)).expanduser()
-    if path.is_dir():
+    path = user_path(path)
+    status = file_status(path)
+    if status is not None and stat.S_ISDIR(status.st_mode):
         return True
     if formats.is_series_file(path):
         return True
-    if _pattern(path) is not None and not path.exists():
+    if _pattern(path) is not None and status is None:
         return True
-    if not path.is_file():
+    if status is None or not stat.S_ISREG(status.st_mode):
         return False
     if _step_count_4d(path) is not None:
         return True
-    parts = _split_number(path)
-    if parts is not None:
-        prefix, _, suffix = parts
-        return len(_numbered_siblings(path.parent, prefix, suffix)) > 1
-    return False
+    return len(_siblings(path) or ()) > 1
+
+
+def sequence_note(path) -> str | None:
+    """What a single numbered file read as a series stands for (``scan1.npy`` beside ``scan2.npy``), or None.
+
+    A folder, a pattern, a 4D file or several files are a series by the user's choice; a file that
+    becomes one because numbered siblings lie beside it is a guess, and worth saying aloud.
+    """
+    path = user_path(path)
+    if _pattern(path) is not None or not _is_regular(path) or _step_count_4d(path) is not None:
+        return None
+    frames = _siblings(path)
+    if frames is None or len(frames) < 2:
+        return None
+    first, last = (frames[n].name for n in (min(frames), max(frames)))
+    return (
+        f"{path.name} has numbered siblings: read as the time series {first}..{last} in {os.path.abspath(path.parent)} "
+        f"({len(frames)} steps); --no-series scores {path.name} alone"
+    )
 
 
 def read_series(
@@ -160,7 +198,7 @@ def read_series(
     """
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
-    paths = [Path(os.fspath(p)).expanduser() for p in paths]
+    paths = [user_path(p) for p in paths]
     if not paths:
         raise ViewselError("no volume files given")
     kw = dict(grid=grid, shape=shape, dtype=dtype, nan_as_zero=nan_as_zero)
@@ -173,14 +211,15 @@ def read_series(
 
 
 def _read_one(path: Path, kw: dict) -> list[VolumeData]:
-    if path.is_dir():
+    status = file_status(path)
+    if status is not None and stat.S_ISDIR(status.st_mode):
         return [read_volume(f, **kw) for f in _folder_files(path)]
     if formats.is_series_file(path):
         return formats.format_of(path).read_series(path, ReadOptions(**kw))
-    if _pattern(path) is not None and not path.exists():
+    if _pattern(path) is not None and status is None:
         return [read_volume(f, **kw) for f in sequence_files(path)]
     check_file(path)
-    count = _step_count_4d(path)
+    count = formats.time_steps(path)  # this one file is to be a series: its header's errors are the answer
     if count is not None:
         return [read_volume(path, step=i, **kw) for i in range(count)]
     if _split_number(path) is not None:

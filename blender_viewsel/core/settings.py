@@ -1,50 +1,86 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""The options of an evaluation: ``Settings`` for every run, ``SeriesOptions`` for time series.
+"""Every option of the work, described once (``core.options``): what the command line, the panel and Python take.
 
-Each checks itself (``check``) before any work is done, so bad options never cost a sweep.
+``Settings`` for every evaluation and ``SeriesOptions`` for time series check themselves (``check``)
+before any work is done, so bad options never cost a sweep. ``ViewOptions`` (which views, on which
+backend), ``ReadingOptions`` (how a file is read), ``StillsOptions`` (how stills are rendered),
+``TourOptions`` (how the tour turns), ``LookOptions`` (how the volume is shown) and ``PresetOptions``
+(the panel's transfer-function presets) are the other front-end options.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+import re
+from dataclasses import dataclass
 
+from ..gpu import BACKEND_CHOICES
 from .errors import ViewselError
-from .noteworthiness import DEFAULT_BINS, DEFAULT_OPACITY_THRESHOLD
+from .looks import DEFAULT_LOOK, LOOKS
+from .noteworthiness import DEFAULT_BINS, DEFAULT_OPACITY_THRESHOLD, IMPORTANCE_MODES
+from .options import OPTION_MARK, Choice, OptionError, Options, choices_of, option
+from .partition import REPRESENTATIVES
+from .transfer_function import PRESETS
+from .view_sphere import BASE_FACES, BASES, DEFAULT_SPHERE
 
 DEFAULT_PARTITIONS = 5
 MIN_ATOM_BUDGET = 64
 
+REPRESENTATIVE_CHOICES = choices_of(
+    REPRESENTATIVES,
+    {
+        "entropy": ("Best", "The region's highest-entropy view"),
+        "likely": ("Typical", "The region's most likely view"),
+        "unlikely": ("Rare", "The region's least likely view"),
+    },
+)
+IMPORTANCE_CHOICES = choices_of(
+    IMPORTANCE_MODES,
+    {
+        "multiply": ("Multiply", "Importance multiplies noteworthiness"),
+        "replace": ("Replace", "Importance replaces noteworthiness"),
+    },
+)
+
 
 @dataclass(frozen=True)
-class Settings:
+class Settings(Options):
     """Every option of an evaluation; recorded in the Result as given and as resolved."""
 
-    bins: int = DEFAULT_BINS
-    opacity_threshold: float = DEFAULT_OPACITY_THRESHOLD
-    importance_mode: str = "multiply"
-    partitions: int | None = None  # None: DEFAULT_PARTITIONS, or one per view when there are fewer
-    representative: str = "entropy"
-    likelihood_threshold: float | None = None  # None: the 10th percentile of the JS distances
-    separation: float | None = None  # None: the likelihood threshold
-    angular_weight: float = 0.0
-    max_resolution: int | None = None
-    atom_budget: int | None = None  # most atoms in the JS matrix (None: ``default_atom_budget``)
-
-    @classmethod
-    def from_options(cls, options, zero_means_default: tuple[str, ...] = ()) -> Settings:
-        """Settings from any object with attributes named like the fields: parsed arguments, a PropertyGroup.
-
-        Fields it lacks keep their defaults; those in ``zero_means_default`` do too when they are 0 (a
-        Blender property cannot be None).
-        """
-        values = {}
-        for f in fields(cls):
-            if hasattr(options, f.name):
-                value = getattr(options, f.name)
-                if not (f.name in zero_means_default and value == 0):
-                    values[f.name] = value
-        return cls(**values)
+    bins: int = option(DEFAULT_BINS, "Bins", "histogram bins for value information", minimum=2, ui={"max": 65536})
+    opacity_threshold: float = option(
+        DEFAULT_OPACITY_THRESHOLD, "Opacity Threshold", "voxels less opaque than this take no part in the scores",
+        minimum=0.0, maximum=1.0, ui={"precision": 4},
+    )  # fmt: skip
+    importance_mode: str = option(
+        "multiply", "Importance Mode", "how an importance volume weighs noteworthiness", choices=IMPORTANCE_CHOICES
+    )
+    partitions: int | None = option(
+        None, "Regions", "number of view regions K", minimum=1, automatic=0,
+        automatic_means=f"{DEFAULT_PARTITIONS}, or one per view when there are fewer", ui={"soft_max": 64},
+    )  # fmt: skip
+    representative: str = option(
+        "entropy", "Representative", "which view of each region stands for it", choices=REPRESENTATIVE_CHOICES
+    )
+    likelihood_threshold: float | None = option(
+        None, "Likelihood Threshold", "JS distance under which two views look alike", minimum=0.0, unit="bits",
+        automatic=0.0, automatic_means="the 10th percentile of the JS distances", ui={"max": 2.0, "precision": 4},
+    )  # fmt: skip
+    separation: float | None = option(
+        None, "Separation", "JS distance representatives keep between them", minimum=0.0, unit="bits",
+        automatic_means="the likelihood threshold", panel=False,
+    )  # fmt: skip
+    angular_weight: float = option(
+        0.0, "Angular Weight", "blend of angle into the view distance", minimum=0.0, maximum=1.0, panel=False
+    )
+    max_resolution: int | None = option(
+        None, "Max Resolution", "score a copy downsampled to this longest axis", minimum=2, automatic=0,
+        automatic_means="the volume as it is",
+    )  # fmt: skip
+    atom_budget: int | None = option(
+        None, "Atom Budget", "most atoms in the JS matrix; fewer cannot tell views apart",
+        minimum=MIN_ATOM_BUDGET, automatic_means="2^18, 2^19 past 2^24 voxels", panel=False,
+    )  # fmt: skip
 
     def regions(self, views: int) -> int:
         """How many regions to split ``views`` views into."""
@@ -52,26 +88,11 @@ class Settings:
 
     def check(self, views: int) -> None:
         """Refuse impossible settings before any work is done."""
-        if self.partitions is not None and self.partitions < 1:
-            raise ViewselError(f"--partitions must be at least 1, got {self.partitions}")
+        self.check_values()
         if self.partitions is not None and self.partitions > views:
-            raise ViewselError(f"--partitions {self.partitions} is more than the {views} views")
-        if self.bins < 2:
-            raise ViewselError(f"--bins must be at least 2, got {self.bins}")
-        if self.atom_budget is not None and self.atom_budget < MIN_ATOM_BUDGET:
-            raise ViewselError(
-                f"--atom-budget must be at least {MIN_ATOM_BUDGET} (fewer atoms cannot tell views apart), "
-                f"got {self.atom_budget}"
+            raise OptionError(
+                self.described_option("partitions"), f"{OPTION_MARK} {self.partitions} is more than the {views} views"
             )
-        if not 0.0 <= self.angular_weight <= 1.0:
-            raise ViewselError(f"--angular-weight must be in [0, 1], got {self.angular_weight}")
-        if not (math.isfinite(self.opacity_threshold) and 0.0 <= self.opacity_threshold <= 1.0):
-            raise ViewselError(f"--opacity-threshold must be in [0, 1], got {self.opacity_threshold}")
-        for name, value in (("--likelihood-threshold", self.likelihood_threshold), ("--separation", self.separation)):
-            if value is not None and not (math.isfinite(value) and value >= 0):
-                raise ViewselError(f"{name} must be a number of bits >= 0, got {value}")
-        if self.max_resolution is not None and self.max_resolution < 2:
-            raise ViewselError(f"--max-resolution must be at least 2, got {self.max_resolution}")
 
 
 def default_atom_budget(voxels: int) -> int:
@@ -88,26 +109,205 @@ MAX_DEFAULT_ATOMS = 1 << 19
 
 
 @dataclass(frozen=True)
-class SeriesOptions:
-    """The time-varying options (``--k``, ``--segments``, ``--path-penalty``, ``--max-turn``)."""
+class SeriesOptions(Options):
+    """The time-varying options."""
 
-    k: float = 0.9
-    segments: int | None = None  # None: cut where the per-step best view changes
-    path_penalty: float = 0.5  # bits per radian of camera motion
-    max_turn: float = 30.0  # degrees per step
+    k: float = option(
+        0.9, "Change Weight k", "weight of a voxel's change of opacity against its opacity in the noteworthiness",
+        greater_than=0.0, less_than=1.0, ui={"min": 0.01, "max": 0.99, "precision": 2},
+    )  # fmt: skip
+    segments: int | None = option(
+        None, "Segments", "a best view per this many equal runs of steps", minimum=1, automatic=0,
+        automatic_means="cut where the per-step best view changes",
+    )  # fmt: skip
+    path_penalty: float = option(
+        0.5, "Motion Penalty", "cost of camera motion on the path", minimum=0.0, unit="bits per radian",
+        ui={"precision": 3},
+    )  # fmt: skip
+    max_turn: float = option(
+        30.0, "Max Turn", "how far the camera may turn at most", greater_than=0.0, maximum=180.0,
+        unit="degrees per step", ui={"min": 1.0},
+    )  # fmt: skip
     change_threshold: float | None = None  # None: the opacity threshold
     # Most atoms in the JS matrix (also capped by Settings.atom_budget). Every step pays for the atoms'
     # masses, and a one-voxel atom grid makes each view's sweep about twice as slow as 2^3 blocks.
     atom_budget: int = 1 << 16
 
     def check(self, steps: int) -> None:
-        if not 0.0 < self.k < 1.0:
-            raise ViewselError(f"--k must be between 0 and 1 (exclusive), got {self.k}")
-        if self.segments is not None and not 1 <= self.segments <= steps:
-            raise ViewselError(f"--segments must be 1..{steps} (the number of steps), got {self.segments}")
-        if not (math.isfinite(self.path_penalty) and self.path_penalty >= 0):
-            raise ViewselError(f"--path-penalty must be >= 0 bits per radian, got {self.path_penalty}")
-        if not 0.0 < self.max_turn <= 180.0:
-            raise ViewselError(f"--max-turn must be in (0, 180] degrees per step, got {self.max_turn}")
+        self.check_values()
+        if self.segments is not None and self.segments > steps:
+            raise OptionError(
+                self.described_option("segments"), f"{OPTION_MARK} {self.segments} is more than the {steps} steps"
+            )
         if self.change_threshold is not None and self.change_threshold < 0:
             raise ViewselError(f"the change threshold must be >= 0, got {self.change_threshold}")
+
+
+def _sphere_choices() -> tuple[Choice, ...]:
+    """The tessellations the panel lists, fewest views first."""
+    times = {1: "once", 2: "twice", 3: "three times"}
+    choices = []
+    for level, how_often in times.items():
+        for base in BASES:
+            spec = f"{base}:{level}"
+            default = " (the method's default)" if spec == DEFAULT_SPHERE else ""
+            count = BASE_FACES[base] * 4**level
+            choices.append(Choice(spec, f"{count} views", f"{base.title()} subdivided {how_often}{default}"))
+    return tuple(choices)
+
+
+@dataclass(frozen=True)
+class ViewOptions(Options):
+    """Which views are scored, and on which visibility backend."""
+
+    sphere: str = option(
+        DEFAULT_SPHERE, "Views", "candidate views: octahedron:N or icosahedron:N", choices=_sphere_choices(),
+        open_choices=True,
+    )  # fmt: skip
+    backend: str = option(
+        "auto", "Backend", "where visibility is computed", choices=tuple(Choice(*c) for c in BACKEND_CHOICES)
+    )
+
+
+@dataclass(frozen=True)
+class ReadingOptions(Options):
+    """How a volume file is read (``formats.read_volume``'s keywords)."""
+
+    grid: str | None = option(
+        None, "Grid", "VDB grid or NetCDF variable", automatic="", automatic_means="'density' or the only float grid"
+    )
+    step: int | None = option(None, "Step", "take one step of a 4D file", minimum=0, panel=False)
+    shape: str | None = option(None, "Raw Shape", "X,Y,Z of a .raw file", automatic="")
+    dtype: str | None = option(None, "Raw Type", "element type of a .raw file (uint8, <u2, float32, ...)", automatic="")
+    nan_as_zero: bool = option(False, "NaN as Empty", "treat NaN/Inf voxels as empty")
+
+
+ENGINE_CHOICES = (
+    Choice("CYCLES", "Cycles", "Path tracing on the CPU or GPU"),
+    # NOTE: EEVEE is BLENDER_EEVEE_NEXT on 4.x and BLENDER_EEVEE on 5.x (scene.stills.engine_id).
+    Choice("EEVEE", "EEVEE", "Blender's real-time engine", aliases=("BLENDER_EEVEE_NEXT", "BLENDER_EEVEE")),
+)
+
+
+ASPECT_CHOICES = tuple(
+    Choice(ratio, ratio, help)
+    for ratio, help in (
+        ("16:9", "Wide: slides and video"),
+        ("3:2", "Photographs"),
+        ("4:3", "Classic screens"),
+        ("1:1", "Square"),
+        ("4:5", "Upright"),
+        ("9:16", "Tall: phones"),
+    )
+)
+BACKGROUND_CHOICES = (
+    Choice("look", "Look", "The look's backdrop, as the world shows it"),
+    Choice("transparent", "Transparent", "Transparent PNGs (alpha), to lay over a slide"),
+)
+DENOISE_CHOICES = (
+    Choice("auto", "Denoise", "OpenImageDenoise where this Blender has it (Cycles)"),
+    Choice("off", "Off", "The samples as they are"),
+)
+
+
+@dataclass(frozen=True)
+class StillsOptions(Options):
+    """How the stills of the viewpoint cameras (and the tour's frames) are rendered: presentation quality."""
+
+    resolution: int = option(
+        1920, "Width", "still width in pixels (the aspect sets the height)", minimum=8, ui={"max": 16384}
+    )
+    aspect: str = option("16:9", "Aspect", "width:height of the stills", choices=ASPECT_CHOICES, open_choices=True)
+    samples: int = option(64, "Samples", "render samples per still", minimum=1, ui={"max": 4096})
+    engine: str = option("CYCLES", "Engine", "render engine of the stills", choices=ENGINE_CHOICES)
+    denoise: str = option("auto", "Denoise", "denoising of Cycles stills", choices=DENOISE_CHOICES)
+    background: str = option(
+        "look", "Background", "what shows behind the volume: the look's backdrop, transparent, or a colour #RRGGBB",
+        choices=BACKGROUND_CHOICES, open_choices=True,
+    )  # fmt: skip
+    sheet_map: bool = option(False, "Map on Sheet", "add the view-sphere map to the contact sheet")
+
+    def check_values(self) -> None:
+        super().check_values()
+        self.size()
+        self.background_colour()
+
+    def size(self) -> tuple[int, int]:
+        """(width, height) in pixels: the width, and the height its aspect gives (at least 8)."""
+        width, height = _ratio(self.described_option("aspect"), self.aspect)
+        return self.resolution, max(8, round(self.resolution * height / width))
+
+    def background_colour(self) -> tuple[int, int, int] | None:
+        """The backdrop as 8-bit sRGB for ``#RRGGBB``; None for the look's backdrop or a transparent one."""
+        if self.background in ("look", "transparent"):
+            return None
+        if re.fullmatch(r"#[0-9a-fA-F]{6}", self.background) is None:
+            raise OptionError(
+                self.described_option("background"),
+                f"{OPTION_MARK} must be look, transparent or a colour #RRGGBB, got {self.background!r}",
+            )
+        text = self.background[1:]
+        return tuple(int(text[i : i + 2], 16) for i in (0, 2, 4))
+
+
+def _ratio(described, text: str) -> tuple[float, float]:
+    """(width, height) of an aspect ``W:H``, both positive, or an OptionError."""
+    try:
+        width, height = (float(v) for v in text.split(":"))
+    except ValueError:
+        width = height = 0.0
+    if not (math.isfinite(width) and math.isfinite(height) and width > 0 and height > 0):
+        raise OptionError(described, f"{OPTION_MARK} must be WIDTH:HEIGHT (16:9, 4:3, 1:1), got {text!r}")
+    return width, height
+
+
+@dataclass(frozen=True)
+class TourOptions(Options):
+    """How the tour turns from view to view (``core.tour``)."""
+
+    tour_hold: int = option(36, "Hold", "frames the tour stays at each view", minimum=1, ui={"soft_max": 240})
+    tour_quarter_turn: int = option(
+        48, "Quarter Turn", "frames the tour takes to turn 90 degrees between views", minimum=1,
+        ui={"soft_max": 480},
+    )  # fmt: skip
+    tour_loop: bool = option(False, "Loop", "come back to the best view at the end (a video that loops)")
+
+
+LOOK_CHOICES = tuple(Choice(look.name, look.label, look.help) for look in LOOKS.values())
+
+
+@dataclass(frozen=True)
+class LookOptions(Options):
+    """How the volume is shown: colours, lights, world and colour management (``core.looks``); never what is scored."""
+
+    look: str = option(DEFAULT_LOOK, "Look", "colours, lights and render settings of the scene", choices=LOOK_CHOICES)
+
+
+_PRESET_LABELS = {
+    "ramp": ("Ramp", "Opacity grows linearly with the value"),
+    "tent": ("Tent", "One band of values around the parameter"),
+    "step": ("Step", "Everything above the parameter, opaque"),
+    "high": ("High", "A ramp starting at the parameter"),
+    "opaque": ("Opaque", "Every voxel opaque"),
+}
+
+
+def _preset_choices() -> tuple[Choice, ...]:
+    """A choice per preset of ``transfer_function.PRESETS``; an alias (the same points) is listed once."""
+    seen, names = set(), []
+    for name, points in PRESETS.items():
+        if points(None) not in seen:
+            seen.add(points(None))
+            names.append(name)
+    return choices_of(names, _PRESET_LABELS)
+
+
+@dataclass(frozen=True)
+class PresetOptions(Options):
+    """The panel's transfer-function preset (the command line's ``--tf`` names presets in its own text)."""
+
+    preset: str = option("ramp", "Preset", "shape of the opacity ramp", choices=_preset_choices(), cli=False)
+    preset_parameter: float = option(
+        0.5, "Parameter", "where the preset's band, step or ramp sits", minimum=0.0, maximum=1.0, cli=False,
+        ui={"subtype": "FACTOR"},
+    )  # fmt: skip

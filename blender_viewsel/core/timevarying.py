@@ -96,9 +96,12 @@ class VolumeSeries(FieldProvider):
     measures_message = "regions, segments and path"
 
     def __init__(self, steps: list[VolumeData], tf: TransferFunction, settings: Settings, options: SeriesOptions,
-                 backend: VisibilityBackend):  # fmt: skip
-        scored = [scored_copy(s, settings, backend) for s in steps]
-        super().__init__(steps, scored, tf, settings, series_value_range(steps, tf))
+                 backend: VisibilityBackend, *, scored: list[VolumeData] | None = None,
+                 value_range: tuple[float, float] | None = None):  # fmt: skip
+        """``scored`` and ``value_range`` where they were found elsewhere already (by the workers of a cluster)."""
+        scored = [scored_copy(s, settings, backend) for s in steps] if scored is None else scored
+        value_range = series_value_range(steps, tf) if value_range is None else value_range
+        super().__init__(steps, scored, tf, settings, value_range)
         self.options = options
 
     def fields(self) -> Iterator[tuple[np.ndarray, np.ndarray]]:

@@ -89,7 +89,7 @@ def value_index(data: np.ndarray, lo: float, hi: float, steps: int, count: int, 
     index *= steps / (hi - lo) if hi > lo else 0.0
     index = rounding(index, out=index)
     np.clip(index, 0, count - 1, out=index)
-    return index.astype(np.int32)
+    return index.astype(np.int32 if count <= np.iinfo(np.int32).max + 1 else np.int64)
 
 
 def parse_transfer_function(spec: str, value_range: tuple[float, float] | None = None) -> TransferFunction:

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import ViewselError
+from .paths import check_file, user_path
 
 BASES = ("octahedron", "icosahedron")
 BASE_FACES = {"octahedron": 8, "icosahedron": 20}
@@ -152,10 +153,10 @@ def from_directions(directions: np.ndarray, source: str = "directions") -> ViewS
     """A user's (V, 3) directions; neighbours from their convex hull, none if they are flat."""
     from scipy.spatial import ConvexHull, QhullError
 
-    try:
-        array = np.asarray(directions, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ViewselError(f"directions must be numbers, got {np.asarray(directions).dtype}", source) from None
+    kind = np.asarray(directions).dtype
+    if kind.kind not in "biuf":  # complex would lose its imaginary part, silently
+        raise ViewselError(f"directions must be real numbers, got {kind}", source)
+    array = np.asarray(directions, dtype=np.float64)
     if array.ndim != 2 or array.shape[1] != 3 or len(array) < 1:
         raise ViewselError(f"directions must be a (V, 3) array, got shape {array.shape}", source)
     if not np.all(np.isfinite(array)):
@@ -183,10 +184,8 @@ def from_directions(directions: np.ndarray, source: str = "directions") -> ViewS
 
 
 def load_directions(path: str) -> ViewSphere:
-    import os
-
-    if not os.path.isfile(path):
-        raise ViewselError("directions file not found", path)
+    path = user_path(path)
+    check_file(path)
     try:
         array = np.load(path, allow_pickle=False)
     except Exception as error:  # noqa: BLE001 - numpy raises many kinds (EOFError on an empty file)
@@ -196,4 +195,4 @@ def load_directions(path: str) -> ViewSphere:
     if not isinstance(array, np.ndarray):
         array.close()
         raise ViewselError("expected one (V, 3) array, not an .npz archive", path)
-    return from_directions(array, path)
+    return from_directions(array, str(path))

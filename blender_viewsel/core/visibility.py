@@ -66,6 +66,28 @@ def rescaled_opacity(opacity: np.ndarray, opacity_length: float, voxel_length: f
     return rescaled.astype(np.float32)
 
 
+def block_sums(values: np.ndarray, block: int, dtype=np.int32) -> np.ndarray:
+    """Sums of ``values`` (3D) over each ``block``-edged cube of the grid that covers it, in ``dtype``.
+
+    One axis at a time, by adding the ``block`` strided views of each run (numpy's sums over short axes
+    are several times slower); cubes at the far ends are partial.
+    """
+    out = values
+    for axis in range(3):
+        count = -(-out.shape[axis] // block)
+        if count * block != out.shape[axis]:
+            pad = [(0, 0)] * 3
+            pad[axis] = (0, count * block - out.shape[axis])
+            out = np.pad(out, pad)
+        runs = out.reshape(out.shape[:axis] + (count, block) + out.shape[axis + 1 :])
+        at = [slice(None)] * (axis + 1)
+        total = runs[(*at, 0)].astype(dtype)
+        for k in range(1, block):
+            total += runs[(*at, k)]
+        out = total
+    return out
+
+
 def block_shape(shape, block: int) -> tuple[int, int, int]:
     """Shape of the grid of ``block``-edged cubes that covers ``shape``."""
     return tuple(-(-int(n) // block) for n in shape)

@@ -122,6 +122,9 @@ class FallbackBackend(VisibilityBackend):
     def summary(self, direction) -> ViewSummary:
         return self._call(lambda backend: backend.summary(direction))
 
+    def sweep_order(self, directions) -> np.ndarray:
+        return self.active.sweep_order(directions)
+
     def summaries(self, directions: Iterable) -> Iterator[ViewSummary]:
         directions = list(directions)
         done = 0

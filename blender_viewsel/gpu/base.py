@@ -11,6 +11,8 @@ here, which a backend overrides where it can do better; callers never probe for 
 - ``max_resolution(block)`` (None, no limit): the longest axis it can hold; the pipeline scores a
   downsampled copy beyond it.
 - ``summaries(directions)`` (one ``summary`` after another): a batched sweep.
+- ``sweep_order(directions)`` (as given): the order in which ``summaries`` sweeps them fastest; the
+  pipeline asks for the views in it.
 - ``js_matrix_steps(probabilities)`` (``core.measures`` on the CPU): the JS matrix on the device.
 - ``failure`` (None): why the run fell back to numpy (``FallbackBackend`` sets it); the Result notes it.
 - ``renderer`` (None) and ``is_software`` (False): what it runs on, for the reason ``select_backend`` gives.
@@ -107,6 +109,11 @@ class VisibilityBackend(ABC):
         """One summary per direction, in order."""
         for direction in directions:
             yield self.summary(direction)
+
+    def sweep_order(self, directions) -> np.ndarray:
+        """Indices of ``directions`` in the order ``summaries`` handles best (views it can sweep together side
+        by side); any order gives the same summaries."""
+        return np.arange(len(directions))
 
     def max_resolution(self, block: int | None = None) -> int | None:
         """The longest axis this backend holds (with atom blocks of edge ``block``); None: no limit."""

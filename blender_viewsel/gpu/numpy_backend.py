@@ -1,19 +1,33 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """The reference visibility backend: the sweep of ``core.visibility`` in numpy.
 
-Per slice the bilinear look-back is the same fractional offset for every
-voxel (the projection is orthographic), so it is two lerps of shifted views
-of the previous slice: O(J) per view, no gathers. Views run on a thread pool
-(numpy releases the GIL in its loops), one view per thread.
+Per slice the bilinear look-back is the same fractional offset for every voxel (the projection is
+orthographic), so it is two lerps of shifted copies of the previous slice: O(J) per view, no gathers.
+
+What makes it fast in numpy is few calls, each over long contiguous runs:
+
+- Views that share a sweep axis and side are swept together, stacked (views, ...) per slice; views of
+  one batch that also share a step length share the transmittance (1 - a)^step of each slice. On the
+  octahedral view sphere such views come in orbits of 4 or 8; ``sweep_order`` puts them side by side.
+- A slice is stored flat, each row padded by a few columns, so that a shift by a row and a column is a
+  shift of the flat array: the lerp along rows is one call over the whole batch, and the lerp between
+  rows one matrix product (BLAS) per run of a few rows.
+- Each view's previous slice is written at its own offset in a frame of ones (outside counts as
+  visible), so that the look-back of every view of the batch reads the same window.
+
+The batches run one after the other; a view alone, or a batch whose views share a step length little, has
+its transmittance computed on a second thread, ahead of its sweep.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
-from collections import deque
+from collections import OrderedDict, deque
 from collections.abc import Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -22,75 +36,298 @@ from .base import ViewSummary, VisibilityBackend, VolumeFields
 
 # The smallest float32 normal: log2 of a zero u stays finite and u log u stays 0.
 _TINY = np.float32(np.finfo(np.float32).tiny)
+# Visibility below about 1e-30 is flushed to 0 every few steps: behind opaque matter it would otherwise
+# sink through the float32 subnormals, on which arithmetic is some 50 times slower. Adding and taking away
+# this constant does it in two passes: it rounds every value to a multiple of 2^-99 (1.6e-30), and
+# changes none above 3e-16.
+FLUSH = np.float32(2.0**-76)
+FLUSH_EVERY = 4  # steps between flushes: in between, a few steps of attenuation stay clear of the subnormals
+
+# Most views stacked in one sweep, and most values in one of its arrays: beyond, the batch's working
+# arrays leave a core's L2 cache (8 views of 128^2 slices, 2 of 256^2).
+MAX_BATCH = 8
+BATCH_VALUES = 140_000
+AHEAD = 16  # slices per run of transmittance computed ahead of a lone view's sweep
+AHEAD_BELOW_SHARED = 3  # views per transmittance under which it is computed ahead (on the bench: 12% faster)
+ROW_CHUNK = 4  # rows per matrix of the lerp between rows (4: the fewest multiplications that BLAS still runs fast)
+# Permuted copies of the fields kept for other sweep axes while they fit in this many bytes.
+LAYOUT_CACHE_BYTES = 1 << 30
+
+
+@dataclass(frozen=True)
+class _View:
+    """One view's walk of the grid, rounded as every backend rounds it (``gpu.common.view_parameters``)."""
+
+    axis: int
+    reverse: bool
+    floor: tuple[int, int]  # integer part of the look-back offset along the slice's two axes, in -1..1
+    weight: tuple[np.float32, np.float32]  # its fractional part: the lerp weights
+    exponent: np.float32  # step / reference length, for the transmittance (1 - a)^exponent
+
+    @classmethod
+    def of(cls, direction, spacing) -> _View:
+        geometry = sweep_geometry(direction, spacing)
+        (o1, o2) = geometry.offset
+        f1, f2 = math.floor(o1), math.floor(o2)
+        weight = (np.float32(o1 - f1), np.float32(o2 - f2))
+        return cls(geometry.axis, geometry.reverse, (f1, f2), weight, np.float32(geometry.exponent))
+
+    @property
+    def key(self) -> tuple[int, bool, float]:
+        return self.axis, self.reverse, float(self.exponent)
 
 
 class _AxisLayout:
-    """The volume's fields permuted so that slices along one axis are contiguous.
+    """The volume's fields permuted so that slices along one axis are contiguous, rows padded to ``width``.
 
-    Kept voxels of a slice are stored densely (the slice of 1/W) when they
-    are many, or as indices when they are few, whichever reads less.
+    A slice is n1 rows of ``width`` values: n2 voxels, then padding (log transmittance 0, 1/W 0) that
+    holds the lerps' frame and fills the last block of the row. Kept voxels of a slice are stored densely
+    (the slice of 1/W) when they are many, or as flat indices when they are few, whichever reads less.
     """
 
     SPARSE_BELOW = 0.3  # fraction of a slice kept under which gathering beats a dense pass
 
-    def __init__(
-        self,
-        log_transmit: np.ndarray,
-        inverse_weight: np.ndarray | None,
-        axis: int,
-        block: int,
-        samples: np.ndarray | None = None,
-    ):
-        self.log_transmit = np.ascontiguousarray(np.moveaxis(log_transmit, axis, 0))
-        count, n1, n2 = self.log_transmit.shape
-        self.samples = self._sample_slices(samples, inverse_weight, log_transmit.shape, axis)
-        self.block = block
+    def __init__(self, log_transmit, inverse_weight, axis: int, block: int, samples=None):
+        self.axis, self.block = axis, block
+        count, n1, n2 = (log_transmit.shape[axis], *(log_transmit.shape[a] for a in range(3) if a != axis))
         self.layer_shape = block_shape((count, n1, n2), block)
-        self.dense: list[np.ndarray | None] = []
-        self.sparse: list[tuple[np.ndarray, np.ndarray, np.ndarray] | None] = []
+        self.width = self.layer_shape[2] * block + 2
+        self.slice_shape = (n1, n2)
+        self.log_transmit = self._padded(log_transmit)
+        self.samples = self._sample_slices(samples, inverse_weight, log_transmit.shape)
+        self.dense: list[np.ndarray | None] = [None] * count
+        self.sparse: list[tuple[np.ndarray, np.ndarray, np.ndarray] | None] = [None] * count
         if inverse_weight is None:
             return
-        permuted = np.moveaxis(inverse_weight, axis, 0)
-        rows, cols = np.divmod(np.arange(n1 * n2), n2)
+        inverse = self._padded(inverse_weight)
+        rows, cols = np.divmod(np.arange(n1 * self.width), self.width)
         local_atom = (rows // block) * self.layer_shape[2] + cols // block
         for s in range(count):
-            flat = np.ascontiguousarray(permuted[s]).ravel()
-            index = np.flatnonzero(flat)
-            if len(index) >= self.SPARSE_BELOW * flat.size:
-                self.dense.append(flat.reshape(n1, n2))
-                self.sparse.append(None)
-            else:
-                self.dense.append(None)
-                kept = (index.astype(np.int32), flat[index], local_atom[index].astype(np.int32))
-                self.sparse.append(kept if len(index) else None)
+            flat = inverse[s].reshape(-1)
+            kept = np.count_nonzero(flat)
+            if kept >= self.SPARSE_BELOW * n1 * n2:
+                self.dense[s] = flat
+            elif kept:
+                index = np.flatnonzero(flat)
+                self.sparse[s] = (index, flat[index], local_atom[index])
 
-    @staticmethod
-    def _sample_slices(samples, inverse_weight, shape, axis) -> list[tuple[np.ndarray, np.ndarray, np.ndarray] | None]:
-        """Per slice along ``axis``: (index in the slice, index in ``samples``, 1/W) of the sampled voxels."""
+    @property
+    def nbytes(self) -> int:
+        """Bytes held: the padded fields (1/W whole while a slice of it is dense) and the sparse slices' lists."""
+        dense = self.log_transmit.nbytes if any(d is not None for d in self.dense) else 0
+        sparse = sum(sum(part.nbytes for part in kept) for kept in self.sparse if kept is not None)
+        return self.log_transmit.nbytes + dense + sparse
+
+    def _padded(self, field: np.ndarray) -> np.ndarray:
+        n1, n2 = self.slice_shape
+        out = np.zeros((field.shape[self.axis], n1, self.width), dtype=np.float32)
+        if self.axis < 2:
+            out[:, :, :n2] = np.moveaxis(field, self.axis, 0)
+        else:  # NOTE: one 2D transpose per x: a whole 3D one reads z-strided and runs 5-8 times slower
+            for i in range(n1):
+                out[:, i, :n2] = field[i].T
+        return out
+
+    def _sample_slices(self, samples, inverse_weight, shape) -> list[tuple[np.ndarray, slice, np.ndarray] | None]:
+        """Per slice: (flat index in the padded slice, its range in ``sample_order``, 1/W) of the sampled voxels.
+
+        ``sample_order`` sorts the samples by slice, so that each slice's fill a contiguous range.
+        """
         if samples is None or inverse_weight is None:
             return []
         coords = np.unravel_index(samples, shape)
-        others = [coords[a] for a in range(3) if a != axis]
-        n2 = shape[[a for a in range(3) if a != axis][1]]
-        in_slice = (others[0] * n2 + others[1]).astype(np.int64)
-        weights = inverse_weight.ravel()[samples]
-        out: list[tuple[np.ndarray, np.ndarray, np.ndarray] | None] = [None] * shape[axis]
-        order = np.argsort(coords[axis], kind="stable")
-        slices, starts = np.unique(coords[axis][order], return_index=True)
-        for s, chunk in zip(slices, np.split(order, starts[1:]), strict=True):
-            out[s] = (in_slice[chunk], chunk, weights[chunk])
-        return out
+        first, second = (coords[a] for a in range(3) if a != self.axis)
+        self.sample_order = np.argsort(coords[self.axis], kind="stable")
+        in_slice = (first * self.width + second)[self.sample_order].astype(np.intp)
+        weights = inverse_weight.ravel()[samples[self.sample_order]]
+        bounds = np.searchsorted(coords[self.axis][self.sample_order], np.arange(shape[self.axis] + 1))
+        return [
+            (in_slice[lo:hi], slice(lo, hi), weights[lo:hi]) if hi > lo else None
+            for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)
+        ]
 
-    def block_sums(self, layer_u: np.ndarray, out: np.ndarray) -> None:
-        """Add the sums of a layer's u (summed over its slices) over each block to ``out`` (b1 * b2)."""
-        b, (_, b1, b2) = self.block, self.layer_shape
-        if b == 1:
-            out += layer_u.ravel()
+
+def _sweep(
+    layout: _AxisLayout, views: list[_View], ahead: bool = False
+) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+    """Yield (slice index, visibility (views, n1 * width) of that slice, scratch) front to back, for views
+    of one axis and side. Only the first n2 values of each row of ``width`` are voxels. ``ahead``: the
+    transmittance is computed on a second thread (``_transmittances``).
+
+    The yielded arrays are reused: consume them before the next step. ``scratch``, of the visibility's
+    shape, is free for the consumer to write (it is the lerps' buffer: one array fewer in the cache).
+    """
+    log_transmit, width = layout.log_transmit, layout.width
+    count, n1, _ = log_transmit.shape
+    n2, size, batch = layout.slice_shape[1], n1 * width, len(views)
+    chunks = -(-n1 // ROW_CHUNK)
+    # Each view's previous slice (visibility * transmittance) framed by ones, one row above and below and
+    # the row padding beside it. NOTE: the slice of a view with look-back offset (f1, f2) starts f1 rows
+    # and f2 columns before the frame's centre, so that every view's look-back reads the same window.
+    framed = np.ones((batch, (chunks * ROW_CHUNK + 3) * width), dtype=np.float32)
+    starts = [(1 - f1) * width + (1 - f2) for f1, f2 in (v.floor for v in views)]
+    interiors = [framed[b, start : start + size] for b, start in enumerate(starts)]
+    # The lerp between rows, as a product: each run of ROW_CHUNK rows is a (ROW_CHUNK, ROW_CHUNK + 1) matrix
+    # of the two weights times the ROW_CHUNK + 1 rows under it (one BLAS call per run, no temporaries).
+    # NOTE: the runs overlap by a row: the strided view is read-only.
+    runs = np.lib.stride_tricks.as_strided(
+        framed[:, width:], shape=(batch, chunks, ROW_CHUNK + 1, width),
+        strides=(framed.strides[0], ROW_CHUNK * width * 4, width * 4, 4), writeable=False,
+    )  # fmt: skip
+    lerp_rows = np.zeros((batch, 1, ROW_CHUNK, ROW_CHUNK + 1), dtype=np.float32)
+    diagonal = np.arange(ROW_CHUNK)
+    lerp_rows[:, 0, diagonal, diagonal] = [[1 - v.weight[0]] for v in views]
+    lerp_rows[:, 0, diagonal, diagonal + 1] = [[v.weight[0]] for v in views]
+    rows = np.empty((batch, chunks * ROW_CHUNK * width), dtype=np.float32)
+    row_runs = rows.reshape(batch, chunks, ROW_CHUNK, width)
+    w2 = np.array([v.weight[1] for v in views], dtype=np.float32)[:, None]
+    exponents, which = np.unique(np.array([v.exponent for v in views], dtype=np.float32), return_inverse=True)
+    visibility = np.ones((batch, size), dtype=np.float32)
+    grid = visibility.reshape(batch, n1, width)
+    order = range(count - 1, -1, -1) if views[0].reverse else range(count)
+    transmittances = _transmittances(log_transmit, exponents, order, ahead)
+    for step, (index, transmit) in enumerate(zip(order, transmittances, strict=True)):
+        if step:
+            np.matmul(lerp_rows, runs, out=row_runs)
+            _lerp(rows[:, 1 : size - 1], rows[:, 2:size], w2, visibility[:, : size - 2])
+            # The two padding columns next to a row's voxels take in a voxel through the lerp: back to 1.
+            grid[:, :, n2] = grid[:, :, width - 1] = 1.0
+        yield index, visibility, rows[:, :size]
+        if step + 1 < count:
+            for b, interior in enumerate(interiors):
+                np.multiply(visibility[b], transmit[which[b]], out=interior)
+            if step % FLUSH_EVERY == 0:
+                framed += FLUSH
+                framed -= FLUSH
+
+
+def _transmittances(log_transmit, exponents, order: range, ahead: bool) -> Iterator[np.ndarray]:
+    """The transmittance (1 - a)^exponent = exp(exponent log(1 - a)), (exponents, n1 * width), of each slice
+    in ``order`` (``order.step`` is 1 or -1); the yielded arrays are reused: consume each before the next.
+
+    ``ahead``: runs of ``AHEAD`` slices at a time, on a second thread two runs ahead of the sweep. For one
+    view alone, whose transmittance no other view shares, the exp is a third of its arithmetic.
+    """
+    size = log_transmit[0].size
+    if not ahead:
+        out = np.empty((len(exponents), size), dtype=np.float32)
+        for index in order:
+            for exponent, row in zip(exponents, out, strict=True):
+                np.exp(np.multiply(log_transmit[index].reshape(-1), exponent, out=row), out=row)
+            yield out
+        return
+    runs = [order[i : i + AHEAD] for i in range(0, len(order), AHEAD)]
+
+    def compute(run: range) -> np.ndarray:
+        low = min(run[0], run[-1])
+        logs = log_transmit[low : low + len(run)].reshape(1, len(run), size)
+        out = np.multiply(logs, np.asarray(exponents, dtype=np.float32)[:, None, None])
+        return np.exp(out, out=out)[:, :: order.step]
+
+    with ThreadPoolExecutor(1) as pool:
+        pending = deque(pool.submit(compute, run) for run in runs[:2])
+        for i in range(len(runs)):
+            done = pending.popleft().result()
+            if i + 2 < len(runs):
+                pending.append(pool.submit(compute, runs[i + 2]))
+            for k in range(done.shape[1]):
+                yield done[:, k]
+
+
+def _lerp(a: np.ndarray, b: np.ndarray, weight: np.ndarray, out: np.ndarray) -> None:
+    """out = a + weight * (b - a), without temporaries (``weight`` broadcasts per view)."""
+    np.subtract(b, a, out=out)
+    out *= weight
+    out += a
+
+
+class _Reduction:
+    """The sums of a batch's summaries, taken slice by slice: sigma, u log2 u, block masses, sampled voxels.
+
+    Dense slices add u into one buffer per layer of blocks, reduced to blocks once per layer by adding
+    strided views (numpy's reductions over short axes are several times slower).
+    """
+
+    def __init__(self, layout: _AxisLayout, views: int, samples: int | None):
+        self.layout, self.views = layout, views
+        n1, width = layout.log_transmit.shape[1:]
+        layers, b1, b2 = layout.layer_shape
+        self.mass = np.zeros((views, layers, b1 * b2), dtype=np.float32)
+        self.sigma = np.zeros(views)
+        self.u_log_u = np.zeros(views)
+        self.sample_mass = None if samples is None else np.zeros((views, samples))
+        self.logs = np.empty((views, n1 * width, 1), dtype=np.float32)
+        self.ones = np.ones((n1 * width, 1), dtype=np.float32)
+        self.layer_u = None if layout.block == 1 else np.zeros((views, b1 * layout.block, width), dtype=np.float32)
+        self.layer: int | None = None
+
+    def add(self, index: int, visibility: np.ndarray, scratch: np.ndarray) -> None:
+        """Take the visibility (views, n1 * width) of slice ``index``; ``scratch`` (same shape) is free to use."""
+        layout, views = self.layout, self.views
+        if self.sample_mass is not None and layout.samples[index] is not None:
+            where, into, inverse = layout.samples[index]
+            np.multiply(np.take(visibility, where, axis=1), inverse, out=self.sample_mass[:, into])
+        dense, sparse = layout.dense[index], layout.sparse[index]
+        if dense is not None:
+            u = np.multiply(visibility, dense, out=scratch)
+            self._add_layer(index, u)
+            logs = np.log2(np.maximum(u, _TINY, out=self.logs[:, :, 0]), out=self.logs[:, :, 0])
+            u, logs = u[:, None, :], self.logs
+        elif sparse is not None:
+            kept, inverse, atom = sparse
+            u = visibility[:, kept]
+            u *= inverse
+            cells = self.mass.shape[2]
+            where = (atom + cells * np.arange(views)[:, None]).ravel()
+            self.mass[:, index // layout.block] += np.bincount(where, u.ravel(), views * cells).reshape(views, cells)
+            logs = np.log2(np.maximum(u, _TINY))
+            u, logs = u[:, None, :], logs[:, :, None]
+        else:
             return
-        n1, n2 = layer_u.shape
-        padded = np.zeros((b1 * b, b2 * b), dtype=np.float32)
-        padded[:n1, :n2] = layer_u
-        out += padded.reshape(b1, b, b2, b).sum(axis=(1, 3), dtype=np.float64).ravel()
+        # NOTE: matmul sums in float32 within a slice (as BLAS does), and the slices add up in float64.
+        self.sigma += np.matmul(u, self.ones[: u.shape[2]]).ravel()
+        self.u_log_u += np.matmul(u, logs).ravel()
+
+    def _add_layer(self, index: int, u: np.ndarray) -> None:
+        if self.layout.block == 1:  # a block is a voxel: the slice's u are its masses
+            n1, n2 = self.layout.slice_shape
+            self.mass.reshape(self.views, -1, n1, n2)[:, index] = u.reshape(self.views, n1, -1)[:, :, :n2]
+            return
+        layer = index // self.layout.block
+        if self.layer is not None and layer != self.layer:
+            self._flush()
+        self.layer = layer
+        flat = self.layer_u.reshape(self.views, -1)
+        flat[:, : u.shape[1]] += u
+
+    def _flush(self) -> None:
+        """Reduce the buffered layer to its blocks."""
+        views, b, (_, b1, b2) = self.views, self.layout.block, self.layout.layer_shape
+        cells = self.layer_u.reshape(views, b1, b, -1)
+        rows = cells[:, :, 0].copy()
+        for k in range(1, b):
+            rows += cells[:, :, k]
+        cells = rows[:, :, : b2 * b].reshape(views, b1, b2, b)
+        blocks = cells[..., 0].copy()
+        for k in range(1, b):
+            blocks += cells[..., k]
+        self.mass[:, self.layer] += blocks.reshape(views, -1)
+        self.layer_u.fill(0)
+
+    def summaries(self) -> list[ViewSummary]:
+        if self.layer is not None:
+            self._flush()
+            self.layer = None
+        layers, b1, b2 = self.layout.layer_shape
+        out = []
+        for v in range(self.views):
+            atom_mass = np.moveaxis(self.mass[v].reshape(layers, b1, b2), 0, self.layout.axis).ravel()
+            samples = None
+            if self.sample_mass is not None:
+                samples = np.empty(self.sample_mass.shape[1])
+                samples[self.layout.sample_order] = self.sample_mass[v]
+            out.append(ViewSummary(float(self.sigma[v]), float(self.u_log_u[v]), atom_mass, samples))
+        return out
 
 
 class NumpyBackend(VisibilityBackend):
@@ -100,8 +337,8 @@ class NumpyBackend(VisibilityBackend):
     supports_samples = True  # reports u at single voxels (``samples``) beside the block sums
 
     def __init__(self, threads: int | None = None):
-        self.threads = max(1, threads or os.cpu_count() or 1)
-        self._layouts: dict[int, _AxisLayout] = {}
+        self.threads = max(1, threads or os.cpu_count() or 1)  # 1: no second thread for the transmittance
+        self._layouts: OrderedDict[int, _AxisLayout] = OrderedDict()
 
     def open(self, fields: VolumeFields) -> None:
         self.shape = fields.shape
@@ -112,128 +349,84 @@ class NumpyBackend(VisibilityBackend):
             self._log_transmit = np.log1p(-np.clip(fields.opacity, 0.0, 1.0, dtype=np.float32))
         inverse = fields.inverse_weight
         self._inverse = None if inverse is None else np.asarray(inverse, dtype=np.float32)
-        self._layouts = {}
+        self._layouts = OrderedDict()
 
     def close(self) -> None:
-        self._layouts = {}
+        self._layouts = OrderedDict()
         self._log_transmit = None
         self._inverse = None
         self._samples = None
 
     def _layout(self, axis: int) -> _AxisLayout:
-        # NOTE: built on first use: most direction sets touch all three axes,
-        # but a single-view call should not pay for three permuted copies.
-        if axis not in self._layouts:
-            self._layouts[axis] = _AxisLayout(self._log_transmit, self._inverse, axis, self.block, self._samples)
-        return self._layouts[axis]
+        # NOTE: built on first use (a single view should not pay for three permuted copies), and the
+        # least recently used dropped when three would not fit: ``sweep_order`` sweeps one axis at a time.
+        if axis in self._layouts:
+            self._layouts.move_to_end(axis)
+            return self._layouts[axis]
+        layout = _AxisLayout(self._log_transmit, self._inverse, axis, self.block, self._samples)
+        while self._layouts and sum(k.nbytes for k in self._layouts.values()) + layout.nbytes > LAYOUT_CACHE_BYTES:
+            self._layouts.popitem(last=False)
+        self._layouts[axis] = layout
+        return layout
 
-    def _sweep(self, direction) -> Iterator[tuple[int, np.ndarray]]:
-        """Yield (slice index along the sweep axis, visibility of that slice), front to back.
+    def _slice_values(self, axis: int) -> int:
+        """Values in one view's padded slice across ``axis`` (as ``_AxisLayout`` pads it)."""
+        n1, n2 = (self.shape[a] for a in range(3) if a != axis)
+        return n1 * (block_shape((1, 1, n2), self.block)[2] * self.block + 2)
 
-        The yielded array is reused: consume it before the next step.
-        """
-        geometry = sweep_geometry(direction, self.spacing)
-        log_transmit = self._layout(geometry.axis).log_transmit
-        count, n1, n2 = log_transmit.shape
-        order = range(count - 1, -1, -1) if geometry.reverse else range(count)
-        (o1, o2), exponent = geometry.offset, np.float32(geometry.exponent)
-        f1, f2 = math.floor(o1), math.floor(o2)
-        w1, w2 = np.float32(o1 - f1), np.float32(o2 - f2)
-        pad1, pad2 = abs(f1) + 1, abs(f2) + 1
-        # Previous slice's visibility * transmittance, framed by ones (outside counts as visible).
-        framed = np.ones((n1 + 2 * pad1, n2 + 2 * pad2), dtype=np.float32)
-        interior = framed[pad1 : pad1 + n1, pad2 : pad2 + n2]
-        rows = np.empty((n1, n2 + 2 * pad2), dtype=np.float32)
-        transmit = np.empty((n1, n2), dtype=np.float32)
-        visibility = np.ones((n1, n2), dtype=np.float32)
-        r0, c0 = pad1 + f1, pad2 + f2
-        previous = None
-        for index in order:
-            if previous is not None:
-                np.multiply(log_transmit[previous], exponent, out=transmit)
-                np.exp(transmit, out=transmit)
-                np.multiply(visibility, transmit, out=interior)
-                _lerp(framed[r0 : r0 + n1], framed[r0 + 1 : r0 + 1 + n1], w1, rows)
-                _lerp(rows[:, c0 : c0 + n2], rows[:, c0 + 1 : c0 + 1 + n2], w2, visibility)
-            yield index, visibility
-            previous = index
+    def sweep_order(self, directions) -> np.ndarray:
+        """One axis at a time, views of one side and step length next to each other: ``summaries`` stacks them."""
+        keys = [_View.of(d, self.spacing).key for d in directions]
+        return np.array(sorted(range(len(keys)), key=lambda i: keys[i]), dtype=np.intp)
 
     def visibility(self, direction) -> np.ndarray:
-        geometry = sweep_geometry(direction, self.spacing)
-        out = np.empty(self._layout(geometry.axis).log_transmit.shape, dtype=np.float32)
-        for index, slice_visibility in self._sweep(direction):
-            out[index] = slice_visibility
-        return np.moveaxis(out, 0, geometry.axis)
+        view = _View.of(direction, self.spacing)
+        layout = self._layout(view.axis)
+        n1, n2 = layout.slice_shape
+        out = np.empty((layout.log_transmit.shape[0], n1, n2), dtype=np.float32)
+        for index, slice_visibility, _ in _sweep(layout, [view], ahead=self.threads > 1):
+            out[index] = slice_visibility[0].reshape(n1, -1)[:, :n2]
+        return np.moveaxis(out, 0, view.axis)
 
     def summary(self, direction) -> ViewSummary:
+        return self._summaries([_View.of(direction, self.spacing)], ahead=self.threads > 1)[0]
+
+    def _summaries(self, views: list[_View], ahead: bool = False) -> list[ViewSummary]:
+        """The summaries of a batch of views sharing axis and side (``ahead``: see ``_transmittances``)."""
         if self._inverse is None:
             raise RuntimeError("open() the backend with inverse_weight to get summaries")
-        geometry = sweep_geometry(direction, self.spacing)
-        layout = self._layout(geometry.axis)
-        layers, b1, b2 = layout.layer_shape
-        mass = np.zeros((layers, b1 * b2), dtype=np.float64)
-        sigma = u_log_u = 0.0
-        sample_mass = None if self._samples is None else np.zeros(len(self._samples))
-        u_slice = log_slice = None
-        # Dense slices add into one buffer per layer of blocks, reduced to blocks once per layer.
-        layer_u, layer = None, None
-        for index, slice_visibility in self._sweep(direction):
-            if sample_mass is not None and layout.samples[index] is not None:
-                where, into, inverse = layout.samples[index]
-                sample_mass[into] = slice_visibility.ravel()[where] * inverse
-            dense, sparse = layout.dense[index], layout.sparse[index]
-            if dense is not None:
-                if u_slice is None:
-                    u_slice, log_slice = np.empty_like(dense), np.empty_like(dense)
-                    layer_u = np.zeros_like(dense)
-                u = np.multiply(slice_visibility, dense, out=u_slice)
-                logs = np.log2(np.maximum(u, _TINY, out=log_slice), out=log_slice)
-                if layer is not None and layer != index // self.block:
-                    layout.block_sums(layer_u, mass[layer])
-                    layer_u.fill(0)
-                layer = index // self.block
-                layer_u += u
-            elif sparse is not None:
-                kept, inverse, atom = sparse
-                u = slice_visibility.ravel()[kept]
-                u *= inverse
-                logs = np.log2(np.maximum(u, _TINY))
-                mass[index // self.block] += np.bincount(atom, weights=u, minlength=b1 * b2)
-            else:
-                continue
-            sigma += float(u.sum(dtype=np.float64))
-            u_log_u += float(np.vdot(u, logs))
-        if layer is not None:
-            layout.block_sums(layer_u, mass[layer])
-        atom_mass = np.moveaxis(mass.reshape(layers, b1, b2), 0, geometry.axis).ravel()
-        return ViewSummary(sigma, u_log_u, atom_mass, sample_mass)
+        layout = self._layout(views[0].axis)
+        reduction = _Reduction(layout, len(views), None if self._samples is None else len(self._samples))
+        for index, visibility, scratch in _sweep(layout, views, ahead):
+            reduction.add(index, visibility, scratch)
+        return reduction.summaries()
 
     def summaries(self, directions: Iterable) -> Iterator[ViewSummary]:
-        directions = [np.asarray(d, dtype=np.float64) for d in directions]
-        for d in directions:  # build the layouts before the threads race for them
-            self._layout(sweep_geometry(d, self.spacing).axis)
-        if self.threads == 1 or len(directions) < 2:
-            yield from map(self.summary, directions)
-            return
-        # NOTE: a few views in flight, not all: closing this generator (Esc in Blender) then waits for
-        # at most one view per thread, and the views not started are dropped.
-        pool = ThreadPoolExecutor(self.threads)
-        try:
-            pending = deque(pool.submit(self.summary, d) for d in directions[: 2 * self.threads])
-            for d in directions[2 * self.threads :] + [None] * len(pending):
-                done = pending.popleft().result()
-                if d is not None:
-                    pending.append(pool.submit(self.summary, d))
-                yield done
-        finally:
-            pool.shutdown(wait=True, cancel_futures=True)
+        # NOTE: one batch after another. Two at once, on two threads, ran 10-25% slower on the 2-core machine
+        # of the bench: their many calls of a few hundred kB contend for the GIL more than they gain. A second
+        # thread computes the transmittance ahead instead, where a batch shares it little.
+        views = [_View.of(np.asarray(d, dtype=np.float64), self.spacing) for d in directions]
+        for batch in _batches(views, self._slice_values):
+            shared = len(batch) / len({v.exponent for v in batch})
+            yield from self._summaries(batch, ahead=self.threads > 1 and shared < AHEAD_BELOW_SHARED)
 
 
-def _lerp(a: np.ndarray, b: np.ndarray, weight: np.float32, out: np.ndarray) -> None:
-    """out = a + weight * (b - a), without temporaries."""
-    if weight == 0:
-        np.copyto(out, a)
-        return
-    np.subtract(b, a, out=out)
-    out *= weight
-    out += a
+def _batches(views: list[_View], slice_values) -> list[list[_View]]:
+    """Runs of consecutive views with one axis and side, packed into batches of at most ``MAX_BATCH`` views and
+    ``BATCH_VALUES`` values per slice (``slice_values(axis)``: the values of one view's slice).
+
+    Views of one step length stay together where they fit, to share their transmittance.
+    """
+    batches: list[list[_View]] = []
+    for _, run in itertools.groupby(views, key=lambda v: v.key):
+        run = list(run)
+        most = max(1, min(MAX_BATCH, BATCH_VALUES // slice_values(run[0].axis)))
+        for start in range(0, len(run), most):
+            part = run[start : start + most]
+            last = batches[-1] if batches else None
+            same_side = last is not None and (last[0].axis, last[0].reverse) == (part[0].axis, part[0].reverse)
+            if same_side and len(last) + len(part) <= most:
+                last += part
+            else:
+                batches.append(part)
+    return batches

@@ -3,7 +3,6 @@
 
 import bpy
 
-from ..core.errors import ViewselError
 from .common import reports_errors
 
 
@@ -21,17 +20,12 @@ class VIEWSEL_OT_create_camera_path(bpy.types.Operator):
 
     @reports_errors
     def execute(self, context):
-        from ..scene import camera_path
-        from .evaluate_series import stored_series_result
+        from ..scene import camera_path, series
 
-        props = context.scene.viewsel_series
-        result = stored_series_result(context.scene)
-        obj = props.result_object
-        if obj is not None and context.scene.objects.get(obj.name) is None:
-            raise ViewselError("the scored series is no longer in the scene: run Evaluate Series again")
-        empty, camera = camera_path.create_camera_path(
-            result, obj, context.scene, frames_per_step=props.frames_per_step
-        )
+        result = series.stored_series_result(context.scene)
+        obj = series.series_result_object(context.scene)
+        frames_per_step = context.scene.viewsel_series.frames_per_step
+        empty, camera = camera_path.create_camera_path(result, obj, context.scene, frames_per_step=frames_per_step)
         frames = list(empty["viewsel_frames"])
         self.report({"INFO"}, f"Keyed {camera.name!r} on {len(frames)} steps, frames {frames[0]}..{frames[-1]}")
         return {"FINISHED"}

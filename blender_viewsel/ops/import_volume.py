@@ -2,13 +2,16 @@
 """ViewSel > Import Volume."""
 
 import bpy
-from bpy.props import BoolProperty, StringProperty
+from bpy.props import StringProperty
 from bpy_extras.io_utils import ImportHelper
 
 from ..core.formats import FILE_FILTER
+from ..core.settings import ReadingOptions
+from ..scene.properties import panel_options, with_options
 from .common import reports_errors
 
 
+@with_options(*panel_options(ReadingOptions))  # grid, shape, dtype, nan_as_zero
 class VIEWSEL_OT_import_volume(bpy.types.Operator, ImportHelper):
     """Import a volume (.vdb kept as is; .npy .nrrd .nii .raw written to a .vdb) with a transfer-function material"""
 
@@ -17,10 +20,6 @@ class VIEWSEL_OT_import_volume(bpy.types.Operator, ImportHelper):
     bl_options = {"REGISTER", "UNDO"}
 
     filter_glob: StringProperty(default=FILE_FILTER, options={"HIDDEN"})
-    grid: StringProperty(name="Grid", description="VDB grid to show (empty: 'density' or the only float grid)")
-    shape: StringProperty(name="Raw Shape", description="X,Y,Z of a .raw file")
-    dtype: StringProperty(name="Raw Type", description="Element type of a .raw file (uint8, <u2, float32, ...)")
-    nan_as_zero: BoolProperty(name="NaN as Empty", description="Treat NaN/Inf voxels as empty")
 
     @reports_errors
     def execute(self, context):

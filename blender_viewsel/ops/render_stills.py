@@ -10,7 +10,7 @@ from .common import reports_errors
 
 
 class VIEWSEL_OT_render_stills(bpy.types.Operator):
-    """Render each viewpoint camera to a PNG, and a contact sheet labelled by rank and entropy"""
+    """Render each viewpoint camera to a PNG, and a contact sheet labelled by rank, entropy and region"""
 
     bl_idname = "viewsel.render_stills"
     bl_label = "Render Stills"
@@ -20,7 +20,10 @@ class VIEWSEL_OT_render_stills(bpy.types.Operator):
 
     @reports_errors
     def execute(self, context):
-        from ..scene import stills
+        from ..core.errors import ViewselError
+        from ..core.settings import StillsOptions
+        from ..scene import evaluation, stills
+        from ..scene.properties import options_named_as_shown
 
         props = context.scene.viewsel
         raw = self.directory or props.stills_dir
@@ -30,10 +33,16 @@ class VIEWSEL_OT_render_stills(bpy.types.Operator):
         if unsaved_relative or not folder or not os.path.isabs(folder):
             self.report({"ERROR"}, "save the .blend first, or choose an absolute stills folder")
             return {"CANCELLED"}
-        written = stills.render_stills(
-            context.scene, folder, props.resolution, props.samples, props.engine, log=lambda m: None
+        with options_named_as_shown():
+            options = StillsOptions.from_options(props, properties=True)
+            written = stills.render_stills(context.scene, folder, options, log=lambda m: None)
+        try:
+            result = evaluation.stored_result(context.scene)
+        except ViewselError:  # cameras of an older result: rank and entropy only
+            result = None
+        sheet = stills.write_contact_sheet(
+            written, os.path.join(folder, "contact_sheet.png"), result, options.sheet_map
         )
-        sheet = stills.write_contact_sheet(written, os.path.join(folder, "contact_sheet.png"))
         self.report({"INFO"}, f"Wrote {len(written)} stills and {sheet}")
         return {"FINISHED"}
 

@@ -1,6 +1,8 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Key a series Result's camera path in Blender: a rig that can only move the camera around the view sphere.
 
+The rig (``make_rig``) is shared with the tour of the representative views (``scene/tour.py``).
+
 The rig is an Empty at the volume's centre whose quaternion rotation is keyed
 once per step, and a camera parented to it at the framing distance on the
 Empty's +Z axis, looking down its own -Z at the centre. Whatever the
@@ -48,18 +50,29 @@ def step_frames(steps: list[dict], volume_object=None, scene=None, frames_per_st
     return [scene.frame_start + int(s["step"]) * frames_per_step for s in steps]
 
 
-def remove_camera_path(volume_object=None) -> None:
-    """Delete the rig (Empty, camera and its data) made earlier for this volume."""
+def remove_rig(tag: str, volume_object=None) -> None:
+    """Delete the rig (Empty, camera and its data) tagged ``tag`` for this volume (None: for no volume)."""
     owner = volume_object.name if volume_object is not None else ""
-    for obj in [o for o in bpy.data.objects if o.get(RIG_TAG) == owner]:
+    for obj in [o for o in bpy.data.objects if o.get(tag) == owner]:
         data = obj.data
         bpy.data.objects.remove(obj, do_unlink=True)
         if isinstance(data, bpy.types.Camera) and data.users == 0:
             bpy.data.cameras.remove(data)
 
 
-def _make_rig(name: str, volume: framing.PlacedVolume, scene) -> tuple[bpy.types.Object, bpy.types.Object]:
-    """The Empty at the volume's centre and its camera, at the framing distance on the Empty's +Z (unlinked)."""
+def remove_camera_path(volume_object=None) -> None:
+    """Delete the path rig made earlier for this volume."""
+    remove_rig(RIG_TAG, volume_object)
+
+
+def make_rig(name: str, volume: framing.PlacedVolume, scene, tag: str, volume_object=None):
+    """(Empty, camera): the orbit rig of the module docstring, replacing the one tagged ``tag`` for this volume.
+
+    The Empty stands at the volume's centre; its camera at the framing distance on the Empty's +Z,
+    looking down its -Z at the centre (``framing.camera_shot``'s distance and clips). Both are linked to
+    the volume's collection (the scene's for no volume) and tagged with the volume's name.
+    """
+    remove_rig(tag, volume_object)
     camera_data = bpy.data.cameras.new(f"{name} Camera")
     distance = framing.fit_distance(volume.radius, cameras.field_of_view(camera_data, scene))
     camera_data.clip_start, camera_data.clip_end = framing.clip_planes(distance, volume.radius)
@@ -73,7 +86,19 @@ def _make_rig(name: str, volume: framing.PlacedVolume, scene) -> tuple[bpy.types
     camera.matrix_parent_inverse = Matrix.Identity(4)
     camera.location = (0.0, 0.0, distance)  # looking down its -Z at the centre
     camera.rotation_euler = (0.0, 0.0, 0.0)
+    collection = volume_object.users_collection[0] if volume_object is not None else scene.collection
+    for obj in (empty, camera):
+        collection.objects.link(obj)
+        obj[tag] = volume_object.name if volume_object is not None else ""
     return empty, camera
+
+
+def key_rotations(empty, frames, rotations) -> list:
+    """Key the Empty's quaternion at each frame; returns its W, X, Y, Z F-curves."""
+    for frame, quaternion in zip(frames, rotations, strict=True):
+        empty.rotation_quaternion = quaternion
+        empty.keyframe_insert("rotation_quaternion", frame=frame)
+    return rotation_fcurves(empty)
 
 
 def create_camera_path(
@@ -101,21 +126,11 @@ def create_camera_path(
     frames = step_frames(steps, volume_object, scene, frames_per_step)
     volume = cameras.placed_volume(volume_object, result)
 
-    remove_camera_path(volume_object)
-    owner = volume_object.name if volume_object is not None else ""
-    collection = volume_object.users_collection[0] if volume_object is not None else scene.collection
-    empty, camera = _make_rig(name, volume, scene)
-    for obj in (empty, camera):
-        collection.objects.link(obj)
-        obj[RIG_TAG] = owner
+    empty, camera = make_rig(name, volume, scene, RIG_TAG, volume_object)
     empty["viewsel_frames"] = frames
     empty["viewsel_views"] = [p.view for p in path]
-
     rotations = framing.orbit_rotations(volume.direction([p.direction for p in path]))
-    for frame, quaternion in zip(frames, rotations, strict=True):
-        empty.rotation_quaternion = quaternion
-        empty.keyframe_insert("rotation_quaternion", frame=frame)
-    for curve in rotation_fcurves(empty):
+    for curve in key_rotations(empty, frames, rotations):
         for key in curve.keyframe_points:
             # Auto-clamped Bezier: smooth through the keys, no overshoot past a held view.
             key.interpolation = "BEZIER"
@@ -128,7 +143,12 @@ def create_camera_path(
 
 
 def rotation_fcurves(obj) -> list:
-    """The W, X, Y, Z F-curves of an object's keyed rotation_quaternion (Blender 4.5 to 5.0 slotted actions)."""
+    """The W, X, Y, Z F-curves of an object's keyed rotation_quaternion."""
+    return fcurves(obj, "rotation_quaternion")
+
+
+def fcurves(obj, data_path: str) -> list:
+    """An object's F-curves of ``data_path``, by array index (Blender 4.5 to 5.x slotted actions)."""
     from bpy_extras import anim_utils
 
     animation = obj.animation_data
@@ -137,5 +157,5 @@ def rotation_fcurves(obj) -> list:
     channelbag = anim_utils.action_get_channelbag_for_slot(animation.action, animation.action_slot)
     if channelbag is None:
         return []
-    curves = [c for c in channelbag.fcurves if c.data_path == "rotation_quaternion"]
+    curves = [c for c in channelbag.fcurves if c.data_path == data_path]
     return sorted(curves, key=lambda c: c.array_index)

@@ -6,14 +6,21 @@ from __future__ import annotations
 import bpy
 
 from ..core.errors import ViewselError
+from ..core.settings import Settings, ViewOptions
 from . import material, volume
+from .properties import options_named_as_shown
 
 
-def settings_from_props(props):
-    """The pipeline's Settings from the panel's (a 0 threshold or resolution means "automatic")."""
-    from ..core.settings import Settings
+def run_inputs(props):
+    """(Settings, ViewSphere, backend name) from the panel's ``Scene.viewsel`` (None: the defaults), checked."""
+    from ..core.view_sphere import parse_sphere
 
-    return Settings.from_options(props, zero_means_default=("likelihood_threshold", "max_resolution"))
+    settings = Settings() if props is None else Settings.from_options(props, properties=True)
+    views = ViewOptions() if props is None else ViewOptions.from_options(props)
+    sphere = parse_sphere(views.sphere)
+    with options_named_as_shown():
+        settings.check(sphere.count)
+    return settings, sphere, views.backend
 
 
 class Job:
@@ -40,7 +47,8 @@ class Job:
     def step(self) -> bool:
         """Advance by one progress report; True when the result is ready."""
         try:
-            progress = next(self._generator)
+            with options_named_as_shown():
+                progress = next(self._generator)
         except StopIteration as stop:
             self.result = stop.value
             self.fraction, self.message = 1.0, "done"
@@ -85,7 +93,6 @@ class EvaluationJob(Job):
     def __init__(self, context, obj=None, log=print):
         from ..core.formats import read_importance
         from ..core.pipeline import evaluate
-        from ..core.view_sphere import parse_sphere
         from ..gpu import select_backend
 
         props = context.scene.viewsel
@@ -95,11 +102,9 @@ class EvaluationJob(Job):
         importance = None
         if props.importance_path:
             importance = read_importance(bpy.path.abspath(props.importance_path), data)
-        sphere = parse_sphere(props.sphere)
-        settings = settings_from_props(props)
-        settings.check(sphere.count)
+        settings, sphere, backend_name = run_inputs(props)
         warnings: list[str] = []
-        backend, reason = select_backend(props.backend, log=warnings.append)
+        backend, reason = select_backend(backend_name, log=warnings.append)
         generator = evaluate(data, tf, sphere, backend, settings, importance)
         super().__init__(generator, store_result, obj, warnings, reason)
 

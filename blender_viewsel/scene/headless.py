@@ -1,6 +1,8 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""The scene half of ``evaluate --blend/--render/--map``: a fresh scene built from a scored volume.
+"""A fresh scene built from a scored volume: the scene half of ``evaluate --blend/--render/--map``.
 
+``build_scene(SceneInputs(...), result)`` takes plain inputs, so the command line and Python callers
+share it. It needs ``Scene.viewsel`` (the add-on registered): the caller sees to that (``cli.addon_registered``).
 Works in ``blender -b --command viewsel`` and with the bpy module from plain Python.
 """
 
@@ -8,87 +10,139 @@ from __future__ import annotations
 
 import os
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import bpy
 
 from ..core.errors import ViewselError
+from ..core.looks import DEFAULT_LOOK
+from ..core.settings import ReadingOptions, StillsOptions, TourOptions
 
 
-def _addon_registered() -> bool:
-    return hasattr(bpy.types.Scene, "viewsel")
+@dataclass(frozen=True)
+class SceneInputs:
+    """What to build: the scored file(s) as read, the ramp's transfer function, and where each output goes."""
 
-
-def build_scene(args, result, log=print) -> None:
-    """Import the volume into a fresh scene, material from ``args.tf``, cameras, map, stills, save."""
-    from .. import register, unregister
-
-    registered_here = not _addon_registered()
-    if registered_here:
-        register()  # for Scene.viewsel: the saved .blend keeps the results for the sidebar
-    try:
-        _build(args, result, log)
-    finally:
-        if registered_here:
-            unregister()
+    sources: tuple[str, ...]  # the volume, or a series: its files, or one folder, sequence, 4D or NetCDF file
+    reading: ReadingOptions = field(default_factory=ReadingOptions)
+    transfer_function: str = "ramp"  # a ``--tf`` spec: what the material's ramp shows
+    blend: str | None = None  # save the scene here
+    render: str | None = None  # render stills of the cameras into this folder (a contact sheet beside it)
+    map: str | None = None  # write the view-sphere map PNG here
+    stills: StillsOptions = field(default_factory=StillsOptions)
+    look: str = DEFAULT_LOOK  # colours, lights, world and render settings (``core.looks``)
+    tour: TourOptions | None = None  # key a tour of the representative views (None: no tour)
+    render_tour: str | None = None  # render the tour to this video file, or PNG frames into this FOLDER/
 
 
 def _info(log, message: str) -> None:
     log(message, file=sys.stderr)
 
 
-def _build(args, result, log) -> None:
-    from ..core.transfer_function import parse_transfer_function
-    from . import camera_path, cameras, evaluation, material, sphere_map, stills, volume
+def build_scene(inputs: SceneInputs, result, log=print) -> None:
+    """Import the volume into a fresh scene with its look, the cameras, a tour, the map and stills; save it."""
+    from . import camera_path, cameras, evaluation, looks, sphere_map
 
+    _check(inputs)
     # NOTE: read_homefile, not read_factory_settings: factory settings would also reset the
     # preferences and so disable this add-on when it runs inside Blender.
     bpy.ops.wm.read_homefile(use_empty=True)
-    context = bpy.context
-    scene = context.scene
-    scene.render.resolution_x = scene.render.resolution_y = args.resolution
-    blend = Path(args.blend).expanduser().resolve() if args.blend else None
+    scene = bpy.context.scene
+    # The stills' size first: the cameras are framed for its aspect.
+    scene.render.resolution_x, scene.render.resolution_y = inputs.stills.size()
+    blend = Path(inputs.blend).expanduser().resolve() if inputs.blend else None
     if blend is not None:
         blend.parent.mkdir(parents=True, exist_ok=True)
-        # Saved first so that the converted .vdb goes beside it, with a relative path.
-        _save(blend)
-    series = result.series is not None
-    if series:
-        source = args.volume if len(args.volume) > 1 else args.volume[0]
-        obj, steps = volume.import_series(context, source, args.grid)
-        _info(log, f"imported {obj.name}, a sequence of {len(steps)} steps ({obj.data.filepath})")
-    else:
-        read_options = dict(step=args.step, shape=args.shape, dtype=args.dtype, nan_as_zero=args.nan_as_zero)
-        obj = volume.import_volume(context, args.volume[0], grid=args.grid, **read_options)
-        _info(log, f"imported {obj.name} ({obj.data.filepath})")
-
-    tf = parse_transfer_function(args.tf)
-    ramp, map_range = material.find_nodes(obj)
-    material.fill_ramp(ramp, tf.points)
-    lo, hi = result.settings.get("tf_range") or obj[volume.PROP_RANGE]
-    map_range.inputs["From Min"].default_value, map_range.inputs["From Max"].default_value = lo, hi
-
+        _save(blend)  # first, so that the converted .vdb goes beside it, with a relative path
+    obj = _import(inputs, result.series is not None, log)
+    _fill_material(obj, inputs.transfer_function, result)
     evaluation.store_result(scene, obj, result)
+    scene.viewsel.look = inputs.look
     shots = cameras.create_cameras(scene, obj, result)
     _info(log, f"made {len(shots)} cameras in '{cameras.COLLECTION}'")
-    if series:
+    looks.apply_look(scene, obj, inputs.look, shots[0] if shots else None)
+    if result.series is not None:
         _, camera = camera_path.create_camera_path(result, obj, scene)
         _info(log, f"keyed {camera.name} along the path, frames {scene.frame_start}-{scene.frame_end}")
+    if inputs.tour is not None:
+        _tour(scene, obj, result, inputs.tour, log)
     sphere_map.create_map(scene, obj, result, "entropy")
-    if args.map:
-        sphere_map.write_png(result, args.map)
-        _info(log, f"wrote {args.map}")
-    if args.render:
-        written = stills.render_stills(
-            scene, os.path.abspath(args.render), args.resolution, args.samples, args.engine,
-            log=lambda m: _info(log, m),
-        )  # fmt: skip
-        sheet = Path(os.path.abspath(args.render)).parent / "contact_sheet.png"
-        stills.write_contact_sheet(written, sheet)
-        _info(log, f"wrote {sheet}")
+    if inputs.map:
+        sphere_map.write_png(result, inputs.map)
+        _info(log, f"wrote {inputs.map}")
+    if inputs.render:
+        _render(scene, inputs, result, log)
+    if inputs.render_tour:
+        from . import tour
+
+        tour.render_tour(scene, inputs.render_tour, inputs.stills, log=lambda m: _info(log, m))
     if blend is not None:
         _save(blend)
         _info(log, f"wrote {blend}")
+
+
+def _check(inputs: SceneInputs) -> None:
+    """Refuse bad options before the scene is touched."""
+    from . import looks
+
+    inputs.stills.check_values()
+    looks.look_named(inputs.look)
+    if inputs.tour is not None:
+        inputs.tour.check_values()
+    if inputs.render_tour and inputs.tour is None:
+        raise ViewselError("--render-tour renders the tour: it needs one (--tour, or SceneInputs.tour)")
+
+
+def _tour(scene, obj, result, options: TourOptions, log) -> None:
+    import math
+
+    from ..core.tour import path_length, turn_angles
+    from . import tour
+
+    _, camera, plan = tour.create_tour(result, obj, scene, options)
+    turned = math.degrees(path_length(range(len(plan.views)), turn_angles(plan.directions)))
+    _info(log, f"keyed {camera.name} through {len(set(plan.views))} views ({turned:.0f} degrees of turning), "
+               f"frames {scene.frame_start}-{scene.frame_end}")  # fmt: skip
+
+
+def _import(inputs: SceneInputs, series: bool, log):
+    """The scored volume as a volume object: a sequence for a series."""
+    from . import volume
+
+    context, reading = bpy.context, inputs.reading
+    if series:
+        source = inputs.sources if len(inputs.sources) > 1 else inputs.sources[0]
+        obj, steps = volume.import_series(context, source, reading.grid)
+        _info(log, f"imported {obj.name}, a sequence of {len(steps)} steps ({obj.data.filepath})")
+        return obj
+    obj = volume.import_volume(
+        context, inputs.sources[0], grid=reading.grid, step=reading.step, shape=reading.shape,
+        dtype=reading.dtype, nan_as_zero=reading.nan_as_zero,
+    )  # fmt: skip
+    _info(log, f"imported {obj.name} ({obj.data.filepath})")
+    return obj
+
+
+def _fill_material(obj, spec: str, result) -> None:
+    """The material's ramp from the transfer function, over the value range that was scored."""
+    from ..core.transfer_function import parse_transfer_function
+    from . import material, volume
+
+    ramp, map_range = material.find_nodes(obj)
+    material.fill_ramp(ramp, parse_transfer_function(spec).points)
+    lo, hi = result.settings.get("tf_range") or obj[volume.PROP_RANGE]
+    map_range.inputs["From Min"].default_value, map_range.inputs["From Max"].default_value = lo, hi
+
+
+def _render(scene, inputs: SceneInputs, result, log) -> None:
+    from . import stills
+
+    folder = os.path.abspath(inputs.render)
+    written = stills.render_stills(scene, folder, inputs.stills, log=lambda m: _info(log, m))
+    sheet = Path(folder).parent / "contact_sheet.png"
+    stills.write_contact_sheet(written, sheet, result, inputs.stills.sheet_map)
+    _info(log, f"wrote {sheet}")
 
 
 def _save(path: Path) -> None:

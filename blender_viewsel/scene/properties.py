@@ -1,9 +1,15 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Settings and stored results: one PointerProperty ``Scene.viewsel``, plus the add-on preferences.
 
+The properties of the options (``core.settings``) are generated from their one description
+(``blender_property``, ``with_options``); those of the result and the panel's own are written out here.
+An option's error names it by its label, as the panel shows it (``options_named_as_shown``).
+
 NOTE: no ``from __future__ import annotations`` here: bpy reads the property annotations at class
 creation and needs them to be real objects, not strings.
 """
+
+import contextlib
 
 import bpy
 from bpy.props import (
@@ -17,23 +23,89 @@ from bpy.props import (
     StringProperty,
 )
 
+from ..core.options import Option, OptionError
+from ..core.settings import LookOptions, PresetOptions, Settings, StillsOptions, TourOptions, ViewOptions
+
 ADDON_PACKAGE = __package__.rpartition(".")[0]  # "blender_viewsel", or "bl_ext.<repo>.blender_viewsel"
 
-VIEW_COUNTS = (
-    ("octahedron:1", "32 views", "Octahedron subdivided once"),
-    ("icosahedron:1", "80 views", "Icosahedron subdivided once"),
-    ("octahedron:2", "128 views", "Octahedron subdivided twice (the method's default)"),
-    ("icosahedron:2", "320 views", "Icosahedron subdivided twice"),
-    ("octahedron:3", "512 views", "Octahedron subdivided three times"),
-    ("icosahedron:3", "1280 views", "Icosahedron subdivided three times"),
-)
-PRESET_ITEMS = (
-    ("ramp", "Ramp", "Opacity grows linearly with the value"),
-    ("tent", "Tent", "One band of values around the parameter"),
-    ("step", "Step", "Everything above the parameter, opaque"),
-    ("high", "High", "A ramp starting at the parameter"),
-    ("opaque", "Opaque", "Every voxel opaque"),
-)
+
+# ----------------------------------------------------------------------------- from the options' description
+
+
+def _description(option: Option) -> str:
+    text = option.help[:1].upper() + option.help[1:]
+    if option.unit:
+        text += f", in {option.unit}"
+    if option.default is None:
+        spelled = "empty" if option.automatic == "" else f"{option.automatic:g}"
+        text += f" ({spelled}: {option.automatic_means})" if option.automatic_means else f" ({spelled}: automatic)"
+    return text
+
+
+def _bounds(option: Option) -> dict:
+    """Blender's hard limits from the option's closed bounds; its ``automatic`` value stays inside them."""
+    bounds = {}
+    if option.minimum is not None:
+        low = option.minimum if option.automatic is None else min(option.minimum, option.automatic)
+        bounds["min"] = option.kind(low)
+    if option.maximum is not None:
+        bounds["max"] = option.kind(option.maximum)
+    return bounds
+
+
+def blender_property(option: Option):
+    """The Blender property of an option: its label, help, default, range and choices (None as ``automatic``)."""
+    if option.default is None and option.automatic is None:
+        raise ValueError(f"option {option.name!r} is automatic by default but says no way to store that")
+    default = option.automatic if option.default is None else option.default
+    common = {"name": option.label, "description": _description(option), "default": default}
+    if option.choices:
+        return EnumProperty(items=enum_items(option), **common, **option.ui)
+    if option.kind is bool:
+        return BoolProperty(**common, **option.ui)
+    if option.kind is str:
+        return StringProperty(**common, **option.ui)
+    number = IntProperty if option.kind is int else FloatProperty
+    return number(**common, **{**_bounds(option), **option.ui})
+
+
+def panel_options(*option_classes) -> tuple[Option, ...]:
+    """The options of these classes that the panel shows (``Option.panel``)."""
+    return tuple(o for cls in option_classes for o in cls.described() if o.panel)
+
+
+def with_options(*options: Option):
+    """Class decorator: add a generated property per option to a PropertyGroup or operator."""
+
+    def add(cls):
+        own = cls.__dict__.get("__annotations__", {})
+        generated = {option.name: blender_property(option) for option in options}
+        if generated.keys() & own.keys():
+            raise ValueError(f"{cls.__name__} writes out generated properties: {sorted(generated.keys() & own.keys())}")
+        cls.__annotations__ = {**generated, **own}
+        return cls
+
+    return add
+
+
+def enum_items(option: Option) -> tuple:
+    """(value, label, help) of each choice: the items of an EnumProperty."""
+    return tuple((choice.value, choice.label, choice.help) for choice in option.choices)
+
+
+@contextlib.contextmanager
+def options_named_as_shown():
+    """An option's error raised inside names the option by its label ("Regions"), as the panel shows it."""
+    try:
+        yield
+    except OptionError as error:
+        raise error.named(lambda option: option.label) from None
+
+
+PRESET_ITEMS = enum_items(PresetOptions.described_option("preset"))
+
+
+# ----------------------------------------------------------------------------- the scene's settings and results
 
 
 def _on_active_view(self, context):
@@ -58,67 +130,34 @@ class ViewselViewItem(bpy.types.PropertyGroup):
     direction: FloatVectorProperty(name="Direction", size=3, description="Object-space direction toward the camera")
 
 
-class ViewselSettings(bpy.types.PropertyGroup):
-    """Evaluation settings and the last result of a scene."""
+class OnEveryScene:
+    """Mixin of a PropertyGroup that every Scene has as ``Scene.<scene_attribute>`` while it is registered."""
 
     __slots__ = ()
-    # -- evaluation settings
-    sphere: EnumProperty(name="Views", items=VIEW_COUNTS, default="octahedron:2", description="Candidate views")
-    partitions: IntProperty(name="Regions", default=5, min=1, max=64, description="Number of view regions K")
-    bins: IntProperty(name="Bins", default=256, min=2, max=65536, description="Histogram bins for value information")
-    opacity_threshold: FloatProperty(
-        name="Opacity Threshold", default=1e-3, min=0.0, max=1.0, precision=4,
-        description="Voxels less opaque than this take no part in the scores",
-    )  # fmt: skip
-    likelihood_threshold: FloatProperty(
-        name="Likelihood Threshold", default=0.0, min=0.0, max=2.0, precision=4,
-        description="JS distance (bits) under which two views look alike (0: the 10th percentile)",
-    )  # fmt: skip
-    representative: EnumProperty(
-        name="Representative",
-        items=(
-            ("entropy", "Best", "The region's highest-entropy view"),
-            ("likely", "Typical", "The region's most likely view"),
-            ("unlikely", "Rare", "The region's least likely view"),
-        ),
-        default="entropy",
-    )
+    scene_attribute = ""
+
+    @classmethod
+    def register(cls):
+        setattr(bpy.types.Scene, cls.scene_attribute, PointerProperty(type=cls))
+
+    @classmethod
+    def unregister(cls):
+        delattr(bpy.types.Scene, cls.scene_attribute)
+
+
+@with_options(*panel_options(ViewOptions, Settings, PresetOptions, LookOptions, StillsOptions, TourOptions))
+class ViewselSettings(OnEveryScene, bpy.types.PropertyGroup):
+    """Evaluation settings and the last result of a scene (``Scene.viewsel``; the options' properties are generated)."""
+
+    __slots__ = ()
+    scene_attribute = "viewsel"
     importance_path: StringProperty(
         name="Importance", subtype="FILE_PATH", description="Optional importance volume on the same grid"
     )
-    importance_mode: EnumProperty(
-        name="Importance Mode",
-        items=(("multiply", "Multiply", "Importance multiplies noteworthiness"), ("replace", "Replace", "")),
-        default="multiply",
-    )
-    backend: EnumProperty(
-        name="Backend",
-        items=(
-            ("auto", "Auto", "A GPU when there is a real one, else numpy"),
-            ("numpy", "CPU (numpy)", "The portable reference"),
-            ("blender", "Blender GPU", "Blender's gpu module"),
-            ("moderngl", "ModernGL", "A standalone OpenGL context"),
-        ),
-        default="auto",
-    )
-    max_resolution: IntProperty(
-        name="Max Resolution", default=0, min=0, description="Score a copy downsampled to this longest axis (0: off)"
-    )
-    # -- transfer function presets
-    preset: EnumProperty(name="Preset", items=PRESET_ITEMS, default="ramp")
-    preset_parameter: FloatProperty(name="Parameter", default=0.5, min=0.0, max=1.0, subtype="FACTOR")
-    # -- output
     map_colour: EnumProperty(
         name="Colour By",
         items=(("entropy", "Entropy", "Colour faces by view entropy"), ("region", "Region", "Colour by region")),
         default="entropy",
-    )
-    resolution: IntProperty(name="Resolution", default=256, min=8, max=8192, description="Still size in pixels")
-    samples: IntProperty(name="Samples", default=16, min=1, max=4096, description="Cycles samples per still")
-    engine: EnumProperty(
-        name="Engine",
-        items=(("CYCLES", "Cycles", ""), ("EEVEE", "EEVEE", "")),
-        default="CYCLES",
     )
     stills_dir: StringProperty(name="Folder", subtype="DIR_PATH", default="//viewsel_stills/")
     # -- the last result
@@ -145,15 +184,6 @@ class ViewselPreferences(bpy.types.AddonPreferences):
 
     def draw(self, context):
         self.layout.prop(self, "cache_dir")
-
-
-def register_properties():
-    bpy.types.Scene.viewsel = PointerProperty(type=ViewselSettings)
-
-
-def unregister_properties():
-    if "viewsel" in bpy.types.Scene.bl_rna.properties:  # not there when register() failed before it
-        del bpy.types.Scene.viewsel
 
 
 classes = (ViewselViewItem, ViewselSettings, ViewselPreferences)

@@ -1,18 +1,21 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Rendering a still from each viewpoint camera, and the contact sheet of them."""
+"""Rendering a still from each viewpoint camera, the contact sheet of them, and the render set-up they share
+with the tour's frames (``render_setup``): presentation quality, every setting put back afterwards."""
 
 from __future__ import annotations
 
+import contextlib
+import math
 import os
+import tempfile
 from pathlib import Path
 
 import bpy
-import numpy as np
 
 from ..core import drawing
 from ..core.errors import ViewselError
-from . import cameras
-from .material import use_nodes
+from ..core.settings import StillsOptions
+from . import cameras, looks
 
 
 def engine_id(name: str) -> str:
@@ -27,110 +30,152 @@ def engine_id(name: str) -> str:
     raise ViewselError(f"no EEVEE render engine in this Blender (engines: {', '.join(sorted(known))})")
 
 
-def ensure_world(scene) -> None:
-    """A dim world, so scattering shows a little; the material's emission does the rest."""
-    if scene.world is None:
-        world = bpy.data.worlds.new("ViewSel World")
-        use_nodes(world)
-        background = world.node_tree.nodes.get("Background")
-        if background is not None:
-            background.inputs["Color"].default_value = (0.02, 0.02, 0.025, 1.0)
-            background.inputs["Strength"].default_value = 1.0
-        scene.world = world
-
-
-def _read_png(path: str) -> np.ndarray:
-    image = bpy.data.images.load(path, check_existing=False)
+def has_denoiser() -> bool:
+    """Whether this Blender's Cycles was built with OpenImageDenoise (the CPU denoiser)."""
     try:
-        width, height = image.size
-        pixels = np.empty(width * height * 4, dtype=np.float32)
-        image.pixels.foreach_get(pixels)
-    finally:
-        bpy.data.images.remove(image)
-    # Blender's pixels start at the bottom row.
-    return pixels.reshape(height, width, 4)[::-1]
+        import _cycles
+    except ImportError:
+        return False
+    return bool(getattr(_cycles, "with_openimagedenoise", False))
 
 
-def render_stills(scene, folder, resolution: int = 256, samples: int = 16, engine: str = "CYCLES", log=print):
-    """Render each viewpoint camera to ``folder``/view_NN.png; returns [(path, camera)], best first.
-
-    The scene's camera, engine, size, output path, engine settings (samples, device, denoising) and
-    world are put back afterwards.
-    """
-    shots = cameras.viewpoint_cameras(scene)
-    if not shots:
-        raise ViewselError("no viewpoint cameras: run Create Cameras first")
+def make_folder(folder, what: str = "stills folder") -> Path:
+    """``folder`` (a Blender path) as an absolute folder that exists and takes files, or a clear error."""
     folder = Path(bpy.path.abspath(os.fspath(folder)))
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as error:
-        raise ViewselError(f"cannot make the stills folder ({error.strerror})", folder) from None
-    render = scene.render
-    saved = dict(
-        camera=scene.camera, engine=render.engine, x=render.resolution_x, y=render.resolution_y,
-        percentage=render.resolution_percentage, filepath=render.filepath,
-        file_format=render.image_settings.file_format, persistent=render.use_persistent_data,
-    )  # fmt: skip
-    engine = engine_id(engine)
-    world = scene.world
-    ensure_world(scene)
-    # Engine settings changed below, put back afterwards: (settings struct, property, value before).
-    changed: list[tuple[object, str, object]] = []
+        raise ViewselError(f"cannot make the {what} ({error.strerror})", folder) from None
+    try:  # NOTE: a file made and removed, not os.access: that says yes to root on a folder that refuses files
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as error:
+        raise ViewselError(f"cannot write into the {what} ({error.strerror})", folder) from None
+    return folder
+
+
+def _scored_volume_object(scene):
+    """The volume the scene's result scored (for lights when nothing lights the scene), or None."""
+    props = getattr(scene, "viewsel", None)
+    obj = getattr(props, "result_object", None)
+    if obj is not None and scene.objects.get(obj.name) is not None:
+        return obj
+    return next((o for o in scene.objects if o.type == "VOLUME"), None)
+
+
+def render_stills(scene, folder, options: StillsOptions | None = None, log=print):
+    """Render each viewpoint camera to ``folder``/view_NN.png; returns [(path, camera)], best first.
+
+    Checked before anything changes: there are cameras, the options are good, the folder takes files.
+    Every render setting the stills change is put back afterwards (``render_setup``), and so is each
+    camera's lens where the stills' aspect differs from the scene's (the stills keep the narrower
+    field of view the camera was framed for).
+    """
+    options = options or StillsOptions()
+    options.check_values()
+    shots = cameras.viewpoint_cameras(scene)
+    if not shots:
+        raise ViewselError("no viewpoint cameras: run Create Cameras first")
+    folder = make_folder(folder)
+    framed_for = {cam.name: cameras.field_of_view(cam.data, scene) for cam in shots}
+    written = []
+    with render_setup(scene, options, log) as change, looks.following(scene):
+        for cam in shots:
+            _keep_field_of_view(change, cam, framed_for[cam.name], scene)
+            path = folder / f"view_{cam[cameras.PROP_RANK]:02d}.png"
+            scene.camera = cam
+            looks.follow(scene, cam)
+            scene.render.filepath = str(path)
+            bpy.ops.render.render(write_still=True)
+            if not path.is_file():
+                raise ViewselError("the render wrote no image", path)
+            if options.background_colour() is not None:
+                drawing.lay_on_colour(path, options.background_colour())
+            written.append((str(path), cam))
+            log(f"wrote {path}")
+    return written
+
+
+def _keep_field_of_view(change, cam, fov: float, scene) -> None:
+    """Zoom a perspective camera so that its narrower field of view is ``fov`` at the scene's aspect now."""
+    data = cam.data
+    now = cameras.field_of_view(data, scene)
+    if data.type == "PERSP" and abs(now - fov) > 1e-6:
+        change(data, "lens", data.lens * math.tan(0.5 * now) / math.tan(0.5 * fov))
+
+
+@contextlib.contextmanager
+def render_setup(scene, options: StillsOptions, log=print):
+    """The scene set to render ``options`` while the block runs (the camera and output path too); all put back.
+
+    Yields ``change(struct, name, value)``, which sets a property and puts it back with the rest. When
+    nothing lights the scene, the look's lights and world light it for the block (``looks.lit``).
+    """
+    changed: list[tuple[object, str, object]] = []  # (settings struct, property, value before)
 
     def change(struct, name: str, value) -> None:
         changed.append((struct, name, getattr(struct, name)))
         setattr(struct, name, value)
 
-    written = []
+    engine = engine_id(options.engine)
+    render = scene.render
+    width, height = options.size()
     try:
-        render.engine = engine
-        render.resolution_x = render.resolution_y = resolution
-        render.resolution_percentage = 100
-        render.image_settings.file_format = "PNG"
-        # NOTE: Cycles spends seconds setting up a volume scene; persistent data does that once, not per camera.
-        render.use_persistent_data = True
-        if engine == "CYCLES":
-            change(scene.cycles, "samples", samples)
-            change(scene.cycles, "device", "CPU")
-            change(scene.cycles, "use_denoising", False)  # tiny sample counts; OIDN is not everywhere
-            if hasattr(scene.cycles, "volume_biased"):
-                # WORKAROUND: 5.0's unbiased volumes build a majorant grid for every camera, seconds each
-                # on a CPU; ray marching (4.5's only method) renders the same picture in a fraction of that.
-                change(scene.cycles, "volume_biased", True)
-        elif hasattr(scene, "eevee"):
-            change(scene.eevee, "taa_render_samples", samples)
-        for cam in shots:
-            path = folder / f"view_{cam[cameras.PROP_RANK]:02d}.png"
-            scene.camera = cam
-            render.filepath = str(path)
-            bpy.ops.render.render(write_still=True)
-            if not path.is_file():
-                raise ViewselError("the render wrote no image", path)
-            written.append((str(path), cam))
-            log(f"wrote {path}")
+        for struct, name, value in (
+            (scene, "camera", scene.camera), (render, "filepath", render.filepath), (render, "engine", engine),
+            (render, "resolution_x", width), (render, "resolution_y", height), (render, "resolution_percentage", 100),
+            (render.image_settings, "file_format", "PNG"),
+            (render, "film_transparent", options.background != "look"),
+            (render.image_settings, "color_mode", "RGB" if options.background == "look" else "RGBA"),
+            # NOTE: Cycles spends seconds setting up a volume scene; persistent data does that once, not per camera.
+            (render, "use_persistent_data", True),
+        ):  # fmt: skip
+            change(struct, name, value)
+        _engine_settings(change, scene, engine, options, log)
+        look = getattr(getattr(scene, "viewsel", None), "look", None)
+        with looks.lit(scene, _scored_volume_object(scene), look):
+            yield change
     finally:
-        scene.camera = saved["camera"]
-        render.engine = saved["engine"]
-        render.resolution_x, render.resolution_y = saved["x"], saved["y"]
-        render.resolution_percentage = saved["percentage"]
-        render.filepath = saved["filepath"]
-        render.image_settings.file_format = saved["file_format"]
-        render.use_persistent_data = saved["persistent"]
         for struct, name, value in reversed(changed):
             setattr(struct, name, value)
-        if scene.world is not world:  # the dim world made for the stills goes with them
-            made, scene.world = scene.world, world
-            if made is not None and made.users == 0:
-                bpy.data.worlds.remove(made)
-    return written
 
 
-def still_label(cam) -> str:
-    return f"#{cam[cameras.PROP_RANK]} H={cam[cameras.PROP_ENTROPY]:.3f}"
+def _engine_settings(change, scene, engine: str, options: StillsOptions, log) -> None:
+    """Samples, device and denoising of the engine."""
+    if engine != "CYCLES":
+        change(scene.eevee, "taa_render_samples", options.samples)
+        return
+    cycles = scene.cycles
+    change(cycles, "samples", options.samples)
+    preferences = bpy.context.preferences.addons.get("cycles")
+    if cycles.device == "GPU" and not (preferences and preferences.preferences.has_active_device()):
+        change(cycles, "device", "CPU")  # no GPU set up in the preferences: Cycles would say so per frame
+    denoise = options.denoise == "auto" and has_denoiser()
+    if options.denoise == "auto" and not denoise:
+        log("note: this Blender's Cycles has no OpenImageDenoise: the stills are not denoised (more samples help)")
+    change(cycles, "use_denoising", denoise)
+    if denoise:
+        change(cycles, "denoiser", "OPENIMAGEDENOISE")
+    if hasattr(cycles, "volume_biased"):
+        # WORKAROUND: 5.0's unbiased volumes build a majorant grid for every camera, seconds each
+        # on a CPU; ray marching (4.5's only method) renders the same picture in a fraction of that.
+        change(cycles, "volume_biased", True)
 
 
-def write_contact_sheet(stills, path) -> Path:
-    """``stills`` as returned by render_stills; each labelled with its rank and entropy."""
-    images = [_read_png(p) for p, _ in stills]
-    labels = [still_label(cam) for _, cam in stills]
-    return drawing.write_png(path, drawing.contact_sheet(images, labels))
+def still_label(cam, result=None) -> str:
+    """Rank and entropy of a still's camera; with the result, its region and how many views that holds."""
+    label = f"#{cam[cameras.PROP_RANK]}  H {cam[cameras.PROP_ENTROPY]:.3f} bits"
+    view = cam.get(cameras.PROP_VIEW)
+    if result is None or view is None or not 0 <= view < len(result.views):
+        return label
+    region = result.views[view].partition
+    return f"{label}\nregion {region} ({result.region_sizes()[region]} views)"
+
+
+def write_contact_sheet(stills, path, result=None, sheet_map: bool = False) -> Path:
+    """``stills`` as returned by render_stills, labelled with rank, entropy and region (with ``result``), and
+    the view-sphere map in the last cell when ``sheet_map`` (and a result) are given."""
+    images = [drawing.read_png(p) for p, _ in stills]
+    labels = [still_label(cam, result) for _, cam in stills]
+    inset = drawing.sphere_map_image(result, 720) if sheet_map and result is not None else None
+    return drawing.write_png(path, drawing.contact_sheet(images, labels, inset=inset))

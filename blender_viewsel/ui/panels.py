@@ -29,7 +29,7 @@ class VIEWSEL_PT_main(_ViewselPanel, bpy.types.Panel):
 
 
 class VIEWSEL_PT_transfer_function(_ViewselPanel, bpy.types.Panel):
-    bl_label = "Transfer Function"
+    bl_label = "Transfer Function and Look"
     bl_parent_id = "VIEWSEL_PT_main"
 
     @classmethod
@@ -45,14 +45,21 @@ class VIEWSEL_PT_transfer_function(_ViewselPanel, bpy.types.Panel):
         row = layout.row(align=True)
         row.prop(props, "preset", text="")
         row.prop(props, "preset_parameter", text="")
+        row.prop(props, "look", text="")
         op = row.operator("viewsel.apply_preset", text="", icon="CHECKMARK")
-        op.preset, op.parameter = props.preset, props.preset_parameter
+        op.preset, op.parameter, op.look = props.preset, props.preset_parameter, props.look
+        obj = _active_volume(context)
         try:
-            ramp, map_range = material.find_nodes(_active_volume(context))
+            ramp, map_range = material.find_nodes(obj)
         except ViewselError as error:
             layout.label(text=str(error), icon="ERROR")
             return
+        layout.label(text="Opacity (scored)")
         layout.template_color_ramp(ramp, "color_ramp", expand=True)
+        colour = ramp.id_data.nodes.get(material.COLOUR)
+        if colour is not None:
+            layout.label(text="Colour (not scored)")
+            layout.template_color_ramp(colour, "color_ramp", expand=True)
         if map_range is not None:
             col = layout.column(align=True)
             col.prop(map_range.inputs["From Min"], "default_value", text="Value 0")
@@ -124,11 +131,31 @@ class VIEWSEL_PT_output(_ViewselPanel, bpy.types.Panel):
         layout.operator("viewsel.save_view_sphere_png", icon="IMAGE_DATA")
         col = layout.column()
         col.use_property_split = True
-        col.prop(props, "engine")
-        col.prop(props, "resolution")
-        col.prop(props, "samples")
-        col.prop(props, "stills_dir")
+        for name in ("engine", "resolution", "aspect", "samples", "denoise", "background", "sheet_map", "stills_dir"):
+            col.prop(props, name)
         layout.operator("viewsel.render_stills", icon="RENDER_STILL")
 
 
-classes = (VIEWSEL_PT_main, VIEWSEL_PT_transfer_function, VIEWSEL_PT_evaluate, VIEWSEL_PT_results, VIEWSEL_PT_output)
+class VIEWSEL_PT_tour(_ViewselPanel, bpy.types.Panel):
+    bl_label = "Tour"
+    bl_parent_id = "VIEWSEL_PT_main"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout = self.layout
+        props = context.scene.viewsel
+        col = layout.column()
+        col.use_property_split = True
+        for name in ("tour_hold", "tour_quarter_turn", "tour_loop"):
+            col.prop(props, name)
+        layout.operator("viewsel.create_tour", icon="CAMERA_DATA")
+
+
+classes = (
+    VIEWSEL_PT_main,
+    VIEWSEL_PT_transfer_function,
+    VIEWSEL_PT_evaluate,
+    VIEWSEL_PT_results,
+    VIEWSEL_PT_output,
+    VIEWSEL_PT_tour,
+)

@@ -16,6 +16,9 @@ class VIEWSEL_PT_series(bpy.types.Panel):
         return hasattr(context.scene, "viewsel_series")
 
     def draw(self, context):
+        from ..core.settings import SeriesOptions
+        from ..scene.properties import panel_options
+
         layout = self.layout
         props = context.scene.viewsel_series
         obj = context.active_object
@@ -26,32 +29,33 @@ class VIEWSEL_PT_series(bpy.types.Panel):
             column.prop(props, "source")
             column.prop(props, "grid")
         column.separator()
-        column.prop(props, "k")
-        column.prop(props, "segments")
-        column.prop(props, "path_penalty")
-        column.prop(props, "max_turn")
+        for option in panel_options(SeriesOptions):
+            column.prop(props, option.name)
         column.operator("viewsel.evaluate_series", icon="TIME")
         row = column.row(align=True)
         row.prop(props, "frames_per_step")
         row.operator("viewsel.create_camera_path", icon="CAMERA_DATA")
-        if props.result_json:
-            import json
-
-            data = json.loads(props.result_json)
-            fixed = data.get("best_fixed", {})
-            box = layout.box()
-            box.label(text=f"Best fixed view {fixed.get('view')}: {fixed.get('total_entropy', 0.0):.3f} bits")
-            for segment in data.get("segments", []):
-                box.label(text=f"Steps {segment['start']}-{segment['end']}: view {segment['view']}")
-            summary = data.get("path_summary", {})
-            box.label(
-                text=f"Path: {summary.get('entropy', 0.0):.3f} bits, {summary.get('motion_radians', 0.0):.2f} rad"
-            )
+        _draw_result(layout, context.scene)
         image = props.plot_image
         if image is not None:
             # The image's preview is drawn at the panel's width; blue: best fixed, red: the path.
             image.preview_ensure()
             layout.template_icon(icon_value=image.preview.icon_id, scale=10.0)
+
+
+def _draw_result(layout, scene) -> None:
+    from ..scene.series import shown_series_result
+
+    result = shown_series_result(scene)
+    if result is None:
+        return
+    series = result.series
+    box = layout.box()
+    box.label(text=f"Best fixed view {series.best_fixed.view}: {series.best_fixed.total_entropy:.3f} bits")
+    for segment in series.segments:
+        box.label(text=f"Steps {segment.start}-{segment.end}: view {segment.view}")
+    summary = series.path_summary
+    box.label(text=f"Path: {summary.entropy:.3f} bits, {summary.motion_radians:.2f} rad")
 
 
 classes = (VIEWSEL_PT_series,)

@@ -207,4 +207,4 @@ def test_view_sphere_map(scored, tmp_path):
     png = tmp_path / "map.png"
     assert "FINISHED" in bpy.ops.viewsel.save_view_sphere_png(filepath=str(png))
     image = bpy.data.images.load(str(png))
-    assert image.size[0] == 2 * image.size[1] > 0
+    assert image.size[0] > image.size[1] > image.size[0] // 2  # the 2:1 map, and its colour bar below

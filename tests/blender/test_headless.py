@@ -96,3 +96,44 @@ def test_headless_series_keys_the_camera_path(tmp_path):
     assert len(rigs) == 1
     curves = camera_path.rotation_fcurves(rigs[0])
     assert [len(c.keyframe_points) for c in curves] == [len(path)] * 4
+
+
+def test_scene_builder_takes_plain_inputs(tmp_path):
+    """What the command line builds, a Python caller builds too: SceneInputs, no parsed arguments."""
+    from blender_viewsel.core.formats import read_volume
+    from blender_viewsel.core.pipeline import evaluate, run
+    from blender_viewsel.core.settings import ReadingOptions, Settings, StillsOptions
+    from blender_viewsel.core.transfer_function import parse_transfer_function
+    from blender_viewsel.core.view_sphere import parse_sphere
+    from blender_viewsel.gpu import NumpyBackend
+    from blender_viewsel.scene import headless
+
+    volume = tmp_path / "ball.npy"
+    np.save(volume, sphere_volume(12))
+    tf = parse_transfer_function("tent:0.4")
+    result = run(
+        evaluate(read_volume(volume), tf, parse_sphere("octahedron:0"), NumpyBackend(), Settings(partitions=2))
+    )
+    inputs = headless.SceneInputs(
+        sources=(str(volume),), reading=ReadingOptions(), transfer_function="tent:0.4",
+        blend=str(tmp_path / "plain.blend"), stills=StillsOptions(resolution=40),
+    )  # fmt: skip
+    headless.build_scene(inputs, result, log=lambda *a, **k: None)
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "plain.blend"))
+    scene = bpy.context.scene
+    assert scene.render.resolution_x == 40
+    assert sum(o.type == "CAMERA" for o in bpy.data.collections["Viewpoints"].objects) == 2
+    assert json.loads(scene.viewsel.result_json)["representatives"] == result.representatives
+
+
+def test_bad_stills_options_are_refused_before_the_scene_is_touched(tmp_path):
+    from blender_viewsel.core.errors import ViewselError
+    from blender_viewsel.core.settings import StillsOptions
+    from blender_viewsel.scene import headless
+
+    marker = bpy.data.objects.new("Mine", None)
+    bpy.context.collection.objects.link(marker)
+    inputs = headless.SceneInputs(sources=("x.npy",), stills=StillsOptions(engine="WORKBENCH"))
+    with pytest.raises(ViewselError, match="--engine must be one of CYCLES, EEVEE"):
+        headless.build_scene(inputs, result=None)
+    assert bpy.data.objects.get("Mine") is not None

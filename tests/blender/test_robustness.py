@@ -100,13 +100,13 @@ def test_series_with_bad_settings_leaves_nothing_behind(tmp_path, fast_settings,
     bpy.context.scene.viewsel_series.source = str(_series_folder(tmp_path / "series", 3))
     fast_settings.partitions = 64  # more than the 32 views
     before = _datablocks()
-    with pytest.raises(RuntimeError, match="partitions 64 is more than"):
+    with pytest.raises(RuntimeError, match="Regions 64 is more than the 32 views"):  # named as the panel shows it
         bpy.ops.viewsel.evaluate_series()
     assert _datablocks() == before and _vdb_files(blender_file) == []
 
 
 def test_series_cancel_leaves_the_scene_as_it_was(tmp_path, fast_settings, blender_file):
-    from blender_viewsel.ops.evaluate_series import SeriesJob
+    from blender_viewsel.scene.series import SeriesJob
 
     mine = bpy.data.objects.new("Mine", None)
     bpy.context.collection.objects.link(mine)

@@ -364,3 +364,32 @@ def test_step_of_a_netcdf_series(capsys, tmp_path):
     assert json.loads(out.read_text())["shape"] == [36, 33, 10]
     code, _, err = evaluate(capsys, DATA / "contour.cdf", "--grid", "T", "--step", "7", *FAST)
     assert_one_line_error(code, err, "contour.cdf", "out of range")
+
+
+# ----------------------------------------------------------------------------- options from their description
+
+
+@pytest.mark.parametrize(
+    "extra,needle",
+    [
+        (["--max-turn", "0"], "--max-turn must be in (0, 180] degrees per step, got 0.0"),
+        (["--k", "1"], "--k must be in (0, 1), got 1.0"),
+        (["--likelihood-threshold", "nan"], "--likelihood-threshold must be >= 0 bits, got nan"),
+        (["--partitions", "0"], "--partitions must be at least 1, got 0"),
+    ],
+)
+def test_option_errors_name_the_flag(capsys, tmp_path, extra, needle):
+    steps = []
+    for step in range(2):  # a series: its options are checked too
+        steps.append(tmp_path / f"t{step}.npy")
+        np.save(steps[-1], blob(8) * (1 + step))
+    code, _, err = evaluate(capsys, *steps, "--sphere", "octahedron:0", *extra, *FAST)
+    assert_one_line_error(code, err, needle)
+
+
+def test_engine_takes_blenders_own_eevee_name_too():
+    parser = cli.build_parser()
+    for name in ("EEVEE", "BLENDER_EEVEE_NEXT", "BLENDER_EEVEE"):
+        assert parser.parse_args(["evaluate", "v.npy", "--engine", name]).engine == "EEVEE"
+    with pytest.raises(SystemExit):
+        parser.parse_args(["evaluate", "v.npy", "--engine", "WORKBENCH"])

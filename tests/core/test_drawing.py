@@ -30,27 +30,72 @@ def result():
 
 def test_contact_sheet_lays_out_the_stills_and_labels_them():
     stills = [np.full((20, 30, 4), k / 10) for k in range(5)]
-    sheet = drawing.contact_sheet(stills, [f"#{k} H=1.234" for k in range(1, 6)])
+    for still in stills:
+        still[..., 3] = 1.0
+    sheet = drawing.contact_sheet(stills, [f"#{k}  H 1.234 bits" for k in range(1, 6)])
     pixels = np.asarray(sheet)
-    assert sheet.mode == "RGB" and sheet.size == (4 * (30 + 4) + 4, 2 * (20 + 13 + 4) + 4)
+    strip = round(1.25 * 10) + 6  # one line of 10 px text
+    assert sheet.mode == "RGB" and sheet.size == (4 * (30 + 4) + 4, 2 * (20 + strip + 4) + 4)
     assert tuple(pixels[4 + 10, 4 + 34 * 2 + 15]) == (51, 51, 51)  # the third still, 0.2 grey
-    strip = pixels[4 + 20 : 4 + 20 + 13, 4 : 4 + 30]
-    assert strip.max() > 200  # the white label text is there (antialiased)
+    assert pixels[4 + 20 : 4 + 20 + strip, 4 : 4 + 30].max() > 200  # the white label text is there (antialiased)
     with pytest.raises(ViewselError, match="no stills"):
         drawing.contact_sheet([], [])
+
+
+def test_contact_sheet_shrinks_big_stills_shows_alpha_and_takes_the_map(result):
+    big = np.zeros((540, 960, 4))
+    big[100:200, 100:200] = (1.0, 0.0, 0.0, 1.0)  # a red square; the rest transparent
+    labels = ["#1  H 14.141 bits\nregion 0 (41 views)", "#2  H 14.130 bits\nregion 1 (39 views)"]
+    plain = drawing.contact_sheet([big, big], labels)
+    inset = drawing.sphere_map_image(result, 360)
+    sheet = drawing.contact_sheet([big, big], labels, inset=inset)
+    tile = drawing.TILE_WIDTH
+    assert plain.width == 2 * tile + 3 * (tile // 60) and sheet.width == 3 * tile + 4 * (tile // 60)
+    pixels = np.asarray(sheet)
+    pad = tile // 60
+    assert tuple(pixels[pad + 5, pad + 5]) == (30, 30, 32)  # transparent: the sheet shows through
+    assert tuple(pixels[pad + 75, pad + 75]) == (255, 0, 0)  # the red square, at half size
+    map_cell = pixels[pad : pad + 270, 2 * (tile + pad) + pad : 3 * (tile + pad)]
+    assert len({tuple(p) for p in map_cell.reshape(-1, 3)[::13]}) > 20  # the map's many colours are there
 
 
 def test_sphere_map_colours_views_and_marks_the_representatives(result):
     image = drawing.sphere_map_image(result, width=360, by="region")
     pixels = np.asarray(image)
-    assert image.size == (360, 180) and image.mode == "RGB"
+    assert image.size[0] == 360 and image.mode == "RGB" and image.size[1] > 180  # the map and its key below
     assert tuple(pixels[0, 0]) == (20, 20, 20)  # outside the ellipse
     regions = {tuple(np.rint(c * 255).astype(int)) for c in drawing.region_colours(range(3))}
     inside = {tuple(int(v) for v in p) for p in pixels[60:120:7, 90:270:7].reshape(-1, 3)}
     assert len(regions & inside) >= 2  # regions show as their colours
     assert (pixels == 255).all(axis=2).sum() > 3 * len(result.representatives)  # white rings and ranks
+    legend = pixels[190:, :]
+    assert len(regions & {tuple(int(v) for v in p) for p in legend.reshape(-1, 3)}) == 3  # a swatch per region
     by_entropy = np.asarray(drawing.sphere_map_image(result, width=360))
     assert not np.array_equal(by_entropy, pixels)
+
+
+def test_sphere_map_has_a_labelled_colour_bar_and_axis_marks(result):
+    pixels = np.asarray(drawing.sphere_map_image(result, width=720)).astype(int)
+    margin = 14
+    map_height = (720 - 2 * margin) // 2
+    bar_top = margin + map_height + 22
+    row = pixels[bar_top + 6, round(0.3 * 720) + 2 : round(0.9 * 720) - 2]
+    viridis = np.rint(drawing.colour_map(np.linspace(0, 1, len(row))) * 255).astype(int)
+    assert np.abs(row - viridis).max() <= 3  # the bar runs through the colour map, low to high
+    assert pixels[bar_top + 14 : bar_top + 30, round(0.3 * 720) : round(0.9 * 720)].max() > 200  # tick labels
+    assert pixels[bar_top : bar_top + 12, 40 : round(0.3 * 720) - 10].max() > 200  # its title
+    # The axes' ends are marked: "+X" at the map's centre, "+Z" at its top.
+    centre = (margin + map_height // 2, 360)
+    assert pixels[centre[0] - 16 : centre[0], centre[1] - 12 : centre[1] + 12].min(axis=2).max() > 200
+    assert pixels[margin : margin + 20, 350:372].min(axis=2).max() > 200
+
+
+def test_nice_ticks():
+    assert drawing.nice_ticks(13.116, 14.141) == pytest.approx([13.2, 13.4, 13.6, 13.8, 14.0])
+    assert drawing.nice_ticks(0, 6, 7) == pytest.approx([0, 1, 2, 3, 4, 5, 6])
+    assert drawing.nice_ticks(2.0, 2.0) == [2.0]
+    ticks = drawing.nice_ticks(0.0, 1.0, 5)
+    assert [drawing._tick_text(t, ticks) for t in ticks] == ["0.00", "0.25", "0.50", "0.75", "1.00"]
 
 
 def test_view_colours_span_the_colour_map(result):
@@ -64,6 +109,24 @@ def test_write_png_round_trips_and_makes_the_folder(tmp_path):
     image = Image.fromarray(np.arange(4 * 6 * 3, dtype=np.uint8).reshape(4, 6, 3), "RGB")
     path = drawing.write_png(tmp_path / "new" / "picture.png", image)
     np.testing.assert_array_equal(np.asarray(Image.open(path)), np.asarray(image))
+    pixels = drawing.read_png(path)
+    assert pixels.shape == (4, 6, 4) and pixels[..., 3].min() == 1.0
+    np.testing.assert_allclose(pixels[..., :3] * 255, np.asarray(image))
+    with pytest.raises(ViewselError, match="cannot read PNG"):
+        drawing.read_png(tmp_path / "missing.png")
+
+
+def test_a_transparent_png_laid_on_a_colour(tmp_path):
+    rgba = np.zeros((2, 2, 4), dtype=np.uint8)
+    rgba[0, 0] = (255, 255, 255, 255)
+    rgba[1, 1] = (255, 0, 0, 128)
+    path = tmp_path / "still.png"
+    Image.fromarray(rgba, "RGBA").save(path)
+    drawing.lay_on_colour(path, (0, 0, 255))
+    flat = np.asarray(Image.open(path))
+    assert flat.shape == (2, 2, 3)
+    assert tuple(flat[0, 0]) == (255, 255, 255) and tuple(flat[0, 1]) == (0, 0, 255)
+    assert tuple(flat[1, 1]) == (128, 0, 127)  # half red over blue
 
 
 def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path):

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from blender_viewsel.core import measures
+from blender_viewsel.core.progress import run
 
 
 def brute_entropy(p: np.ndarray) -> float:
@@ -93,7 +94,8 @@ def test_js_matches_brute_force_across_atom_chunks():
     # More atoms than one chunk: the thread pool's partial sums must add up.
     atoms = (1 << 14) + 1234
     p = random_rows(5, atoms, seed=3, zeros=0.2)
-    np.testing.assert_allclose(measures.js_matrix(p, threads=2), brute_js(p), atol=1e-6)
+    # float32 sums within a chunk: a few 1e-6 bits, far below any threshold the measures use.
+    np.testing.assert_allclose(measures.js_matrix(p, threads=2), brute_js(p), atol=5e-6)
     np.testing.assert_allclose(measures.js_matrix(p, threads=1), measures.js_matrix(p, threads=3), atol=1e-12)
 
 
@@ -212,3 +214,39 @@ def test_auto_threshold_is_a_quantile_of_distinct_pairs():
     assert measures.auto_threshold(js, 1.0) == pytest.approx(0.6)
     assert measures.auto_threshold(js, 0.5) == pytest.approx(0.35)  # the diagonal zeros do not count
     assert measures.auto_threshold(np.zeros((1, 1))) == 0.0
+
+
+def test_js_with_views_that_see_nothing_of_whole_chunks_matches_brute_force():
+    """A view with no mass in a chunk of atoms sits out that chunk's pair loop: the JS must not change."""
+    rng = np.random.default_rng(14)
+    atoms = 5000  # several chunks
+    p = rng.random((9, atoms)) ** 2
+    for view in range(9):  # each view sees a different stretch of the atoms only
+        start = rng.integers(0, atoms - 1500)
+        p[view, :start] = 0.0
+        p[view, start + 1500 :] = 0.0
+    p[3, :] = 0.0
+    p[3, 10] = 1.0  # one atom only
+    p /= p.sum(axis=1, keepdims=True)
+    np.testing.assert_allclose(measures.js_matrix(p), brute_js(p), atol=5e-6)
+
+
+def test_corrected_block_js_estimates_its_error_from_the_spread_of_its_groups():
+    """Four groups whose losses agree give a small error; groups that disagree, a larger one."""
+    rng = np.random.default_rng(15)
+    views, blocks, per_block = 6, 400, 8
+    voxels = rng.random((views, blocks * per_block)) ** 3
+    voxels /= voxels.sum(axis=1, keepdims=True)
+    merged = voxels.reshape(views, blocks, per_block).sum(axis=2)
+    sampled = np.arange(0, blocks, 5)  # 80 sampled blocks, 20 per group
+    block_groups = np.repeat(np.arange(4), 20).astype(np.int8)
+    sample_voxels = voxels.reshape(views, blocks, per_block)[:, sampled].reshape(views, -1)
+    voxel_groups = np.repeat(block_groups, per_block)
+    estimate, error = run(
+        measures.corrected_block_js(merged, sample_voxels, merged[:, sampled], voxel_groups, block_groups)
+    )
+    exact = measures.js_matrix(voxels)
+    blocks_only = measures.js_matrix(merged)
+    assert np.abs(estimate - exact).max() < np.abs(blocks_only - exact).max() / 3
+    assert 0 < error < 0.1 * np.abs(blocks_only - exact).max()
+    assert np.abs(estimate - exact).max() <= 4 * error

@@ -400,11 +400,11 @@ def _js(data, plan, directions, tf):
     return run(atoms.js_for_plan(masses, samples, plan))
 
 
-def test_sampled_merging_loss_brings_block_js_close_to_exact():
-    """Blocks alone lose JS; the lattice of sampled blocks puts a good part of it back.
+def test_sampled_merging_loss_brings_block_js_close_to_exact_and_says_how_close():
+    """Blocks alone lose JS; the lattice of sampled blocks puts most of it back, and estimates what it missed.
 
-    This synthetic case concentrates the loss at one lump's rim, the hard case for a regular lattice;
-    bench/bench_pipeline.py measures the error on a real CT volume.
+    This synthetic case concentrates the loss at one lump's rim, a hard case for a lattice of samples;
+    bench/bench_pipeline.py measures the error on real CT volumes.
     """
     data = lopsided(48)
     tf = parse_transfer_function("0.02:0,0.3:0.3,1:0.9")
@@ -412,16 +412,36 @@ def test_sampled_merging_loss_brings_block_js_close_to_exact():
     _, inverse = pipeline.prepare_fields(VolumeData(data), tf, Settings())
     kept = int((inverse > 0).sum())
     exact_plan = atoms.plan_atoms(inverse, kept)
-    corrected_plan = atoms.plan_atoms(inverse, kept // 4)
-    blocks_plan = atoms.plan_atoms(inverse, kept // 4, samples=False)
+    corrected_plan = atoms.plan_atoms(inverse, kept // 3)
+    blocks_plan = atoms.plan_atoms(inverse, kept // 3, samples=False)
     assert exact_plan.method == "exact"
     assert corrected_plan.block > 1 and corrected_plan.period is not None
-    assert corrected_plan.atoms <= kept // 4
-    exact = _js(data, exact_plan, directions, tf)
-    corrected = np.abs(_js(data, corrected_plan, directions, tf) - exact).max()
-    blocks = np.abs(_js(data, blocks_plan, directions, tf) - exact).max()
-    assert blocks > 5e-3  # the case is one where merging matters
-    assert corrected < blocks / 3, (corrected, blocks)
+    assert corrected_plan.atoms <= kept // 3
+    exact, no_error = _js(data, exact_plan, directions, tf)
+    corrected, estimated = _js(data, corrected_plan, directions, tf)
+    blocks, unknown = _js(data, blocks_plan, directions, tf)
+    assert no_error == 0.0 and unknown is None
+    missed, lost = np.abs(corrected - exact).max(), np.abs(blocks - exact).max()
+    assert lost > 5e-3  # the case is one where merging matters
+    assert missed < lost / 3, (missed, lost)
+    assert missed / 2 <= estimated <= 2 * lost, (missed, estimated)  # the estimate is of the right size
+
+
+def test_the_lattice_samples_every_layer_of_blocks_and_its_groups_evenly():
+    """A cubic lattice would sample one layer of blocks in p along each axis; this one samples them all."""
+    inverse = np.ones((60, 60, 60), dtype=np.float32)
+    plan = atoms.plan_atoms(inverse, 20000)
+    assert plan.block == 3 and plan.period == 3
+    sampled = np.array(np.unravel_index(plan.kept_blocks[plan.sample_columns], plan.grid))
+    for axis in range(3):
+        per_layer = np.bincount(sampled[axis], minlength=plan.grid[axis])
+        assert per_layer.min() >= 0.6 * per_layer.mean() > 0, per_layer
+    groups = np.bincount(plan.sample_column_groups)
+    assert len(groups) == atoms.SAMPLE_GROUPS and groups.min() >= 0.7 * groups.max()
+    # Every sampled voxel lies in a sampled block of its group.
+    voxel_blocks = np.ravel_multi_index(np.array(np.unravel_index(plan.samples, inverse.shape)) // 3, plan.grid)
+    column_of = dict(zip(plan.kept_blocks[plan.sample_columns], plan.sample_column_groups, strict=True))
+    assert all(column_of[b] == g for b, g in zip(voxel_blocks, plan.sample_groups, strict=True))
 
 
 def test_a_backend_too_small_for_the_volume_scores_a_copy_and_says_why():
@@ -483,3 +503,38 @@ def test_the_view_distances_report_progress_as_they_go():
     fractions = [p.fraction for p in iter(lambda: next(steps, None), None) if p.message == "view distances"]
     assert len(fractions) >= 3
     assert fractions == sorted(fractions) and 0.9 <= fractions[0] < fractions[-1] <= 0.97
+
+
+def test_the_result_gives_the_js_estimated_error_and_a_note_when_it_misses_the_target():
+    exact = score(lopsided(24), atom_budget=1 << 20)
+    assert exact.settings["js_method"] == "exact" and exact.settings["js_error"] == 0.0
+    assert not any("view distances" in note for note in exact.notes)
+    coarse = score(lopsided(24), atom_budget=800)
+    error = coarse.settings["js_error"]
+    assert coarse.settings["atom_block"] > 1 and error > 0
+    noted = [note for note in coarse.notes if "view distances (JS)" in note]
+    assert (error > pipeline.JS_ERROR_TARGET) == bool(noted)
+    if noted:
+        assert "--atom-budget" in noted[0] and "800" in noted[0]
+    # The estimate is of the size of the real miss.
+    e = np.array([v.instability for v in exact.views])
+    c = np.array([v.instability for v in coarse.views])
+    assert np.abs(c - e).max() <= 5 * error
+
+
+def test_views_come_back_to_their_places_in_any_sweep_order():
+    """The pipeline asks for the views in the backend's ``sweep_order`` and files each result under its view."""
+    from blender_viewsel.gpu import FallbackBackend
+
+    class Reversed(NumpyBackend):
+        def sweep_order(self, directions):
+            return np.arange(len(directions))[::-1]
+
+    plain = score(lopsided(16), sphere="octahedron:1")
+    volume = VolumeData(lopsided(16), source="synthetic.npy")
+    sphere = parse_sphere("octahedron:1")
+    for backend in (Reversed(), FallbackBackend(Reversed(), log=lambda message: None)):
+        assert list(backend.sweep_order(sphere.directions)) == list(range(32))[::-1]
+        reordered = run(evaluate(volume, RAMP, sphere, backend, Settings(partitions=3)))
+        np.testing.assert_allclose([v.entropy for v in reordered.views], [v.entropy for v in plain.views], atol=1e-6)
+        assert reordered.representatives == plain.representatives

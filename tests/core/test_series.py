@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -69,8 +70,11 @@ def test_lone_numbered_file_is_not_a_series(tmp_path):
 
 def test_missing_frame_is_an_error_naming_it(tmp_path):
     _save(tmp_path, ["smoke_0001.npy", "smoke_0002.npy", "smoke_0004.npy"], _frames(3))
-    with pytest.raises(ViewselError, match=r"frame 3 .* missing: no smoke_0003\.npy"):
-        series.read_series(tmp_path / "smoke_0001.npy")
+    # The message names the file given (not only its folder) and the missing frame's file.
+    given = tmp_path / "smoke_0002.npy"
+    with pytest.raises(ViewselError, match=r"frame 3 .* missing: no smoke_0003\.npy") as info:
+        series.read_series(given)
+    assert str(info.value).startswith(f"{given}: ")
 
 
 def test_shape_mismatch_names_the_step(tmp_path):
@@ -127,3 +131,65 @@ def test_vdb_sequence(tmp_path):
     (tmp_path / "smoke_0004.vdb").unlink()
     with pytest.raises(ViewselError, match="smoke_0004.vdb"):
         series.read_series(tmp_path / "smoke_0003.vdb")
+
+
+# ----------------------------------------------------------------------------- implicit sequences
+
+
+def test_a_numbered_file_with_siblings_says_what_it_stands_for(tmp_path):
+    _save(tmp_path, ["scan1.npy", "scan2.npy"], _frames(2))
+    note = series.sequence_note(tmp_path / "scan1.npy")
+    assert note is not None
+    assert "scan1.npy" in note and "2 steps" in note and "scan1.npy..scan2.npy" in note and str(tmp_path) in note
+    assert "--no-series" in note
+    assert series.sequence_note(tmp_path) is None  # a folder is a series by choice, not by a guess
+    assert series.sequence_note(tmp_path / "scan_#.npy") is None
+    _save(tmp_path, ["lone7.npy"], _frames(1))
+    assert series.sequence_note(tmp_path / "lone7.npy") is None
+
+
+# ----------------------------------------------------------------------------- path errors
+
+
+def test_path_errors_in_series_detection_are_one_line(tmp_path):
+    long_name = tmp_path / ("s" * 300 + "_0001.npy")
+    for call in (series.is_series, series.read_series):
+        with pytest.raises(ViewselError, match="name too long"):
+            call(long_name)
+        with pytest.raises(ViewselError, match="no such user"):
+            call("~nouser_viewsel/x_0001.npy")
+
+
+def test_an_unreadable_folder_as_a_series(tmp_path, monkeypatch):
+    # NOTE: root reads any folder: the refusal is simulated where the OS gives it, at os.listdir and
+    # os.scandir.
+    _save(tmp_path, ["t1.npy", "t2.npy"], _frames(2))
+
+    def refuse(path="."):
+        raise PermissionError(13, "Permission denied", str(path))
+
+    monkeypatch.setattr(os, "listdir", refuse)
+    monkeypatch.setattr(os, "scandir", refuse)
+    for spec in (tmp_path, tmp_path / "t1.npy", tmp_path / "t_#.npy"):
+        with pytest.raises(ViewselError, match="cannot list the folder: permission denied") as info:
+            series.read_series(spec)
+        assert str(tmp_path) in str(info.value)
+
+
+def test_a_file_in_an_unreadable_folder(tmp_path, monkeypatch):
+    # A folder without search permission: stat of anything in it fails (simulated, as above).
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    _save(locked, ["t1.npy", "t2.npy"], _frames(2))
+    real_stat = os.stat
+
+    def stat(path, *args, **kw):
+        if os.fspath(path).startswith(str(locked) + os.sep):
+            raise PermissionError(13, "Permission denied", os.fspath(path))
+        return real_stat(path, *args, **kw)
+
+    monkeypatch.setattr(os, "stat", stat)
+    with pytest.raises(ViewselError, match="t1.npy: permission denied"):
+        series.is_series(locked / "t1.npy")
+    with pytest.raises(ViewselError, match="t1.npy: permission denied"):
+        series.read_series([locked / "t1.npy", locked / "t2.npy"])

@@ -148,7 +148,7 @@ def test_load_directions(tmp_path):
     np.save(path, tessellate("octahedron", 1).directions * 3)
     sphere = load_directions(str(path))
     assert sphere.count == 32 and len(sphere.edges) > 0
-    with pytest.raises(ViewselError, match="not found") as info:
+    with pytest.raises(ViewselError, match="no such file") as info:
         load_directions(str(tmp_path / "missing.npy"))
     assert "missing.npy" in str(info.value)
     junk = tmp_path / "junk.npy"

@@ -349,3 +349,105 @@ def test_look_back_moves_at_most_one_voxel(spacing):
     for d in tessellate("icosahedron", 2).directions:
         offset = sweep_geometry(d, spacing).offset
         assert max(abs(o) for o in offset) <= 1.0 + 1e-12
+
+
+# ----------------------------------------------------------------------------- batched sweeps
+
+
+def test_views_swept_together_match_each_swept_alone():
+    """Views stacked in one sweep (one axis and side, shared step lengths) give each view's own summary."""
+    from blender_viewsel.core.view_sphere import tessellate
+
+    shape = (13, 11, 12)  # a row of 11 or 12 voxels: padded rows and partial blocks
+    opacity, inverse = random_fields(shape, 0.7, seed=21)
+    samples = np.flatnonzero(inverse.ravel())[::17]
+    directions = tessellate("octahedron", 1).directions
+    with NumpyBackend(threads=2) as backend:
+        backend.open(VolumeFields(opacity, (1.0, 0.8, 1.2), inverse, 3, samples))
+        order = backend.sweep_order(directions)
+        assert sorted(order) == list(range(len(directions)))
+        together = dict(zip(order, backend.summaries(directions[order]), strict=True))
+        for view, direction in enumerate(directions):
+            alone = backend.summary(direction)
+            assert together[view].sigma == pytest.approx(alone.sigma, rel=1e-6)
+            assert together[view].entropy == pytest.approx(alone.entropy, abs=1e-6)
+            np.testing.assert_allclose(together[view].atom_mass, alone.atom_mass, rtol=1e-6, atol=1e-9)
+            np.testing.assert_array_equal(together[view].sample_mass, alone.sample_mass)
+            want = summarize(backend.visibility(direction), inverse, 3)
+            np.testing.assert_allclose(together[view].atom_mass, want.atom_mass, rtol=1e-5, atol=1e-6 * want.sigma)
+
+
+def test_sweep_order_puts_views_of_one_axis_side_and_step_side_by_side():
+    from blender_viewsel.core.view_sphere import tessellate
+    from blender_viewsel.gpu.numpy_backend import _batches, _View
+
+    directions = tessellate("octahedron", 2).directions
+    backend = NumpyBackend()
+    backend.open(VolumeFields(np.zeros((8, 8, 8), dtype=np.float32)))
+    views = [_View.of(d, (1.0, 1.0, 1.0)) for d in directions[backend.sweep_order(directions)]]
+    keys = [v.key for v in views]
+    assert keys == sorted(keys)
+    batches = _batches(views, lambda axis: 10 * 10)
+    assert sum(len(b) for b in batches) == len(views)
+    assert all(len({(v.axis, v.reverse) for v in b}) == 1 and len(b) <= 8 for b in batches)
+    # The octahedral sphere's views come in orbits of 4 or 8 that share a step length: few batches.
+    assert len(batches) <= 26
+    # Large slices: fewer views per batch.
+    assert max(len(b) for b in _batches(views, lambda axis: 256 * 258)) == 2
+
+
+def test_behind_nearly_opaque_matter_visibility_is_zero_not_subnormal():
+    """Visibility too small to matter is flushed to 0: float32 subnormals would slow every later step 50-fold."""
+    a = 0.9
+    opacity = np.full((6, 7, 90), a, dtype=np.float32)
+    v = visibility(opacity, (0.0, 0.0, 1.0))
+    assert not np.any((v > 0) & (v < np.finfo(np.float32).tiny))
+    assert np.any(v == 0)
+    k = slices_from_front(opacity.shape, 2, 1)
+    visible = v > 1e-20
+    np.testing.assert_allclose(v[visible], (1 - a) ** k[visible], rtol=1e-4)
+    assert np.all(v[~visible] <= 2e-20)
+
+
+def test_layouts_beyond_the_cache_are_dropped_and_rebuilt_alike(monkeypatch):
+    from blender_viewsel.gpu import numpy_backend
+
+    opacity, inverse = random_fields((9, 10, 11), 0.8, seed=22)
+    directions = [np.array(d, dtype=np.float64) for d in DIRECTIONS]
+    with NumpyBackend(threads=1) as backend:
+        backend.open(VolumeFields(opacity, (1.0, 1.0, 1.0), inverse, 2))
+        kept = [backend.summary(d) for d in directions]
+        assert len(backend._layouts) == 3
+        monkeypatch.setattr(numpy_backend, "LAYOUT_CACHE_BYTES", 1)
+        backend.open(VolumeFields(opacity, (1.0, 1.0, 1.0), inverse, 2))
+        dropped = [backend.summary(d) for d in directions]
+        assert len(backend._layouts) == 1
+    for a, b in zip(kept, dropped, strict=True):
+        assert a.sigma == b.sigma and a.u_log_u == b.u_log_u
+        np.testing.assert_array_equal(a.atom_mass, b.atom_mass)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_lone_view_with_its_transmittance_computed_ahead_is_the_same(threads):
+    opacity, inverse = random_fields((40, 9, 10), 0.8, seed=23)  # 40 slices: more than two runs ahead
+    reference = NumpyBackend(threads=1)
+    reference.open(VolumeFields(opacity, (1.0, 1.0, 1.0), inverse, 2))
+    with NumpyBackend(threads=threads) as backend:
+        backend.open(VolumeFields(opacity, (1.0, 1.0, 1.0), inverse, 2))
+        for d in ((1.0, 0.2, -0.1), (-1.0, 0.3, 0.3)):
+            got, want = backend.summary(np.array(d)), reference.summary(np.array(d))
+            assert got.sigma == want.sigma and got.u_log_u == want.u_log_u
+            np.testing.assert_array_equal(backend.visibility(np.array(d)), reference.visibility(np.array(d)))
+
+
+def test_block_sums_match_a_padded_reshape():
+    from blender_viewsel.core.visibility import block_sums
+
+    rng = np.random.default_rng(24)
+    values = rng.random((7, 10, 5)) > 0.4
+    for block in (1, 2, 3, 4, 8):
+        g = block_shape(values.shape, block)
+        padded = np.zeros(tuple(n * block for n in g), dtype=np.int64)
+        padded[:7, :10, :5] = values
+        want = padded.reshape(g[0], block, g[1], block, g[2], block).sum(axis=(1, 3, 5))
+        np.testing.assert_array_equal(block_sums(values, block), want)

@@ -21,9 +21,10 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ViewselError
+from ..paths import os_error
 from ..volume import VolumeData
 from . import netcdf, nifti, npy, nrrd, raw, vdb
-from .common import Format, ReadOptions, check_file, describe_error, finish_volume
+from .common import Format, ReadOptions, check_file, describe_error, finish_volume, library_messages, user_path
 
 FORMATS: tuple[Format, ...] = (vdb.FORMAT, npy.FORMAT, nrrd.FORMAT, nifti.FORMAT, raw.FORMAT, netcdf.FORMAT)
 
@@ -89,13 +90,17 @@ def read_volume(
     ``grid`` picks a VDB grid, ``step`` a frame of a 4D file, ``shape``/``dtype`` describe a .raw file.
     NaN/Inf voxels are an error unless ``nan_as_zero``, which sets them to the lowest finite value.
     """
-    path = Path(os.fspath(path)).expanduser()
+    path = user_path(path)
     check_file(path)
     if step is not None and (not isinstance(step, (int, np.integer)) or isinstance(step, bool) or step < 0):
         raise ViewselError(f"--step must be a non-negative integer, got {step!r}", path)
     fmt = _volume_format(path)
     notes: list[str] = []
-    frame = fmt.read(path, step, ReadOptions(grid, shape, dtype, nan_as_zero), notes)
+    try:
+        with library_messages(notes, fmt.library):
+            frame = fmt.read(path, step, ReadOptions(grid, shape, dtype, nan_as_zero), notes)
+    except OSError as error:  # the file went away, or cannot be opened, between the check and the read
+        raise os_error(error, path, "cannot read") from None
     data, empty = finish_volume(frame.data, path, nan_as_zero, notes)
     return VolumeData(
         empty=empty,
@@ -111,13 +116,14 @@ def read_volume(
 
 def time_steps(path) -> int | None:
     """The length of a volume file's time axis, from its header only; None when it holds one 3D volume."""
-    path = Path(os.fspath(path)).expanduser()
+    path = user_path(path)
     check_file(path)
     fmt = _volume_format(path)
     if fmt.time_steps is None:
         return None
     try:
-        return fmt.time_steps(path)
+        with library_messages([], fmt.library):  # a header read for counting has nothing to tell
+            return fmt.time_steps(path)
     except ViewselError:
         raise
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError

@@ -8,7 +8,11 @@ Checks that only make sense for one format (its header, its layout on disk) live
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import math
+import os
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ViewselError
+from ..paths import check_file, user_path  # noqa: F401 -- every format module takes them from here
 from ..volume import VolumeData
 
 ORIENTATION_NOTE = "the file's orientation (axis flips or rotation) is not applied; axes follow the voxel index order"
@@ -60,16 +65,10 @@ class Format:
 
     name: str  # for people: "NRRD"
     extensions: tuple[str, ...]  # lower case with the dot; the longest match over all formats wins
+    library: str  # the package that reads it: its warnings and log messages become the volume's notes
     read: Reader | None = None
     time_steps: StepCounter | None = None
     read_series: SeriesReader | None = None
-
-
-def check_file(path: Path) -> None:
-    if not path.exists():
-        raise ViewselError("no such file", path)
-    if path.is_dir():
-        raise ViewselError("is a directory, not a volume file", path)
 
 
 def describe_error(e: BaseException) -> str:
@@ -78,10 +77,106 @@ def describe_error(e: BaseException) -> str:
 
 
 def as_numeric(data: np.ndarray, path: Path) -> np.ndarray:
-    # Only bool/int/float convert to float32 without losing meaning (complex would drop its imaginary part).
-    if data.dtype.kind not in "biuf":
-        raise ViewselError(f"voxel type {data.dtype} is not a real number type", path)
+    check_real(data.dtype, path)
     return data
+
+
+def check_real(dtype: np.dtype, path: Path) -> None:
+    # Only bool/int/float convert to float32 without losing meaning (complex would drop its imaginary part).
+    if dtype.kind not in "biuf":
+        raise ViewselError(f"voxel type {dtype} is not a real number type", path)
+
+
+def shape_text(shape) -> str:
+    return "x".join(str(int(n)) for n in shape)
+
+
+def check_claimed_size(shape, dtype: np.dtype, available: int, path: Path, packed: str = "") -> None:
+    """Refuse a header whose voxels need more bytes than its file can hold, before anything is allocated.
+
+    ``available`` is the most bytes the data can unpack to; ``packed`` names its compression, if any.
+    """
+    needed = math.prod(int(n) for n in shape) * dtype.itemsize
+    if needed > available:
+        holds = f"its {packed} data unpacks to at most {available} bytes" if packed else f"it holds {available}"
+        raise ViewselError(
+            f"the header says {shape_text(shape)} {dtype} voxels ({needed} bytes), but {holds}: truncated or damaged",
+            path,
+        )
+
+
+# Deflate (gzip) packs at most 1032 bytes into one: the bound on what a compressed file can unpack to.
+DEFLATE_MAX_RATIO = 1032
+# A dense copy bigger than this (4 GiB of float32) is almost surely a mistake, not a volume to score.
+MAX_DENSE_VOXELS = 1 << 30
+
+
+def available_memory() -> int | None:
+    """Bytes of memory free for new allocations (MemAvailable on Linux), or None where it cannot be told."""
+    try:
+        with open("/proc/meminfo") as handle:
+            for line in handle:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_dense_read(shape, held_bytes: int, path: Path, what: str = "the volume") -> None:
+    """Refuse, before reading, a volume whose dense float32 copy cannot fit; ``held_bytes`` per voxel are
+    what the reader holds besides it (the array as the file stores it).
+
+    NOTE: every reader makes the whole array before --max-resolution can shrink it, so that option
+    cannot help here: the message says what can.
+    """
+    voxels = math.prod(int(n) for n in shape)
+    if voxels > MAX_DENSE_VOXELS:
+        raise ViewselError(f"{what} spans {shape_text(shape)} voxels, too many to read densely", path)
+    needed = voxels * (held_bytes + 4 + 1)  # and the float32 copy and its NaN mask
+    free = available_memory()
+    if free is not None and needed > free:
+        raise ViewselError(
+            f"{what} spans {shape_text(shape)} voxels: {needed / 2**30:.1f} GiB to read, {free / 2**30:.1f} GiB "
+            "free, too large to read densely; --max-resolution cannot help, as a file is read whole before it is "
+            "downsampled: crop it or resample it to coarser voxels first",
+            path,
+        )
+
+
+@contextlib.contextmanager
+def library_messages(notes: list[str], library: str):
+    """Fold what ``library`` says while it reads (Python warnings, its ``logging`` records) into ``notes``.
+
+    NOTE: nibabel logs to its own stderr handler, and numpy warns on casts: either would break the
+    one-line rule on the command line, so each becomes a note on the volume ("nibabel: ...").
+    """
+    said: list[str] = []
+
+    class Collect(logging.Handler):
+        def emit(self, record):
+            said.append(record.getMessage())
+
+    known = list(logging.root.manager.loggerDict.items())
+    children = [log for name, log in known if name.startswith(library + ".") and isinstance(log, logging.Logger)]
+    loggers = [logging.getLogger(library), *children]
+    saved = [(log, log.handlers, log.propagate) for log in loggers]
+    for log in children:  # everything goes up to the library's own logger, and stops there
+        log.handlers, log.propagate = [], True
+    loggers[0].handlers, loggers[0].propagate = [Collect()], False
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            yield
+        said.extend(str(w.message) for w in caught)
+    finally:
+        for log, handlers, propagate in saved:
+            log.handlers, log.propagate = handlers, propagate
+    for message in dict.fromkeys(" ".join(m.split()) for m in said if m.strip()):
+        notes.append(f"{library}: {message}")
 
 
 def step_index(shape: tuple[int, ...], step: int | None, path: Path, axis: int = 3) -> int | None:
@@ -118,10 +213,13 @@ def finish_volume(
         raise ViewselError(f"expected a 3D volume, got shape {tuple(data.shape)}", path)
     if data.size == 0:
         raise ViewselError(f"empty volume (shape {tuple(data.shape)})", path)
-    data = np.ascontiguousarray(as_numeric(data, path), dtype=np.float32)
+    source = as_numeric(data, path)
+    with np.errstate(over="ignore", invalid="ignore"):  # values beyond float32 are told apart below
+        data = np.ascontiguousarray(source, dtype=np.float32)
     finite = np.isfinite(data)
     bad = int(data.size - np.count_nonzero(finite))
     if bad:
+        _check_float32_range(source, finite, path)
         if not nan_as_zero:
             raise ViewselError(f"{bad} voxels are NaN or Inf; pass --nan-as-zero to treat them as empty", path)
         if bad == data.size:
@@ -135,6 +233,25 @@ def finish_volume(
         notes.append(f"{bad} NaN/Inf voxels treated as 0 opacity")
         return data, ~finite
     return data, None
+
+
+def _check_float32_range(source: np.ndarray, finite: np.ndarray, path: Path) -> None:
+    """Refuse finite values that float32 cannot hold, rather than calling them NaN or Inf.
+
+    NOTE: refused, not rescaled: the scoring, the .vdb written for Blender and its material all work in
+    float32 data values, and --tf-range is given in the file's values; a silent scale would break both.
+    """
+    if source.dtype.kind != "f" or source.dtype.itemsize <= 4:
+        return
+    lost = source[~finite]
+    beyond = lost[np.isfinite(lost)]
+    if beyond.size:
+        largest = float(np.abs(beyond).max())
+        raise ViewselError(
+            f"{beyond.size} voxels are beyond float32's range (magnitude up to {largest:.3g}; float32 holds "
+            f"{float(np.finfo(np.float32).max):.3g}): rescale the data to use it",
+            path,
+        )
 
 
 def clean_spacing(values, path: Path, notes: list[str]) -> tuple[float, float, float]:

@@ -8,14 +8,17 @@ missing, an error unless ``nan_as_zero``. A NetCDF file is never read as one vol
 
 from __future__ import annotations
 
+import io
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import ViewselError
+from ..paths import os_error
 from ..volume import VolumeData
-from .common import Format, ReadOptions, check_file, describe_error, finish_volume
+from .common import Format, ReadOptions, check_file, describe_error, finish_volume, library_messages, user_path
 
 
 def _attribute(variable, name: str):
@@ -71,25 +74,67 @@ def _values(var) -> np.ndarray:
     return values
 
 
-def read_netcdf(path, variable: str | None = None, nan_as_zero: bool = False) -> list[VolumeData]:
-    """Steps of a NetCDF-3 variable (time, z, y, x): time is the first dimension, the rest become [x, y, z]."""
+class _ClampedReader(io.BufferedReader):
+    """A file whose reads never ask for more than it holds: a damaged length allocates nothing."""
+
+    def __init__(self, raw: io.FileIO):
+        super().__init__(raw)
+        self.size = os.fstat(raw.fileno()).st_size
+
+    def read(self, size: int | None = -1) -> bytes:
+        if size is not None and size > 0:
+            size = min(size, max(0, self.size - self.tell()))
+        return super().read(size)
+
+
+def _open(path: Path):
+    """scipy's handle on a NetCDF-3 file, reading a header's lengths and a variable's size with care.
+
+    NOTE: mapped, not read: without mmap scipy reads every variable at open, allocating whatever size
+    the header claims (a damaged 600-byte file asked for 1 GiB). A mapped variable the file is too short
+    for fails at open instead, and _values copies the one variable out of the map. The header's own
+    lengths (names, attributes) are read through _ClampedReader for the same reason.
+    """
     from scipy.io import netcdf_file
 
-    path = Path(os.fspath(path)).expanduser()
-    check_file(path)
     try:
-        handle = netcdf_file(str(path), "r", mmap=False)
+        reader = _ClampedReader(io.FileIO(path, "r"))
+    except OSError as error:
+        raise os_error(error, path, "cannot read") from None
+    try:
+        return netcdf_file(reader, "r", mmap=True)
     except Exception as e:  # noqa: BLE001 - any parse failure is a bad file
+        reader.close()
         raise ViewselError(f"cannot read as NetCDF-3 ({describe_error(e)})", path) from None
+
+
+def _read_variable(path: Path, variable: str | None) -> tuple[str, np.ndarray, tuple[str, ...]]:
+    """(name, values, dimensions) of the variable asked for, copied out of the file."""
+    handle = _open(path)
     try:
         variable, var = _variable(handle, variable, path)
-        values = _values(var)
-        dims = var.dimensions
+        return variable, _values(var), var.dimensions
+    except ViewselError:
+        raise
+    except Exception as e:  # noqa: BLE001 - a damaged attribute or variable is a bad file
+        raise ViewselError(f"cannot read as NetCDF-3 ({describe_error(e)})", path) from None
     finally:
-        handle.close()
+        with warnings.catch_warnings():
+            # Views of the map may outlive close() in a traceback; the map closes when they go.
+            warnings.filterwarnings("ignore", "Cannot close a netcdf_file", RuntimeWarning)
+            handle.close()
+
+
+def read_netcdf(path, variable: str | None = None, nan_as_zero: bool = False) -> list[VolumeData]:
+    """Steps of a NetCDF-3 variable (time, z, y, x): time is the first dimension, the rest become [x, y, z]."""
+    path = user_path(path)
+    check_file(path)
+    said: list[str] = []
+    with library_messages(said, FORMAT.library):
+        variable, values, dims = _read_variable(path, variable)
     steps = []
     for i in range(values.shape[0]):
-        notes: list[str] = []
+        notes = list(said)
         # NetCDF stores (time, level, lat, lon) with lon fastest: reversed, lon = x, lat = y, level = z.
         frame = np.ascontiguousarray(values[i].transpose(2, 1, 0))
         if np.isnan(frame).any() and not nan_as_zero:
@@ -110,4 +155,4 @@ def read_series(path: Path, options: ReadOptions) -> list[VolumeData]:
     return read_netcdf(path, options.grid, options.nan_as_zero)
 
 
-FORMAT = Format(name="NetCDF-3", extensions=(".nc", ".cdf", ".netcdf"), read_series=read_series)
+FORMAT = Format(name="NetCDF-3", extensions=(".nc", ".cdf", ".netcdf"), library="scipy", read_series=read_series)

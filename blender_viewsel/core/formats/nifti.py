@@ -9,10 +9,14 @@ import numpy as np
 
 from ..errors import ViewselError
 from .common import (
+    DEFLATE_MAX_RATIO,
     ORIENTATION_NOTE,
     Format,
     Frame,
     ReadOptions,
+    check_claimed_size,
+    check_dense_read,
+    check_real,
     clean_spacing,
     describe_error,
     is_axis_aligned,
@@ -29,24 +33,49 @@ def _shape(img) -> tuple[int, ...]:
 
 
 def _load(path: Path):
+    """(image, shape) from the header alone, once the header is known to fit the file and hold real numbers."""
     import nibabel
 
     try:
         img = nibabel.load(str(path))
-        return img, _shape(img)
+        shape, dtype = _shape(img), img.get_data_dtype()
+        offset = int(img.header.get_data_offset())
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
         raise ViewselError(f"cannot read as NIfTI ({describe_error(e)})", path) from None
+    check_real(dtype, path)
+    size = path.stat().st_size
+    if path.name.lower().endswith(".gz"):
+        check_claimed_size(img.shape, dtype, size * DEFLATE_MAX_RATIO, path, "gzip")
+    else:
+        check_claimed_size(img.shape, dtype, size - offset, path)
+    return img, shape
+
+
+def _value_type(img) -> type:
+    """float32, unless the header's scale can take values past float32's range: then float64, so that
+    ``finish_volume`` can tell such values apart from NaN or Inf."""
+    raw = img.get_data_dtype()
+    limits = np.iinfo(raw) if raw.kind in "iu" else np.finfo(raw) if raw.kind == "f" else None
+    top = 1.0 if limits is None else max(abs(float(limits.min)), float(limits.max))
+    scale = [getattr(img.dataobj, name, default) for name, default in (("slope", 1.0), ("inter", 0.0))]
+    slope, inter = (abs(float(np.nan_to_num(v, nan=0.0))) for v in scale)
+    with np.errstate(over="ignore"):
+        reach = slope * top + inter
+    return np.float32 if reach <= float(np.finfo(np.float32).max) else np.float64
 
 
 def read(path: Path, step: int | None, options: ReadOptions, notes: list[str]) -> Frame:
     img, shape = _load(path)
     step_used = step_index(shape, step, path)
+    value_type = _value_type(img)
+    # Besides the float32 copy: the array as stored, and the float64 half of a wide read.
+    check_dense_read(shape[:3], img.get_data_dtype().itemsize + (4 if value_type is np.float64 else 0), path)
     try:
         if step_used is not None:
             # Slicing the proxy reads (and scales) one frame only, not the whole series.
             frame = np.asarray(img.dataobj[(slice(None),) * 3 + (step_used,) + (0,) * (len(img.shape) - 4)])
         else:
-            frame = img.get_fdata(dtype=np.float32).reshape(shape)
+            frame = img.get_fdata(dtype=value_type).reshape(shape)
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
         raise ViewselError(f"cannot read as NIfTI ({describe_error(e)})", path) from None
     zooms = tuple(img.header.get_zooms()[:3]) + (1.0,) * max(0, 3 - len(img.header.get_zooms()))
@@ -60,10 +89,8 @@ def read(path: Path, step: int | None, options: ReadOptions, notes: list[str]) -
 
 
 def time_steps(path: Path) -> int | None:
-    import nibabel
-
-    shape = _shape(nibabel.load(str(path)))
+    shape = _load(path)[1]
     return shape[3] if len(shape) == 4 else None
 
 
-FORMAT = Format(name="NIfTI", extensions=(".nii", ".nii.gz"), read=read, time_steps=time_steps)
+FORMAT = Format(name="NIfTI", extensions=(".nii", ".nii.gz"), library="nibabel", read=read, time_steps=time_steps)

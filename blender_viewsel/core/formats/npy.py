@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ViewselError
-from .common import Format, Frame, ReadOptions, as_numeric, describe_error, pick_step
+from .common import Format, Frame, ReadOptions, as_numeric, check_dense_read, describe_error, pick_step
 
 
 def read(path: Path, step: int | None, options: ReadOptions, notes: list[str]) -> Frame:
@@ -21,8 +21,11 @@ def read(path: Path, step: int | None, options: ReadOptions, notes: list[str]) -
         raise ViewselError("expected one array, not an archive", path)
     as_numeric(data, path)
     frame, step_used = pick_step(data, step, path, axis=None)
+    # A wider float stays as it is, so that finish_volume can tell values beyond float32 from NaN or Inf.
+    wide = frame.dtype.kind == "f" and frame.dtype.itemsize > 4
+    check_dense_read(frame.shape, frame.dtype.itemsize if wide else 0, path)  # the file itself is only mapped
     try:
-        return Frame(np.array(frame, dtype=np.float32), step=step_used)
+        return Frame(np.array(frame, dtype=None if wide else np.float32), step=step_used)
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
         raise ViewselError(f"cannot read as .npy ({describe_error(e)})", path) from None
 
@@ -32,4 +35,4 @@ def time_steps(path: Path) -> int | None:
     return shape[-1] if len(shape) == 4 else None
 
 
-FORMAT = Format(name="NumPy", extensions=(".npy",), read=read, time_steps=time_steps)
+FORMAT = Format(name="NumPy", extensions=(".npy",), library="numpy", read=read, time_steps=time_steps)

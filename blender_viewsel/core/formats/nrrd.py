@@ -7,17 +7,22 @@ some tools write), else along the last axis.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import ViewselError
+from ..paths import not_a_file
 from .common import (
+    DEFLATE_MAX_RATIO,
     ORIENTATION_NOTE,
     Format,
     Frame,
     ReadOptions,
     as_numeric,
+    check_claimed_size,
+    check_dense_read,
     clean_spacing,
     describe_error,
     is_axis_aligned,
@@ -51,14 +56,62 @@ def _axes(header, ndim: int, path: Path):
     return kinds, directions, None
 
 
-def read(path: Path, step: int | None, options: ReadOptions, notes: list[str]) -> Frame:
+def _data_bytes(header, offset: int, itemsize: int, path: Path) -> tuple[float, str]:
+    """(most bytes of voxels the data can give, its encoding if not raw), the header read up to ``offset``."""
+    name = header.get("datafile", header.get("data file"))
+    if name is None:
+        size = path.stat().st_size - offset
+    else:
+        data_path = Path(name) if Path(name).is_absolute() else path.parent / name
+        problem = not_a_file(data_path)
+        if problem is not None:
+            raise ViewselError(f"its data file {data_path}: {problem}", path)
+        size = data_path.stat().st_size
+    encoding = str(header.get("encoding", "raw")).lower()
+    if encoding in ("gzip", "gz"):
+        return size * DEFLATE_MAX_RATIO, "gzip"
+    if encoding in ("ascii", "text", "txt"):
+        return (size + 1) // 2 * itemsize, "text"  # a digit and a separator for each value, at the least
+    if encoding in ("bzip2", "bz2"):
+        return math.inf, "bzip2"  # runs of bytes pack far beyond any useful bound
+    return size, ""
+
+
+def _check_header(header, offset: int, path: Path) -> None:
+    """Refuse a header whose sizes the file cannot hold, or whose dense copy cannot fit, before reading."""
     import nrrd as pynrrd
 
     try:
-        # index_order="F" (pynrrd's default) gives data[x, y, z] with x the fastest axis on disk.
-        data, header = pynrrd.read(str(path), index_order="F")
+        sizes = [int(n) for n in header["sizes"]]
+        # NOTE: pynrrd's own type table, private but the only full list of NRRD's type names.
+        dtype = pynrrd.reader._determine_datatype(header)
+    except Exception:  # noqa: BLE001 -- a header pynrrd cannot make sense of: read_data says why
+        return
+    available, packed = _data_bytes(header, offset, dtype.itemsize, path)
+    check_claimed_size(sizes, dtype, available, path, packed)
+    time_axis = _axes(header, len(sizes), path)[2]
+    spatial = [n for axis, n in enumerate(sizes) if axis != time_axis]
+    check_dense_read(spatial, dtype.itemsize * (sizes[time_axis] if time_axis is not None else 1), path)
+
+
+def _read(path: Path):
+    """(data, header), the header checked against the file before pynrrd reads the data."""
+    import nrrd as pynrrd
+
+    try:
+        with open(path, "rb") as handle:
+            header = pynrrd.read_header(handle)
+            _check_header(header, handle.tell(), path)
+            # index_order="F" (pynrrd's default) gives data[x, y, z] with x the fastest axis on disk.
+            return pynrrd.read_data(header, handle, str(path), index_order="F"), header
+    except ViewselError:
+        raise
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
         raise ViewselError(f"cannot read as NRRD ({describe_error(e)})", path) from None
+
+
+def read(path: Path, step: int | None, options: ReadOptions, notes: list[str]) -> Frame:
+    data, header = _read(path)
     as_numeric(data, path)
     ndim = data.ndim
     _kinds, directions, time_axis = _axes(header, ndim, path)
@@ -95,4 +148,4 @@ def time_steps(path: Path) -> int | None:
     return sizes[axis] if axis is not None else None
 
 
-FORMAT = Format(name="NRRD", extensions=(".nrrd", ".nhdr"), read=read, time_steps=time_steps)
+FORMAT = Format(name="NRRD", extensions=(".nrrd", ".nhdr"), library="nrrd", read=read, time_steps=time_steps)

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ViewselError
-from .common import Format, Frame, ReadOptions, describe_error, pick_step
+from .common import Format, Frame, ReadOptions, check_dense_read, describe_error, pick_step
 
 
 def _parse_shape(shape, path: Path) -> tuple[int, int, int]:
@@ -33,7 +33,7 @@ def _read_raw(path: Path, shape, dtype) -> np.ndarray:
     dims = _parse_shape(shape, path)
     try:
         dt = np.dtype(dtype)
-    except TypeError:
+    except (TypeError, ValueError, SyntaxError):  # numpy parses '(2,3' with Python's own parser
         raise ViewselError(f"unknown --dtype {dtype!r} (try uint8, <u2, int16, float32)", path) from None
     if dt.kind not in "biuf":
         raise ViewselError(f"--dtype {dtype!r} is not a real number type", path)
@@ -44,6 +44,7 @@ def _read_raw(path: Path, shape, dtype) -> np.ndarray:
             f"file is {actual} bytes, but --shape {','.join(map(str, dims))} --dtype {dt.str} needs {expected} bytes",
             path,
         )
+    check_dense_read(dims, dt.itemsize, path)
     try:
         flat = np.fromfile(path, dtype=dt)
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
@@ -58,4 +59,4 @@ def read(path: Path, step: int | None, options: ReadOptions, notes: list[str]) -
 
 
 # One volume per file: a .raw series is a sequence of files.
-FORMAT = Format(name="raw", extensions=(".raw",), read=read)
+FORMAT = Format(name="raw", extensions=(".raw",), library="numpy", read=read)

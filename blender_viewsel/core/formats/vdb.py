@@ -8,7 +8,6 @@ The file's layout is checked before openvdb reads it (see ``_check_vdb_layout``)
 from __future__ import annotations
 
 import contextlib
-import math
 import os
 import struct
 from pathlib import Path
@@ -16,25 +15,26 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ViewselError
+from ..paths import os_error
 from ..volume import VolumeData
 from .common import (
     ORIENTATION_NOTE,
     Format,
     Frame,
     ReadOptions,
+    check_dense_read,
     check_file,
     clean_spacing,
     describe_error,
     is_axis_aligned,
     pick_step,
+    user_path,
 )
 
 EXTENSION = ".vdb"
 # Grid types whose values are one number per voxel; copyToArray fills a float32 array from them.
 _SCALAR_GRID_TYPES = ("FloatGrid", "DoubleGrid", "Int32Grid", "Int64Grid", "BoolGrid")
 _FLOAT_GRID_TYPES = ("FloatGrid", "DoubleGrid")
-# A dense copy bigger than this (4 GiB of float32) is almost surely a mistake, not a volume to score.
-_MAX_DENSE_VOXELS = 1 << 30
 # write_vdb records the dense index box here, so a round trip restores zero borders that VDB leaves inactive.
 _META_INDEX_MIN = "viewsel_index_min"
 _META_INDEX_MAX = "viewsel_index_max"
@@ -123,6 +123,42 @@ class _VdbWalker:
                     value.decode("utf-8")
                 except UnicodeDecodeError:
                     self.fail("a string metadata value that is not text")
+            if kind == "__delayedload":
+                self.delayed_load(value)
+
+    def delayed_load(self, value: bytes) -> None:
+        """Check a ``__delayedload`` value, whose count sizes two arrays openvdb makes before reading them.
+
+        NOTE: its layout (openvdb/io/DelayedLoadMetadata.cc, readValue): a count; the leaves' masks, count
+        bytes or blosc-packed; their sizes, count x 8 bytes, blosc-packed, or none (0xFFFFFFFF). A damaged
+        count made openvdb allocate gigabytes and misread the rest of the file for over a minute.
+        """
+        if not value:
+            return
+        if len(value) < 12:
+            self.fail("a delayed-load metadata value too short for its header")
+        count, packed = struct.unpack_from("<II", value)
+        if count > self.size:  # every leaf takes at least a byte of the file
+            self.fail(f"a delayed-load count of {count} leaves in a file of {self.size} bytes")
+        end = self._delayed_part(value, 8, packed, count)
+        if end + 4 > len(value):
+            self.fail("a delayed-load metadata value cut short")
+        (packed,) = struct.unpack_from("<I", value, end)
+        if packed != 0xFFFFFFFF:
+            self._delayed_part(value, end + 4, packed, count * 8)
+
+    def _delayed_part(self, value: bytes, start: int, packed: int, raw_size: int) -> int:
+        """The end of one array of a delayed-load value: ``raw_size`` bytes as they are, or ``packed`` by blosc."""
+        if packed == 0:
+            end = start + raw_size
+        else:
+            end = start + packed
+            # A blosc buffer's 16-byte header holds its unpacked size at bytes 4..8.
+            if packed < 16 or end > len(value) or struct.unpack_from("<I", value, start + 4)[0] != raw_size:
+                self.fail("a delayed-load array whose packed size does not match its count")
+        if end > len(value):
+            self.fail("a delayed-load metadata value cut short")
+        return end
 
 
 def _check_vdb_layout(path: Path) -> None:
@@ -178,7 +214,11 @@ def _check_vdb_layout(path: Path) -> None:
 
 def _read_metadata(path: Path):
     vdb = import_openvdb(path)
-    _check_vdb_layout(path)
+    check_file(path)
+    try:
+        _check_vdb_layout(path)
+    except OSError as error:
+        raise os_error(error, path, "cannot read") from None
     try:
         return vdb.readAllGridMetadata(str(path))
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
@@ -187,7 +227,7 @@ def _read_metadata(path: Path):
 
 def list_grids(path) -> list[str]:
     """Names of the grids in a .vdb file, in file order."""
-    path = Path(os.fspath(path)).expanduser()
+    path = user_path(path)
     check_file(path)
     if not path.name.lower().endswith(EXTENSION):
         raise ViewselError("only .vdb files have grids", path)
@@ -218,6 +258,35 @@ def _choose_grid(metas, grid: str | None, path: Path):
     raise ViewselError(f"no 'density' grid; pick one with --grid (grids: {listing})", path)
 
 
+def _index_box(metadata, lo_key: str, hi_key: str):
+    """The (lo, hi) index box that two metadata entries give, or None where they are absent or unusable."""
+    try:
+        lo, hi = (np.rint(np.asarray(metadata[key], dtype=float)).astype(np.int64) for key in (lo_key, hi_key))
+    except (KeyError, TypeError, ValueError, OverflowError):
+        return None
+    return (lo, hi) if lo.shape == hi.shape == (3,) else None
+
+
+def _dense_box(metadata, lo, hi):
+    """The active box (lo, hi) grown to the dense box write_vdb saved: VDB leaves zero borders inactive."""
+    saved = _index_box(metadata, _META_INDEX_MIN, _META_INDEX_MAX)
+    return (lo, hi) if saved is None else (np.minimum(lo, saved[0]), np.maximum(hi, saved[1]))
+
+
+def _check_grid_size(meta, name: str, path: Path) -> None:
+    """Refuse, from the file's metadata alone, a grid whose dense copy cannot be made.
+
+    NOTE: OpenVDB records each grid's active bounding box when it writes it (``file_bbox_min/max``): a
+    sparse file of a few KB can span a grid that needs gigabytes as an array. Files without it are
+    checked once the grid is read, before its array is made.
+    """
+    box = _index_box(meta.metadata, "file_bbox_min", "file_bbox_max")
+    if box is None or np.any(box[1] < box[0]):  # no box, or an empty grid: the read says which
+        return
+    lo, hi = _dense_box(meta.metadata, *box)
+    check_dense_read(tuple(int(n) for n in hi - lo + 1), 0, path, f"grid {name!r}")
+
+
 def _read_vdb(path: Path, grid: str | None, notes: list[str]):
     vdb = import_openvdb(path)
     meta = _choose_grid(_read_metadata(path), grid, path)
@@ -225,6 +294,7 @@ def _read_vdb(path: Path, grid: str | None, notes: list[str]):
     kind = _grid_type(meta)
     if kind not in _SCALAR_GRID_TYPES:
         raise ViewselError(f"grid {name!r} is a {kind}; only scalar grids hold a volume", path)
+    _check_grid_size(meta, name, path)
     try:
         g = vdb.read(str(path), name)
         lo, hi = g.evalActiveVoxelBoundingBox()
@@ -234,17 +304,9 @@ def _read_vdb(path: Path, grid: str | None, notes: list[str]):
         raise ViewselError(f"cannot read grid {name!r} as OpenVDB ({describe_error(e)})", path) from None
     if empty:
         raise ViewselError(f"grid {name!r} has no active voxels", path)
-    lo, hi = np.asarray(lo, dtype=np.int64), np.asarray(hi, dtype=np.int64)
-    # Restore the dense box write_vdb saved: zero borders are inactive in VDB and would shrink the volume.
-    if _META_INDEX_MIN in md and _META_INDEX_MAX in md:
-        try:
-            lo = np.minimum(lo, np.rint(np.asarray(md[_META_INDEX_MIN], dtype=float)).astype(np.int64))
-            hi = np.maximum(hi, np.rint(np.asarray(md[_META_INDEX_MAX], dtype=float)).astype(np.int64))
-        except (TypeError, ValueError):
-            pass
+    lo, hi = _dense_box(md, np.asarray(lo, dtype=np.int64), np.asarray(hi, dtype=np.int64))
     dims = tuple(int(n) for n in hi - lo + 1)
-    if math.prod(dims) > _MAX_DENSE_VOXELS:
-        raise ViewselError(f"grid {name!r} spans {dims[0]}x{dims[1]}x{dims[2]} voxels, too many to read densely", path)
+    check_dense_read(dims, 0, path, f"grid {name!r}")
     data = np.zeros(dims, dtype=np.float32)
     try:
         g.copyToArray(data, ijk=tuple(int(i) for i in lo))
@@ -267,7 +329,7 @@ def _read_vdb(path: Path, grid: str | None, notes: list[str]):
 
 def write_vdb(volume: VolumeData, path, grid_name: str = "density") -> Path:
     """Write ``volume`` as a fog-volume FloatGrid whose transform carries its spacing and origin."""
-    path = Path(os.fspath(path)).expanduser()
+    path = user_path(path)
     vdb = import_openvdb(path)
     data = np.ascontiguousarray(volume.data, dtype=np.float32)  # copyFromArray misreads strided arrays
     if not np.all(np.isfinite(data)):
@@ -287,12 +349,27 @@ def write_vdb(volume: VolumeData, path, grid_name: str = "density") -> Path:
         grid[_META_INDEX_MAX] = tuple(int(n) - 1 for n in data.shape)
         # Write beside the target and rename, so a reader never sees half a file.
         vdb.write(str(tmp), [grid])
+        _check_written(tmp, path)
         os.replace(tmp, path)
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
         with contextlib.suppress(OSError):
             tmp.unlink()
-        raise ViewselError(f"cannot write VDB ({describe_error(e)})", path) from None
+        why = e.message if isinstance(e, ViewselError) else describe_error(e)
+        raise ViewselError(f"cannot write VDB ({why})", path) from None
     return path
+
+
+def _check_written(written: Path, path: Path) -> None:
+    """Check the file openvdb wrote: it reports no failed write (a full disk, a file size limit)."""
+    with open(written, "rb") as f:
+        whole = f.read(8) == struct.pack("<q", _VDB_MAGIC)
+    try:
+        if whole:
+            _check_vdb_layout(written)
+    except ViewselError:
+        whole = False
+    if not whole:
+        raise ViewselError("the file written is incomplete: is the disk full, or a file size limit reached?", path)
 
 
 def read(path: Path, step: int | None, options: ReadOptions, notes: list[str]) -> Frame:
@@ -302,4 +379,4 @@ def read(path: Path, step: int | None, options: ReadOptions, notes: list[str]) -
 
 
 # One volume per file: a VDB series is a numbered sequence of files, as Blender writes them.
-FORMAT = Format(name="OpenVDB", extensions=(EXTENSION,), read=read)
+FORMAT = Format(name="OpenVDB", extensions=(EXTENSION,), library="openvdb", read=read)

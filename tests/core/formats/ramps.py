@@ -3,6 +3,10 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+import time
+import tracemalloc
 from pathlib import Path
 
 import numpy as np
@@ -46,3 +50,53 @@ def assert_ramp(volume: VolumeData, offset: float = 0.0):
 def saved(path: Path, data: np.ndarray) -> Path:
     np.save(path, data)
     return path
+
+
+# Opens the FIFOs for writing after a delay, again and again: any reader still waiting on one is let go.
+_WATCHDOG = """
+import os, sys, time
+time.sleep(float(sys.argv[1]))
+for _ in range(600):
+    for fifo in sys.argv[2:]:
+        try:
+            os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
+        except OSError:
+            pass
+    time.sleep(0.05)
+"""
+
+
+def finishes(call, fifos=(), seconds: float = 10.0):
+    """``call()``'s value, or its exception; fails the test if it blocked (a FIFO opened for reading waits
+    for a writer forever).
+
+    NOTE: a reader blocked inside a C++ library (openvdb) holds the GIL, so no thread of this process
+    could free it: a watchdog process opens the FIFOs for writing after ``seconds``, ending the wait.
+    """
+    watchdog = subprocess.Popen([sys.executable, "-c", _WATCHDOG, str(seconds), *map(str, fifos)])
+    start = time.monotonic()
+    try:
+        value, error = call(), None
+    except Exception as caught:  # noqa: BLE001 -- handed back to the test once the time is checked
+        value, error = None, caught
+    finally:
+        watchdog.kill()
+        watchdog.wait()
+    if time.monotonic() - start >= seconds:
+        pytest.fail(f"blocked for over {seconds} s")
+    if error is not None:
+        raise error
+    return value
+
+
+def peak_allocation(call) -> tuple[object, int]:
+    """(value or exception, peak bytes numpy and Python allocated while ``call()`` ran)."""
+    tracemalloc.start()
+    try:
+        try:
+            value = call()
+        except Exception as error:  # noqa: BLE001 -- handed back to the test
+            value = error
+        return value, tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()

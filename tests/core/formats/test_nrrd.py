@@ -3,12 +3,16 @@
 
 from __future__ import annotations
 
+import gzip
+import os
+
 import nrrd
 import numpy as np
 import pytest
-from ramps import TOOTH, assert_ramp, expect_error, ramp, ramp4
+from ramps import TOOTH, assert_ramp, expect_error, finishes, peak_allocation, ramp, ramp4
 
-from blender_viewsel.core.formats import read_volume
+from blender_viewsel.core.errors import ViewselError
+from blender_viewsel.core.formats import count_steps, read_volume
 
 
 def test_tooth_loads():
@@ -102,10 +106,46 @@ def test_nrrd_truncated_gzip_and_raw(tmp_path):
         p = tmp_path / f"cut_{encoding}.nrrd"
         nrrd.write(str(p), ramp(), {"encoding": encoding})
         p.write_bytes(p.read_bytes()[:-40])
-        expect_error(p, "cannot read as NRRD")
+        expect_error(p, "cannot read as NRRD" if encoding == "gzip" else "480 bytes.*holds 440: truncated")
 
 
 def test_nrrd_garbage(tmp_path):
     p = tmp_path / "garbage.nrrd"
     p.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(range(256)) * 4)
     expect_error(p, "cannot read as NRRD")
+
+
+def test_nrrd_fifo_and_detached_fifo_are_refused(tmp_path):
+    fifo = tmp_path / "pipe.nrrd"
+    os.mkfifo(fifo)
+    with pytest.raises(ViewselError, match="pipe.nrrd: is a FIFO"):
+        finishes(lambda: read_volume(fifo), [fifo])
+    header = tmp_path / "detached.nhdr"
+    header.write_text(
+        "NRRD0004\ntype: float\ndimension: 3\nsizes: 4 5 6\nendian: little\nencoding: raw\ndata file: data.raw\n\n"
+    )
+    data = tmp_path / "data.raw"
+    os.mkfifo(data)
+    with pytest.raises(ViewselError, match=r"detached.nhdr: its data file .*data.raw: is a FIFO"):
+        finishes(lambda: read_volume(header), [data])
+
+
+def test_nhdr_missing_data_file_is_named(tmp_path):
+    header = tmp_path / "lonely.nhdr"
+    header.write_text(
+        "NRRD0004\ntype: float\ndimension: 3\nsizes: 4 5 6\nendian: little\nencoding: raw\ndata file: gone.raw\n\n"
+    )
+    expect_error(header, r"its data file .*gone.raw: no such file")
+
+
+@pytest.mark.parametrize("encoding", ["raw", "gzip", "ascii"])
+def test_nrrd_header_larger_than_its_data_is_refused_before_allocating(tmp_path, encoding):
+    p = tmp_path / f"lying_{encoding}.nrrd"
+    payload = {"raw": bytes(480), "gzip": gzip.compress(bytes(480)), "ascii": b"1 2 3\n" * 20}[encoding]
+    head = f"NRRD0004\ntype: double\ndimension: 3\nsizes: 1024 1024 1024\nendian: little\nencoding: {encoding}\n\n"
+    p.write_bytes(head.encode() + payload)
+    error, peak = peak_allocation(lambda: read_volume(p))
+    assert isinstance(error, ViewselError), error
+    assert p.name in str(error) and "1024x1024x1024" in str(error)
+    assert peak < 16 << 20
+    assert count_steps(p) == 1  # the header alone is still readable

@@ -3,13 +3,15 @@
 
 from __future__ import annotations
 
+import os
+import warnings
 from pathlib import Path
 
 import nibabel
 import nrrd
 import numpy as np
 import pytest
-from ramps import SHAPE, TOOTH, expect_error, ramp, ramp4, saved
+from ramps import SHAPE, TOOTH, expect_error, finishes, ramp, ramp4, saved
 
 from blender_viewsel.core import formats
 from blender_viewsel.core.errors import ViewselError
@@ -40,6 +42,56 @@ def test_bad_step_value(tmp_path):
     p = tmp_path / "v.npy"
     np.save(p, ramp())
     expect_error(p, "non-negative", step=-1)
+
+
+def test_only_regular_files_are_read(tmp_path):
+    # A FIFO would block the reader forever, waiting for a writer.
+    fifo = tmp_path / "pipe.npy"
+    os.mkfifo(fifo)
+    with pytest.raises(ViewselError, match="pipe.npy: is a FIFO .*only regular files are read"):
+        finishes(lambda: read_volume(fifo), [fifo])
+    with pytest.raises(ViewselError, match="only regular files"):
+        finishes(lambda: count_steps(fifo), [fifo])
+    with pytest.raises(ViewselError, match="only regular files"):
+        finishes(lambda: read_importance(fifo, read_volume(saved(tmp_path / "v.npy", ramp()))), [fifo])
+
+
+def test_path_errors_are_named(tmp_path):
+    loop = tmp_path / "loop.npy"
+    loop.symlink_to(loop)
+    expect_error(loop, "symbolic link")
+    dangling = tmp_path / "dangling.npy"
+    dangling.symlink_to(tmp_path / "gone.npy")
+    expect_error(dangling, "broken symbolic link")
+    expect_error(tmp_path / ("x" * 300 + ".npy"), "name too long")
+    with pytest.raises(ViewselError, match="~nouser_viewsel.*no such user"):
+        read_volume("~nouser_viewsel/x.npy")
+
+
+def test_unreadable_file_is_one_line(tmp_path, monkeypatch):
+    # NOTE: tests may run as root, for whom no permission bit denies anything: the refusal is simulated
+    # where the operating system gives it, at os.stat (a file in a folder without search permission).
+    locked = saved(tmp_path / "locked.npy", ramp())
+    real_stat = os.stat
+
+    def stat(path, *args, **kw):
+        if os.fspath(path) == str(locked):
+            raise PermissionError(13, "Permission denied", str(path))
+        return real_stat(path, *args, **kw)
+
+    monkeypatch.setattr(os, "stat", stat)
+    expect_error(locked, "permission denied")
+
+
+def test_finite_values_beyond_float32_are_named_not_nan(tmp_path):
+    data = ramp(dtype=np.float64)
+    data[1, 1, 1] = 1e300
+    data[2, 2, 2] = -3e39
+    p = saved(tmp_path / "huge.npy", data)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no RuntimeWarning from the cast either
+        error = expect_error(p, "2 voxels are beyond float32's range")
+    assert "NaN" not in str(error) and "1e+300" in str(error)
 
 
 # ----------------------------------------------------------------------------- NaN / Inf

@@ -13,10 +13,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ramps import SHAPE, assert_ramp, expect_error, ramp, saved
+from ramps import SHAPE, assert_ramp, expect_error, finishes, peak_allocation, ramp, saved
 
 from blender_viewsel.core.errors import ViewselError
-from blender_viewsel.core.formats import read_volume
+from blender_viewsel.core.formats import common, read_volume
+from blender_viewsel.core.formats import vdb as vdb_format
 from blender_viewsel.core.formats.vdb import import_openvdb, list_grids, write_vdb
 from blender_viewsel.core.volume import VolumeData
 
@@ -139,6 +140,80 @@ def test_write_vdb_unwritable(tmp_path, vdb):
     with pytest.raises(ViewselError, match="cannot write VDB") as info:
         write_vdb(VolumeData(ramp() + 1), target)
     assert "out.vdb" in str(info.value)
+
+
+def test_vdb_fifo_refused(tmp_path, vdb):
+    fifo = tmp_path / "pipe.vdb"
+    os.mkfifo(fifo)
+    with pytest.raises(ViewselError, match="pipe.vdb: is a FIFO"):
+        finishes(lambda: read_volume(fifo), [fifo])
+
+
+def test_vdb_unreadable_is_one_line(tmp_path, vdb, monkeypatch):
+    # NOTE: as root no permission bit stops open(); the refusal is simulated where the OS gives it.
+    p = write_vdb(VolumeData(ramp() + 1), tmp_path / "locked.vdb")
+
+    def refuse(path, *args, **kw):
+        raise PermissionError(13, "Permission denied", str(path))
+
+    monkeypatch.setattr(vdb_format, "open", refuse, raising=False)
+    expect_error(p, "locked.vdb: cannot read: permission denied")
+
+
+def _sparse(vdb, path, corner: int):
+    grid = vdb.FloatGrid()
+    grid.name = "density"
+    accessor = grid.getAccessor()
+    accessor.setValueOn((0, 0, 0), 1.0)
+    accessor.setValueOn((corner, corner, corner), 2.0)
+    vdb.write(str(path), [grid])
+    return path
+
+
+def test_sparse_vdb_too_large_to_read_densely_is_refused_from_its_metadata(tmp_path, vdb, monkeypatch):
+    # Two voxels 800 apart: a 12 KB file whose dense copy is 801^3 float32 (1.9 GiB).
+    p = _sparse(vdb, tmp_path / "sparse.vdb", 800)
+    assert p.stat().st_size < 20_000
+    monkeypatch.setattr(common, "available_memory", lambda: 1 << 30)
+    error, peak = peak_allocation(lambda: read_volume(p))
+    assert isinstance(error, ViewselError), error
+    text = str(error)
+    assert "sparse.vdb" in text and "801x801x801" in text and "too large to read densely" in text
+    # The advice must not send the user to an option that reads the same dense grid first.
+    assert "--max-resolution" in text and "cannot help" in text
+    assert peak < 16 << 20
+
+
+def test_vdb_beyond_the_dense_limit_is_refused_from_its_metadata(tmp_path, vdb, monkeypatch):
+    p = _sparse(vdb, tmp_path / "vast.vdb", 1100)
+    monkeypatch.setattr(vdb, "read", lambda *a: pytest.fail("the grid was read"))
+    expect_error(p, "1101x1101x1101 voxels, too many to read densely")
+
+
+def test_write_vdb_over_a_file_size_limit_keeps_the_earlier_file(tmp_path, vdb):
+    # openvdb does not report a failed write: the file it leaves is checked before it replaces the old one.
+    target = write_vdb(VolumeData(ramp() + 1), tmp_path / "good.vdb")
+    before = target.read_bytes()
+    script = (
+        "import resource, signal, sys, numpy as np\n"
+        "from blender_viewsel.core.errors import ViewselError\n"
+        "from blender_viewsel.core.formats.vdb import import_openvdb, write_vdb\n"
+        "from blender_viewsel.core.volume import VolumeData\n"
+        "import_openvdb()\n"
+        "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
+        "resource.setrlimit(resource.RLIMIT_FSIZE, (4096, 4096))\n"
+        "data = np.random.default_rng(0).random((40, 40, 40), dtype=np.float32) + 0.5\n"
+        "try:\n"
+        "    write_vdb(VolumeData(data), sys.argv[1])\n"
+        "except ViewselError as error:\n"
+        "    print(error)\n"
+    )
+    env = dict(os.environ, PYTHONPATH=str(PACKAGE.parent), PYTHONDONTWRITEBYTECODE="1")
+    proc = subprocess.run([sys.executable, "-c", script, str(target)], capture_output=True, text=True, env=env,
+                          timeout=120)  # fmt: skip
+    assert "cannot write VDB" in proc.stdout and "good.vdb" in proc.stdout, proc.stdout + proc.stderr
+    assert target.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["good.vdb"]
 
 
 # ----------------------------------------------------------------------------- finding openvdb
