@@ -68,7 +68,11 @@ def backends():
 
 
 def time_views(backend, dirs, budget: float) -> tuple[float, bool]:
-    """(ms per view, extrapolated?): after a warm-up view, 4 views estimate the cost, then as many views as fit."""
+    """(ms per view, extrapolated?): after a warm-up view, 4 views estimate the cost, then as many views as fit.
+
+    The views go in the backend's ``sweep_order``, as the pipeline asks for them.
+    """
+    dirs = dirs[backend.sweep_order(dirs)]
     list(backend.summaries(dirs[:1]))  # builds shaders / axis layouts
     start = time.perf_counter()
     list(backend.summaries(dirs[:4]))

@@ -189,7 +189,6 @@ def evaluate_command(args, log=print) -> int:
     from .core.transfer_function import parse_transfer_function, parse_value_range
     from .gpu import select_backend
 
-    _import_in_background("scipy.cluster.hierarchy")  # the regions' clustering: 0.4 s of imports
     check_outputs(args, (*args.volume, args.importance, args.directions))
     check_scene_options(args)  # before the work, not after it, when the scene is built
     tf = parse_transfer_function(args.tf, parse_value_range(args.tf_range))
@@ -210,21 +209,6 @@ def evaluate_command(args, log=print) -> int:
     log(f"backend: {reason}", file=sys.stderr)
     result = drain(evaluate(volume, tf, sphere, backend, settings, importance), ProgressBar(enabled=not args.quiet))
     return _finish(args, result, log)
-
-
-def _import_in_background(module: str) -> None:
-    """Import ``module`` on a thread, while the run reads and sweeps (mostly numpy, which releases the GIL).
-
-    A failure is left to the import where the module is used, which reports it in one line.
-    """
-    import importlib
-    import threading
-
-    def load():
-        with contextlib.suppress(Exception):
-            importlib.import_module(module)
-
-    threading.Thread(target=load, name=f"import {module}", daemon=True).start()
 
 
 def _read_one(args):
@@ -460,6 +444,7 @@ def _connected(args, log):
         return
     from .core import cluster
 
+    cluster.ClusterOptions.from_options(args).check_values()
     with cluster.connect(args.scheduler, args.scheduler_timeout) as connection:
         workers = connection.workers
         log(f"scheduler: {args.scheduler}, {workers} workers; backend: {args.backend} on each", file=sys.stderr)

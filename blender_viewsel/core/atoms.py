@@ -19,14 +19,19 @@ from . import measures
 from .errors import ViewselError
 from .visibility import block_shape, block_sums
 
-MAX_PERIOD = 6  # sparser lattices than 1 block in 216 estimate the merging loss too coarsely
+# The sparsest lattice, 1 block in 1000: beyond, the estimate of the merging loss rests on too few blocks
+# (its estimated error says how well it does). A lattice samples about kept voxels / period^3 voxels, whatever
+# the blocks: a 512^3 volume under the default budget needs 1 in 9^3.
+MAX_PERIOD = 10
 SAMPLE_GROUPS = 4  # the lattice is cut into this many groups, whose spread gives the standard error
 # Per lattice period p: the sampled blocks (i, j, k) are those with i + a j + b k = N / 2 (mod N = p^3).
 # Unlike a cubic lattice (every p-th block along each axis), such a lattice samples every layer of
 # blocks along every axis, 1 block in N of it: where the visible mass (and with it the merging loss)
 # crowds into the first layers behind a face, a cubic lattice misses them or hits them too often.
 # (a, b) give the longest shortest vector for each N (a search over the residues prime to N).
-LATTICE_STEPS = {2: (3, 5), 3: (4, 10), 4: (5, 13), 5: (6, 49), 6: (7, 41)}
+LATTICE_STEPS = {
+    2: (3, 5), 3: (4, 10), 4: (5, 13), 5: (6, 49), 6: (7, 41), 7: (18, 129), 8: (11, 191), 9: (14, 136), 10: (21, 141),
+}  # fmt: skip
 # Atoms are stored tile by tile, tiles of TILE^3 atoms: atoms near each other in space then share the JS
 # matrix's chunks, and a chunk no view but a few sees costs the pairs of those few (``measures``).
 TILE = 8
@@ -76,7 +81,9 @@ def plan_atoms(inverse_weight: np.ndarray, budget: int, samples: bool = True) ->
     if budget < 1:
         raise ViewselError(f"--atom-budget must be at least 1, got {budget}")
     kept = inverse_weight > 0
-    block = 1
+    # A block holds at most block^3 kept voxels: start from the edge below which they cannot fit.
+    fitting = budget if budget * 3 // 4 < 1 else budget * 3 // 4
+    block = max(1, int((np.count_nonzero(kept) / fitting) ** (1 / 3)))
     while True:
         grid = block_shape(kept.shape, block)
         counts = block_sums(kept, block)

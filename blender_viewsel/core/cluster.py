@@ -13,8 +13,9 @@ processes here; ``evaluate_volume`` and ``evaluate_series`` are generators like 
 - a single volume: one task prepares it; then the views in groups, each on a worker that read the
   volume once (a group keeps the views a backend sweeps side by side together, so no sum changes).
 - the JS matrix: chunks of atoms as tasks, scattered straight to the workers; their partial matrices
-  add up to the whole (chunk edges fall on multiples of ``ATOMS_PER_TASK`` so that every float32 sum
-  is the one a local run takes).
+  add up to the whole. Chunk edges fall on multiples of ``ATOMS_PER_TASK``, so that every float32 sum is
+  the one a local run takes; a pair whose partial sum rounded below 0 in some chunk (and was clipped
+  there) is taken again over all the atoms.
 
 The client gathers the per-view sums into the same ``SummedMasses`` a local run fills, in the same
 order, and assembles the Result with ``pipeline``'s own steps: with ``--no-timings`` its JSON differs
@@ -85,7 +86,7 @@ def _local_workers(scheduler: str) -> int | None:
     """N of ``local:N`` (``local``: one per core), None for a scheduler's address."""
     if scheduler != "local" and not scheduler.startswith("local:"):
         return None
-    count = scheduler.partition(":")[2] or str(os.cpu_count() or 1)
+    count = scheduler.partition(":")[2] or str(tasks.cores())
     if not count.isdigit() or int(count) < 1:
         raise ViewselError(f"--scheduler local:N needs a number of workers N >= 1, got {scheduler!r}")
     return int(count)
@@ -160,7 +161,7 @@ def connect(scheduler: str, timeout: float = DEFAULT_TIMEOUT) -> Iterator[Cluste
                 f"the Dask scheduler at {scheduler} has no workers after {timeout:g} s: "
                 f"start `dask worker {scheduler}` on each machine"
             ) from None
-        threads = None if count is None else max(1, (os.cpu_count() or 1) // count)
+        threads = None if count is None else max(1, tasks.cores() // count)
         yield Cluster(client, scheduler, local, threads)
 
 

@@ -9,7 +9,7 @@ and ``js_matrix_steps``), in the same order, so that the numbers agree with a lo
 
 A worker process keeps, between the tasks of a run, its recent reads, a single volume's prepared fields
 (the volume is read once per worker, whichever of its tasks comes first) and one backend per task thread.
-Nothing here imports Dask: a task is a plain function of plain, picklable arguments.
+A task is a plain function of plain, picklable arguments (Dask is asked only for a worker's threads).
 """
 
 from __future__ import annotations
@@ -26,9 +26,11 @@ import numpy as np
 from ..gpu.base import ViewSummary, VisibilityBackend
 from .atoms import AtomPlan, plan_atoms
 from .errors import ViewselError
-from .pipeline import PreparedRun, SingleVolume, check_memory, prepare
+from .pipeline import PreparedRun, SingleVolume, check_memory, prepare, scored_copy, step_opacity
 from .progress import run
+from .result import Result
 from .settings import SeriesOptions, Settings
+from .timevarying import VolumeSeries, conditional_fields
 from .transfer_function import TransferFunction
 from .view_sphere import ViewSphere
 from .volume import VolumeData
@@ -181,6 +183,13 @@ class PreparedFacts:
 # ----------------------------------------------------------------------------- a worker's caches
 
 
+def cores() -> int:
+    """The cores this process may run on (a batch system's share of the machine), else the machine's."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
 def _start_backend(name: str, threads: int | None) -> VisibilityBackend:
     from ..gpu import NumpyBackend, select_backend
 
@@ -188,7 +197,7 @@ def _start_backend(name: str, threads: int | None) -> VisibilityBackend:
         try:
             from distributed import get_worker
 
-            threads = max(1, (os.cpu_count() or 1) // get_worker().state.nthreads)
+            threads = max(1, cores() // get_worker().state.nthreads)
         except (ImportError, ValueError):  # not on a worker (a task called directly)
             threads = None
     if name == "numpy":
@@ -292,8 +301,6 @@ def plain_errors(task: Callable) -> Callable:
 @plain_errors
 def survey(job: Job, source: StepSource) -> list[StepFacts]:
     """The facts of the step(s) one read of ``source`` gives: grid, names, values' min and max, scored copy."""
-    from .pipeline import scored_copy
-
     backend = CACHE.backend(job)
     facts = []
     for volume in source.read():
@@ -303,21 +310,27 @@ def survey(job: Job, source: StepSource) -> list[StepFacts]:
     return facts
 
 
-def _step_provider(job: Job, value_range, previous: StepSource | None, current: StepSource):
-    """The series of (previous, current) as a local run sees them: the current step's fields are the last."""
-    from .timevarying import VolumeSeries
+class OneStep(VolumeSeries):
+    """Step ``current`` of a series, its fields as the whole series gives them: from ``conditional_fields``,
+    given the opacity of the step before (all a task needs of it)."""
 
-    steps = [CACHE.read(s) for s in (previous, current) if s is not None]
-    return VolumeSeries(steps, job.tf, job.settings, job.options, CACHE.backend(job), value_range=value_range)
+    def __init__(self, job: Job, value_range, previous: StepSource | None, current: StepSource):
+        backend = CACHE.backend(job)
+        super().__init__([CACHE.read(current)], job.tf, job.settings, job.options, backend, value_range=value_range)
+        self.previous = None if previous is None else scored_copy(CACHE.read(previous), job.settings, backend)
+
+    def fields(self):
+        before = None if self.previous is None else step_opacity(self.previous, self.tf, self.value_range)
+        yield conditional_fields(self.scored[0], before, self.tf, self.value_range, self.settings, self.options)
 
 
 @plain_errors
 def kept_voxels(job: Job, value_range, index: int, previous: StepSource | None, current: StepSource) -> KeptVoxels:
     """The voxels step ``index`` keeps (given the step before it), as bits."""
-    provider = _step_provider(job, value_range, previous, current)
-    scored = provider.scored[-1]
+    provider = OneStep(job, value_range, previous, current)
+    (scored,) = provider.scored
     check_memory(scored.shape, job.sphere.count, provider.budget(), scored.source)
-    *_, (_, inverse) = provider.fields()
+    ((_, inverse),) = provider.fields()
     kept = inverse > 0
     return KeptVoxels({index: int(np.count_nonzero(kept))}, np.packbits(kept.ravel()), kept.shape)
 
@@ -353,9 +366,8 @@ def plan(job: Job, kept: KeptVoxels, budget: int, samples: bool) -> Planned:
 def sweep_step(job: Job, value_range, planned: Planned, previous: StepSource | None, current: StepSource) -> ViewSums:
     """Every view of one step, as the local run sweeps it: in the backend's order, then sorted back."""
     atoms = planned.atoms
-    provider = _step_provider(job, value_range, previous, current)
-    prepared = PreparedRun(provider, provider.budget(), atoms, [0] * len(provider.scored))
-    *_, volume = prepared.volumes()
+    provider = OneStep(job, value_range, previous, current)
+    (volume,) = PreparedRun(provider, provider.budget(), atoms, [0]).volumes()
     directions = job.sphere.directions
     with CACHE.backend(job) as backend:  # closed after: frees the step's fields
         backend.open(volume.fields)
@@ -394,7 +406,7 @@ def js_part(job: Job, probabilities: np.ndarray) -> np.ndarray:
 
 
 @plain_errors
-def evaluate_whole(job: Job, read) -> object:
+def evaluate_whole(job: Job, read) -> Result:
     """One volume evaluated whole on this worker, as a local run would (for a batch of volumes)."""
     from .pipeline import evaluate
 

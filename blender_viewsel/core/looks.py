@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .colour_maps import colour_map, srgb_to_linear, stops
+from .colour_maps import srgb_to_linear, stops
 
 DEFAULT_LOOK = "bone"
 SUPPORT_THRESHOLD = 1e-3  # opacity under which a value shows nothing: the colour map spans the rest
@@ -60,10 +60,6 @@ class Look:
         positions = np.linspace(lo, hi, len(table))
         colours = srgb_to_linear(table)
         return [(float(p), tuple(float(c) for c in rgb)) for p, rgb in zip(positions, colours, strict=True)]
-
-    def colour(self, value: float) -> tuple[float, float, float]:
-        """The sRGB colour of a normalised value spread over [0, 1] (for swatches and pictures)."""
-        return tuple(float(c) for c in colour_map(value, self.colour_map))
 
 
 def opacity_support(points, threshold: float = SUPPORT_THRESHOLD) -> tuple[float, float]:

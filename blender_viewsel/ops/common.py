@@ -1,30 +1,72 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""What several operators share: ViewselError as an error report, and a modal operator that steps a job.
+"""What several operators share: ViewselError as one error report, a failed run leaving the file as it was,
+and a modal operator that steps a job.
 
 Nothing here is registered: the operators in the other modules use these.
 """
 
+import contextlib
 import functools
 import time
 import traceback
 
+import bpy
+
 from ..core.errors import USER_ERRORS, user_error
+from ..scene.properties import options_named_as_shown
+from ..scene.volume import Selection
 
 _STEP_SECONDS = 0.08  # work per timer tick: the UI stays responsive and Esc is seen quickly
 
+# What an operator makes, in the order a failed run removes it: objects first, so their data lose their users.
+_MADE_KINDS = (
+    "objects", "collections", "cameras", "lights", "meshes", "curves", "volumes", "materials", "images",
+    "node_groups", "actions", "worlds",
+)  # fmt: skip
+
 
 def reports_errors(execute):
-    """Decorate an operator's ``execute``: a ViewselError becomes an error report and ``{"CANCELLED"}``."""
+    """Decorate an operator's ``execute``: a ViewselError becomes one error report and ``{"CANCELLED"}``.
+
+    Inside, an option's error names it as the panel shows it ("Regions", not "--partitions"), and a
+    failed run leaves the file as it was (``kept_on_error``).
+    """
 
     @functools.wraps(execute)
     def wrapper(self, context):  # NOTE: exactly (self, context): Blender checks the argument count
         try:
-            return execute(self, context)
+            with kept_on_error(context), options_named_as_shown():
+                return execute(self, context)
         except USER_ERRORS as error:
             self.report({"ERROR"}, str(user_error(error)))
             return {"CANCELLED"}
 
     return wrapper
+
+
+@contextlib.contextmanager
+def kept_on_error(context):
+    """On any error in the block, remove the datablocks it made and put the selection and active object back.
+
+    NOTE: for work done in one go: between a modal run's steps the user may make things of their own,
+    so a job removes only what it made itself (``Job.cleanup``).
+    """
+    before = {kind: {block.as_pointer() for block in getattr(bpy.data, kind)} for kind in _MADE_KINDS}
+    selection = Selection(getattr(context, "view_layer", None))
+    try:
+        yield
+    except BaseException:
+        # NOTE: the selection first, while every object it sees is still there: Blender 4.5 crashes iterating
+        # a view layer whose objects were removed a moment ago.
+        selection.restore()
+        for kind in _MADE_KINDS:
+            blocks = getattr(bpy.data, kind)
+            for block in [b for b in blocks if b.as_pointer() not in before[kind]]:
+                try:
+                    blocks.remove(block)
+                except Exception as error:  # noqa: BLE001 - putting back must not hide the error being reported
+                    print(f"ViewSel: cannot remove {block!r} after a failed run: {error}")
+        raise
 
 
 class JobOperatorMixin:
@@ -43,6 +85,7 @@ class JobOperatorMixin:
     cancelled_report = ({"INFO"}, "Cancelled")
     _job = None
     _timer = None
+    _scene_name = ""
 
     def make_job(self, context):
         raise NotImplementedError
@@ -52,16 +95,19 @@ class JobOperatorMixin:
 
     def _start(self, context) -> bool:
         try:
-            self._job = self.make_job(context)
+            with options_named_as_shown():
+                self._job = self.make_job(context)
         except USER_ERRORS as error:
             self.report({"ERROR"}, str(user_error(error)))
             return False
+        self._scene_name = context.scene.name
         for warning in self._job.warnings:
             self.report({"WARNING"}, warning)
         return True
 
     def _finish(self, context):
-        self._job.store(context.scene)
+        # Into the scene the run began in, should the user have switched scenes meanwhile.
+        self._job.store(bpy.data.scenes.get(self._scene_name) or context.scene)
         result = self._job.result
         for note in result.notes:
             self.report({"INFO"}, note)
@@ -69,18 +115,19 @@ class JobOperatorMixin:
 
     def execute(self, context):
         # The background path (scripts, tests): timers do not run there, so the work runs here.
-        if not self._start(context):
-            return {"CANCELLED"}
         try:
-            self._job.run()
-            return self._finish(context)
+            with kept_on_error(context):
+                if not self._start(context):
+                    return {"CANCELLED"}
+                try:
+                    self._job.run()
+                    return self._finish(context)
+                except BaseException:
+                    self._close_job()  # undo what the job made; a bug's traceback still shows
+                    raise
         except USER_ERRORS as error:
-            self._close_job()
             self.report({"ERROR"}, str(user_error(error)))
             return {"CANCELLED"}
-        except BaseException:
-            self._close_job()  # undo what the job made, then let the traceback show
-            raise
 
     def invoke(self, context, event):
         if context.window is None:
@@ -103,10 +150,13 @@ class JobOperatorMixin:
             return {"PASS_THROUGH"}
         deadline = time.perf_counter() + _STEP_SECONDS
         try:
-            while time.perf_counter() < deadline:
-                if self._job.step():
-                    self._end(context)
-                    return self._finish(context)
+            self._job.check_object()  # deleted or undone since the last tick: stop now, not at the end
+            while not self._job.step():  # at least one step a tick
+                if time.perf_counter() >= deadline:
+                    self._status(context)
+                    return {"RUNNING_MODAL"}
+            self._end(context)
+            return self._finish(context)
         except USER_ERRORS as error:
             self._fail(context, str(user_error(error)))
             return {"CANCELLED"}
@@ -115,8 +165,6 @@ class JobOperatorMixin:
             message = " ".join(str(error).split()) or "no message"
             self._fail(context, f"Unexpected error: {type(error).__name__}: {message}")
             return {"CANCELLED"}
-        self._status(context)
-        return {"RUNNING_MODAL"}
 
     def cancel(self, context):
         """Esc, or Blender ending the modal operator (a file load, the window closing): stop, store nothing."""

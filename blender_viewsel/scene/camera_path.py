@@ -24,6 +24,7 @@ from mathutils import Matrix
 from ..core import framing
 from ..core.errors import ViewselError
 from . import cameras
+from .volume import sequence_numbers
 
 RIG_TAG = "viewsel_path_of"  # custom property naming the volume (or "") a rig object belongs to
 
@@ -33,16 +34,16 @@ def step_frames(steps: list[dict], volume_object=None, scene=None, frames_per_st
     scene = scene or bpy.context.scene
     volume = getattr(volume_object, "data", None)
     if isinstance(volume, bpy.types.Volume) and volume.is_sequence:
-        numbers = [s.get("frame") for s in steps]
-        if any(n is None for n in numbers):
-            numbers = list(range(1, len(steps) + 1))
+        # The steps' files, numbered as scene.volume.import_series numbers them (0..n-1 stays 0..n-1).
+        numbers = sequence_numbers([s.get("frame") for s in steps])
         # Blender shows file number n at scene frame n - 1 - frame_offset + frame_start.
-        frames = [int(n) - 1 - volume.frame_offset + volume.frame_start for n in numbers]
+        frames = [n - 1 - volume.frame_offset + volume.frame_start for n in numbers]
         shown = range(volume.frame_start, volume.frame_start + volume.frame_duration)
-        if volume.frame_duration and not (frames[0] in shown and frames[-1] in shown):
+        if not (frames[0] in shown and frames[-1] in shown):
+            showing = f"frames {shown.start}..{shown.stop - 1}" if shown else "no frame"
             raise ViewselError(
                 f"the path's {len(steps)} steps fall on frames {frames[0]}..{frames[-1]}, but the volume sequence "
-                f"{volume.name!r} shows frames {shown.start}..{shown.stop - 1}: evaluate this sequence's files"
+                f"{volume_object.name!r} shows {showing}: evaluate this sequence's files"
             )
         return frames
     if frames_per_step < 1:

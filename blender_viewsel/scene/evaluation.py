@@ -72,19 +72,22 @@ class Job:
 
     def store(self, scene) -> None:
         """Write the result; a clear error when the volume object was deleted while the job ran."""
-        if not self._object_alive():
-            raise ViewselError(
-                f"the volume object {self.object_name!r} was deleted during the run: nothing was stored; run it again"
-            )
+        self.check_object()
         self._store(scene, self.obj, self.result)
         self.stored = True
 
-    def _object_alive(self) -> bool:
+    def check_object(self) -> None:
+        """Refuse to go on when the volume object was deleted (or undone) since the job began; a rename is fine."""
         try:
             name = self.obj.name  # a removed object's reference raises ReferenceError
+            alive = bpy.data.objects.get(name) == self.obj
         except ReferenceError:
-            return False
-        return bpy.data.objects.get(name) == self.obj
+            alive = False
+        if not alive:
+            raise ViewselError(
+                f"the volume object {self.object_name!r} was deleted (or undone) during the run: nothing was stored; "
+                "run it again"
+            )
 
 
 class EvaluationJob(Job):
@@ -99,11 +102,12 @@ class EvaluationJob(Job):
         obj = obj or volume.active_volume(context)
         tf = material.transfer_function(obj)
         data = volume.read_object_volume(obj)
+        changed = volume.changed_range_warning(obj, [data])
+        warnings = [changed] if changed else []
         importance = None
         if props.importance_path:
             importance = read_importance(bpy.path.abspath(props.importance_path), data)
         settings, sphere, backend_name = run_inputs(props)
-        warnings: list[str] = []
         backend, reason = select_backend(backend_name, log=warnings.append)
         generator = evaluate(data, tf, sphere, backend, settings, importance)
         super().__init__(generator, store_result, obj, warnings, reason)

@@ -4,11 +4,12 @@
 - **Lights**: suns in a "ViewSel Lights" collection of the scene's own, children of a rig (an Empty at
   the volume's centre) that copies the rotation of the camera it follows: each view is lit the same way.
   Applying a look again replaces them; the user's own lights are never touched.
-- **World**: "ViewSel World", one per scene: the look's soft light for everything but camera rays, which see its
-  backdrop (a Light Path's Is Camera Ray mixes the two). A world of the user's that it replaces keeps a
-  fake user, so saving the file does not lose it.
-- **Render settings**: the view transform, its contrast look, exposure and volume bounces. They stay
-  set, for the user to edit; the stills put back only what they change themselves.
+- **World**: "ViewSel World", one per scene: the look's soft light for everything but camera rays,
+  which see its backdrop (a Light Path's Is Camera Ray mixes the two). A world of the user's that it
+  replaces keeps a fake user, so saving the file does not lose it.
+- **Render settings**: the view transform, its contrast look, exposure, volume bounces (Cycles), volume
+  shadows and froxel size (EEVEE). They stay set, for the user to edit; the stills put back only what
+  they change themselves.
 """
 
 from __future__ import annotations
@@ -216,4 +217,4 @@ def set_render_settings(scene, look: Look) -> None:
     scene.cycles.volume_bounces = look.volume_bounces
     eevee = scene.eevee
     eevee.use_volumetric_shadows = True
-    eevee.volumetric_samples = max(eevee.volumetric_samples, 64)
+    eevee.volumetric_tile_size = "4"  # finer than the default 8 pixels: a scan's detail, not a fog's

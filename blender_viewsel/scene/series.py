@@ -61,7 +61,7 @@ class SeriesJob(Job):
     def __init__(self, context, log=print):
         from ..core import timevarying
         from ..gpu import select_backend
-        from . import material
+        from . import material, volume
         from .evaluation import run_inputs
 
         props = context.scene.viewsel_series
@@ -72,7 +72,8 @@ class SeriesJob(Job):
             options.check_values()
         obj, steps, undo, self.source = _series_object(context, props)
         try:
-            warnings: list[str] = []
+            changed = volume.changed_range_warning(obj, steps) if undo is None else None
+            warnings = [changed] if changed else []
             backend, reason = select_backend(backend_name, log=warnings.append)
             tf = material.transfer_function(obj)
             generator = timevarying.evaluate_series(steps, tf, sphere, backend, settings, options)
@@ -92,7 +93,11 @@ def _series_object(context, props):
     path = bpy.path.abspath(props.source) if props.source else ""
     if path and not (volume.is_sequence(obj) and _same_source(path, obj.get(volume.PROP_SOURCE))):
         undo = _ImportUndo(context)
-        undo.obj, steps = volume.import_series(context, path, props.grid or None, written=undo.files)
+        try:
+            undo.obj, steps = volume.import_series(context, path, props.grid or None, written=undo.files)
+        except BaseException:
+            undo()  # the files written, should linking the object fail
+            raise
         return undo.obj, steps, undo, f"the Series path {props.source!r}"
     if volume.is_sequence(obj):
         return obj, volume.sequence_steps(obj), None, f"the active volume sequence {obj.name!r}"
@@ -111,47 +116,49 @@ def _same_source(path: str, stored) -> bool:
 
 
 class _ImportUndo:
-    """Removes an object brought in for a job (its data, material and written .vdb files) and restores the selection."""
+    """Removes an object brought in for a job (its data, material and written .vdb files) and restores the selection.
+
+    It holds references, not names, so a rename during the run does not lose track; what is gone already
+    (deleted by the user, or undone) is passed over.
+    """
 
     def __init__(self, context):
-        view_layer = context.view_layer
-        self.view_layer = view_layer
-        self.active = view_layer.objects.active.name if view_layer.objects.active is not None else None
-        self.selected = [o.name for o in view_layer.objects.selected]
+        from .volume import Selection
+
+        self.selection = Selection(context.view_layer)
         self.files: list = []
-        self.obj = None
+        self.made: list = []  # the object, then its data and materials
+
+    @property
+    def obj(self):
+        return self.made[0] if self.made else None
+
+    @obj.setter
+    def obj(self, obj) -> None:
+        self.made = [obj, obj.data, *(m for m in obj.data.materials if m is not None)]
 
     def __call__(self) -> None:
-        obj, self.obj = self.obj, None
-        if obj is not None:
-            _remove_object(obj)
+        made, self.made = self.made, []
+        _remove_made(made)
         for path in self.files:
             try:
                 os.remove(path)
             except OSError:
                 pass
         self.files = []
-        objects = self.view_layer.objects
-        for name in self.selected:
-            other = objects.get(name)
-            if other is not None:
-                other.select_set(True)
-        objects.active = objects.get(self.active) if self.active else None
+        self.selection.restore()
 
 
-def _remove_object(obj) -> None:
-    """Remove a volume object, and its data and materials when nothing else uses them."""
-    try:
-        data = obj.data
-        materials = [m for m in data.materials if m is not None]
-        bpy.data.objects.remove(obj)
-        if data.users == 0:
-            bpy.data.volumes.remove(data)
-        for m in materials:
-            if m.users == 0:
-                bpy.data.materials.remove(m)
-    except ReferenceError:  # the user deleted it already
-        pass
+def _remove_made(made) -> None:
+    """Remove an object, then its data and materials where nothing else uses them; each one already gone is skipped."""
+    for block in made:
+        try:
+            if isinstance(block, bpy.types.Object):
+                bpy.data.objects.remove(block)
+            elif block.users == 0:
+                (bpy.data.volumes if isinstance(block, bpy.types.Volume) else bpy.data.materials).remove(block)
+        except ReferenceError:  # the user deleted it already, or an undo did
+            pass
 
 
 # ----------------------------------------------------------------------------- the stored result
@@ -162,8 +169,7 @@ def store_series_result(scene, obj, result) -> None:
     from ..core.drawing import write_entropy_plot
 
     props = scene.viewsel_series
-    props.result_json = result.to_json()
-    props.result_object = obj
+    # The plot first: when it cannot be written, the scene keeps its earlier result.
     path = os.path.join(bpy.app.tempdir or bpy.utils.user_resource("DATAFILES"), "viewsel_series_plot.png")
     write_entropy_plot(result, path)
     image = bpy.data.images.get(PLOT_IMAGE)
@@ -175,6 +181,8 @@ def store_series_result(scene, obj, result) -> None:
         image.reload()
     image.pack()  # the temp folder goes away with the session; the plot stays with the file
     props.plot_image = image
+    props.result_json = result.to_json()
+    props.result_object = obj
 
 
 def stored_series_result(scene) -> Result:

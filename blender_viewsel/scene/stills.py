@@ -81,7 +81,7 @@ def render_stills(scene, folder, options: StillsOptions | None = None, log=print
     written = []
     with render_setup(scene, options, log) as change, looks.following(scene):
         for cam in shots:
-            _keep_field_of_view(change, cam, framed_for[cam.name], scene)
+            keep_field_of_view(change, cam, framed_for[cam.name], scene)
             path = folder / f"view_{cam[cameras.PROP_RANK]:02d}.png"
             scene.camera = cam
             looks.follow(scene, cam)
@@ -96,7 +96,7 @@ def render_stills(scene, folder, options: StillsOptions | None = None, log=print
     return written
 
 
-def _keep_field_of_view(change, cam, fov: float, scene) -> None:
+def keep_field_of_view(change, cam, fov: float, scene) -> None:
     """Zoom a perspective camera so that its narrower field of view is ``fov`` at the scene's aspect now."""
     data = cam.data
     now = cameras.field_of_view(data, scene)

@@ -86,7 +86,8 @@ def render_tour(scene, target, options: StillsOptions | None = None, log=print) 
     """Render the tour to a video (``target`` a file: H.264 in MPEG-4) or to PNG frames (``target`` a folder).
 
     Checked before anything renders: a tour, FFmpeg in this Blender for a video, an even picture size
-    and an opaque background for a video, a folder that takes files. Every setting is put back.
+    and an opaque background for a video, a folder that takes files. Every setting is put back, the
+    camera's lens too (zoomed, as the stills are, to keep the framing at another aspect).
     """
     options = options or StillsOptions()
     options.check_values()
@@ -101,7 +102,9 @@ def render_tour(scene, target, options: StillsOptions | None = None, log=print) 
         output = folder / os.path.basename(target)
     else:
         output = stills.make_folder(target, "frames folder")
+    framed_for = cameras.field_of_view(camera.data, scene)
     with stills.render_setup(scene, options, log) as change, looks.following(scene):
+        stills.keep_field_of_view(change, camera, framed_for, scene)
         change(scene, "camera", camera)
         looks.follow(scene, camera)
         change(scene, "frame_start", first)

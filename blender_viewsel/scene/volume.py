@@ -3,12 +3,18 @@
 
 from __future__ import annotations
 
+import contextlib
+import glob
+import math
 import os
+import re
+import stat
 from pathlib import Path
 
 import bpy
 
 from ..core.errors import ViewselError
+from ..core.paths import file_status, not_a_file
 
 # Custom properties on a volume object: the data range the material's Map Range was built from,
 # the grid scored, and the file it came from.
@@ -58,14 +64,52 @@ def volume_folder() -> tuple[Path, str]:
     return folder, str(folder)
 
 
-def _made_volume_folder() -> tuple[Path, str]:
-    """``volume_folder()``, created if it is not there yet."""
+def _folder_advice() -> str:
+    """What a user can do about a volume folder that cannot be written."""
+    if bpy.data.filepath:
+        return "converted volumes go beside the .blend: save it in a folder you can write"
+    return "choose a Volume Cache Folder you can write in the add-on's preferences"
+
+
+def _checked_volume_folder() -> tuple[Path, str]:
+    """``volume_folder()``, refused before anything is read when it, or the folder it would be made in, is not writable.
+
+    NOTE: only checked here; ``_made_volume_folder`` makes it once there is something to write, so a
+    volume that cannot be read leaves no empty folder behind.
+    """
     folder, stored = volume_folder()
+    for place in (folder, *folder.parents):
+        status = file_status(place)
+        if status is None:
+            continue
+        if not stat.S_ISDIR(status.st_mode):
+            raise ViewselError(f"cannot make the volume folder: {place} is a file; {_folder_advice()}", folder)
+        if not os.access(place, os.W_OK | os.X_OK):
+            raise ViewselError(f"cannot write the volume folder: {place} is read-only; {_folder_advice()}", folder)
+        break
+    return folder, stored
+
+
+def _made_volume_folder(folder: Path) -> None:
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as error:
-        raise ViewselError(f"cannot make the volume folder ({error.strerror})", folder) from None
-    return folder, stored
+        raise ViewselError(f"cannot make the volume folder ({error.strerror}); {_folder_advice()}", folder) from None
+
+
+def _write_vdb(volume, path: Path) -> Path:
+    """``vdb.write_vdb``, its error saying what the user can do."""
+    from ..core.formats import vdb
+
+    try:
+        return vdb.write_vdb(volume, path)
+    except ViewselError as error:
+        raise ViewselError(f"{error.message}; {_folder_advice()}", error.path) from None
+
+
+def _stored_path(folder: Path, stored: str, name: str) -> str:
+    """How the volume data keeps the path of file ``name`` in the volume folder: relative to the .blend when it is."""
+    return stored.rstrip("/\\") + "/" + name if stored.startswith("//") else str(folder / name)
 
 
 def _free_name(folder: Path, stem: str) -> str:
@@ -80,23 +124,24 @@ def _free_name(folder: Path, stem: str) -> str:
 def import_volume(context, path: str, *, grid: str | None = None, **read_options) -> bpy.types.Object:
     """Read ``path``, write it as .vdb unless it is one, and link a volume object with the TF material.
 
-    Everything that can fail (reading, writing) happens before any datablock is made, so a
-    failure leaves the file as it was.
+    Everything that can fail (the volume folder, reading, writing) happens before any datablock is
+    made, so a failure leaves the file as it was.
     """
     from ..core.formats import read_volume, vdb
 
     path = os.fspath(path)
+    converted = not path.lower().endswith(".vdb")
+    if converted:
+        folder, stored = _checked_volume_folder()
     volume = read_volume(path, grid=grid, **read_options)
-    if path.lower().endswith(".vdb"):
-        vdb_path = path
-        # NOTE: the reader's own grid choice, so the material shows the grid that was read.
-        grid_name = vdb.chosen_grid(path, grid)
-    else:
-        folder, stored = _made_volume_folder()
+    if converted:
+        _made_volume_folder(folder)
         name = _free_name(folder, volume.name)
-        vdb.write_vdb(volume, folder / name)
-        vdb_path = stored.rstrip("/\\") + "/" + name if stored.startswith("//") else str(folder / name)
-        grid_name = "density"
+        _write_vdb(volume, folder / name)
+        vdb_path, grid_name = _stored_path(folder, stored, name), "density"
+    else:
+        # NOTE: the reader's own grid choice, so the material shows the grid that was read.
+        vdb_path, grid_name = os.path.abspath(path), vdb.chosen_grid(path, grid)
     data = bpy.data.volumes.new(volume.name)
     data.filepath = vdb_path
     return _link_volume_object(context, volume.name, data, [volume], grid_name, path)
@@ -126,52 +171,143 @@ def _link_volume_object(context, name: str, data, volumes, grid_name: str, sourc
     return obj
 
 
+class Selection:
+    """The selected objects and the active one of a view layer (None: none), to put back after a failed run.
+
+    Kept by pointer, so a rename does not lose track and an object deleted meanwhile is passed over.
+    """
+
+    def __init__(self, view_layer):
+        self.view_layer = view_layer
+        objects = getattr(view_layer, "objects", None)
+        self.selected = set() if objects is None else {o.as_pointer() for o in objects.selected}
+        active = None if objects is None else objects.active
+        self.active = None if active is None else active.as_pointer()
+
+    def restore(self) -> None:
+        try:
+            objects = self.view_layer.objects
+        except (AttributeError, ReferenceError):  # no view layer, or it went away with an undo
+            return
+        for obj in objects:
+            if obj is None:  # NOTE: a view layer lists an object removed a moment ago as None until it updates
+                continue
+            wanted = obj.as_pointer() in self.selected
+            if obj.select_get() != wanted:
+                with contextlib.suppress(RuntimeError):  # one that cannot be selected (hidden in this layer)
+                    obj.select_set(wanted)
+        objects.active = next((o for o in objects if o is not None and o.as_pointer() == self.active), None)
+
+
+def changed_range_warning(obj, volumes) -> str | None:
+    """A warning when the data read now span another range than at import: the file changed on disk since.
+
+    The material's Map Range (what renders and what is scored) still maps the range it was given.
+    """
+    stored = obj.get(PROP_RANGE)
+    if stored is None or len(stored) != 2:
+        return None
+    then, now = (float(stored[0]), float(stored[1])), _value_range(volumes)
+    tolerance = 1e-6 * (then[1] - then[0])
+    if all(math.isclose(a, b, rel_tol=1e-5, abs_tol=tolerance) for a, b in zip(then, now, strict=True)):
+        return None
+    return (
+        f"the data of volume {obj.name!r} now span {now[0]:.4g}..{now[1]:.4g}, not {then[0]:.4g}..{then[1]:.4g} as "
+        "at import (its file changed on disk since): the material still maps the old range; import it again"
+    )
+
+
+# ----------------------------------------------------------------------------- volume sequences
+
+# Blender's rule for a sequence's files (BLI_path_frame_get): the digits just before the extension.
+_SEQUENCE_NAME = re.compile(r"^(.*?)(\d+)(\.[^.]*)$")
+
+
+def sequence_numbers(frames) -> list[int]:
+    """The file number of each step of a volume sequence, from the steps' frame numbers (None: none).
+
+    Steps numbered one by one (0..7, 1..8, 7..14) keep their numbers, so a step lands on the frame that
+    shows its file; any other numbering (none, a gap, one 4D file) cannot name a sequence's files,
+    which ``import_series`` then writes numbered 1..n.
+    """
+    frames = list(frames)
+    if frames and None not in frames and frames == list(range(frames[0], frames[0] + len(frames))):
+        return [int(f) for f in frames]
+    return list(range(1, len(frames) + 1))
+
+
+def sequence_file(first: Path, number: int) -> Path | None:
+    """The file Blender loads for file number ``number`` of the sequence ``first`` is in (None: no number)."""
+    match = _SEQUENCE_NAME.match(first.name)
+    if match is None:
+        return None
+    prefix, digits, extension = match.groups()
+    return first.with_name(f"{prefix}{number:0{len(digits)}d}{extension}")
+
+
+def _is_blender_sequence(files: list[Path], numbers: list[int]) -> bool:
+    """Whether a volume sequence of ``files[0]`` loads exactly ``files`` as file numbers ``numbers``."""
+    pairs = zip(files, numbers, strict=True)
+    return all(f.suffix.lower() == ".vdb" and sequence_file(files[0], n) == f for f, n in pairs)
+
+
 def _free_stem(folder: Path, stem: str) -> str:
     candidate, n = stem, 1
-    while any(folder.glob(f"{candidate}_[0-9][0-9][0-9][0-9].vdb")):
+    while any(folder.glob(f"{glob.escape(candidate)}_[0-9]*.vdb")):
         n += 1
         candidate = f"{stem}.{n:03d}"
     return candidate
 
 
-def import_series(context, source: str, grid: str | None, written: list | None = None):
+def _write_sequence(steps, numbers: list[int], folder: Path, stored: str) -> tuple[list[Path], str]:
+    """Write ``steps`` as the .vdb files numbered ``numbers`` of a new sequence: (the files, the first as stored).
+
+    A failure removes the files written so far.
+    """
+    _made_volume_folder(folder)
+    stem = _free_stem(folder, steps[0].name.rstrip("0123456789_-.") or "series")
+    files, target = [], None
+    try:
+        for number, step in zip(numbers, steps, strict=True):
+            target = folder / f"{stem}_{number:04d}.vdb"
+            files.append(_write_vdb(step, target))
+    except BaseException:
+        for done in [*files, target]:
+            if done is not None:
+                Path(done).unlink(missing_ok=True)
+        raise
+    return files, _stored_path(folder, stored, files[0].name)
+
+
+def import_series(context, source, grid: str | None, written: list | None = None):
     """Read a series and link it as a volume sequence object with the transfer-function material.
 
-    A VDB series is used as it is; any other is written as numbered .vdb files first (their paths
-    appended to ``written`` when it is given; none are left behind when writing fails).
-    Returns (object, steps). The object shows step i at frame ``scene.frame_start + i``.
+    A VDB series that Blender can show as a sequence is used as it is; any other is written as
+    numbered .vdb files first (their paths appended to ``written`` when it is given; none are left
+    behind when writing fails). Returns (object, steps). Each step shows at the frame that
+    ``sequence_numbers`` gives its file: the first step at ``scene.frame_start``, whatever its number.
     """
     from ..core import series
-    from ..core.formats import vdb, volume_extension
+    from ..core.formats import vdb
 
     steps = series.read_series(source, grid=grid)
-    first = Path(steps[0].source)
-    if volume_extension(first) == ".vdb" and all(s.source.lower().endswith(".vdb") for s in steps):
-        files = [Path(s.source) for s in steps]
-        grid_name = vdb.chosen_grid(first, grid)
+    files = [Path(s.source) for s in steps]
+    numbers = sequence_numbers([series.frame_number(f) for f in files])
+    if _is_blender_sequence(files, numbers):
+        first, grid_name = os.path.abspath(files[0]), vdb.chosen_grid(files[0], grid)
     else:
-        folder, _ = _made_volume_folder()
-        stem = _free_stem(folder, steps[0].name.rstrip("0123456789_-.") or "series")
-        files, target = [], None
-        try:
-            for i, step in enumerate(steps):
-                target = folder / f"{stem}_{i + 1:04d}.vdb"
-                files.append(vdb.write_vdb(step, target))
-        except BaseException:
-            for done in [*files, target]:
-                if done is not None:
-                    Path(done).unlink(missing_ok=True)
-            raise
+        folder, stored = _checked_volume_folder()
+        files, first = _write_sequence(steps, numbers, folder, stored)
         if written is not None:
             written.extend(str(f) for f in files)
         grid_name = "density"
-    data = bpy.data.volumes.new(first.stem)
-    data.filepath = str(files[0])
+    data = bpy.data.volumes.new(Path(steps[0].source).stem)
+    data.filepath = first
     data.is_sequence = True
     data.frame_duration = len(files)
     data.frame_start = context.scene.frame_start
-    # Blender shows file number n at frame n - 1 - offset + start: the first file at frame_start.
-    data.frame_offset = (series.frame_number(files[0]) or 1) - 1
+    # Blender shows file number n at scene frame n - 1 - frame_offset + frame_start: the first at frame_start.
+    data.frame_offset = numbers[0] - 1
     return _link_volume_object(context, data.name, data, steps, grid_name, source), steps
 
 
@@ -187,16 +323,25 @@ def vdb_path(obj) -> str:
     return bpy.path.abspath(obj.data.filepath, library=obj.data.library)
 
 
+def _check_on_disk(path: Path, what: str) -> None:
+    """Refuse ``path`` unless it is a regular file (``what``: which file, for the message)."""
+    problem = not_a_file(path)
+    if problem is None:
+        return
+    if problem == "no such file":
+        problem = "is missing on disk (moved or deleted since the import?)"
+    raise ViewselError(f"{what} is {problem[3:] if problem.startswith('is ') else 'a ' + problem}", path)
+
+
 def read_object_volume(obj):
     """The VolumeData of a volume object, read from its .vdb (the grid the material shows)."""
     from ..core.formats import read_volume
 
-    path = vdb_path(obj)
-    if not obj.data.filepath or not os.path.isfile(path):
-        raise ViewselError(f"the .vdb file of volume {obj.name!r} is missing on disk", path or None)
-    grid = obj.get(PROP_GRID) or None
-    volume = read_volume(path, grid=grid)
-    return volume
+    if not obj.data.filepath:
+        raise ViewselError(f"volume {obj.name!r} has no .vdb file set")
+    path = Path(vdb_path(obj))
+    _check_on_disk(path, f"the .vdb file of volume {obj.name!r}")
+    return read_volume(path, grid=obj.get(PROP_GRID) or None)
 
 
 def is_sequence(obj) -> bool:
@@ -205,15 +350,22 @@ def is_sequence(obj) -> bool:
 
 
 def sequence_steps(obj):
-    """The steps of a volume sequence object, in frame order (as many as the sequence shows)."""
+    """The steps a volume sequence object shows, in frame order: every file it shows must be on disk.
+
+    Blender shows file number ``1 + frame_offset + i`` at frame ``frame_start + i``, for the sequence's
+    ``frame_duration`` frames (none when that is 0).
+    """
     from ..core import series
 
-    files = series.sequence_files(vdb_path(obj))
-    # Blender shows file number 1 + frame_offset at frame_start, then frame_duration files (0: all).
     volume = obj.data
-    lo = 1 + volume.frame_offset
-    hi = volume.frame_offset + volume.frame_duration if volume.frame_duration else float("inf")
-    shown = [f for f in files if lo <= (series.frame_number(f) or 0) <= hi]
-    if not shown:
-        raise ViewselError(f"volume {obj.name!r} shows files {lo} on, but its sequence has no such file", files[0])
-    return series.read_series([str(f) for f in shown], grid=obj.get(PROP_GRID) or None)
+    first = Path(vdb_path(obj))
+    if volume.frame_duration < 1:
+        raise ViewselError(f"the volume sequence {obj.name!r} shows no frame: set its Frames", first)
+    files = []
+    for i in range(volume.frame_duration):
+        path = sequence_file(first, 1 + volume.frame_offset + i)
+        if path is None:
+            raise ViewselError(f"volume {obj.name!r} is a sequence, but its file name has no frame number", first)
+        _check_on_disk(path, f"the file that volume {obj.name!r} shows at frame {volume.frame_start + i}")
+        files.append(path)
+    return series.read_series(files, grid=obj.get(PROP_GRID) or None)

@@ -150,6 +150,9 @@ class _Broken:
     warnings: list = []
     closed = False
 
+    def check_object(self):
+        pass
+
     def step(self):
         raise RuntimeError("boom\nsecond line")
 
@@ -183,7 +186,7 @@ def test_volume_deleted_during_the_run_is_a_clear_message(ball_npy, fast_setting
         return run(job)
 
     monkeypatch.setattr(evaluation.Job, "run", run_and_delete)
-    with pytest.raises(RuntimeError, match="was deleted during the run"):
+    with pytest.raises(RuntimeError, match=r"was deleted \(or undone\) during the run"):
         bpy.ops.viewsel.evaluate_views()
     assert not bpy.context.scene.viewsel.result_json
 

@@ -24,7 +24,17 @@ from ..errors import ViewselError
 from ..paths import os_error
 from ..volume import VolumeData
 from . import netcdf, nifti, npy, nrrd, raw, vdb
-from .common import Format, ReadOptions, check_file, describe_error, finish_volume, library_messages, user_path
+from .common import (
+    OPTION_MARK,
+    Format,
+    ReadOptions,
+    check_file,
+    describe_error,
+    finish_volume,
+    library_messages,
+    option_error,
+    user_path,
+)
 
 FORMATS: tuple[Format, ...] = (vdb.FORMAT, npy.FORMAT, nrrd.FORMAT, nifti.FORMAT, raw.FORMAT, netcdf.FORMAT)
 
@@ -93,7 +103,7 @@ def read_volume(
     path = user_path(path)
     check_file(path)
     if step is not None and (not isinstance(step, (int, np.integer)) or isinstance(step, bool) or step < 0):
-        raise ViewselError(f"--step must be a non-negative integer, got {step!r}", path)
+        raise option_error("step", f"{OPTION_MARK} must be a non-negative integer, got {step!r}", path)
     fmt = _volume_format(path)
     notes: list[str] = []
     try:

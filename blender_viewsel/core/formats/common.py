@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ViewselError
+from ..options import OPTION_MARK, OptionError
 from ..paths import check_file, user_path  # noqa: F401 -- every format module takes them from here
 from ..volume import VolumeData
 
@@ -69,6 +70,17 @@ class Format:
     read: Reader | None = None
     time_steps: StepCounter | None = None
     read_series: SeriesReader | None = None
+
+
+def option_error(name: str, message: str, path) -> OptionError:
+    """The error of reading option ``name`` (a ``ReadingOptions`` one, or ``max_resolution``), named in ``message``
+    by ``OPTION_MARK``: each front end names it as it shows it (``--nan-as-zero``, "NaN as Empty" in the panel).
+    """
+    # NOTE: imported here, so that reading a file does not import the settings and what they describe.
+    from ..settings import ReadingOptions, Settings
+
+    options = Settings if name == "max_resolution" else ReadingOptions
+    return OptionError(options.described_option(name), message, path)
 
 
 def describe_error(e: BaseException) -> str:
@@ -139,9 +151,10 @@ def check_dense_read(shape, held_bytes: int, path: Path, what: str = "the volume
     needed = voxels * (held_bytes + 4 + 1)  # and the float32 copy and its NaN mask
     free = available_memory()
     if free is not None and needed > free:
-        raise ViewselError(
+        raise option_error(
+            "max_resolution",
             f"{what} spans {shape_text(shape)} voxels: {needed / 2**30:.1f} GiB to read, {free / 2**30:.1f} GiB "
-            "free, too large to read densely; --max-resolution cannot help, as a file is read whole before it is "
+            f"free, too large to read densely; {OPTION_MARK} cannot help, as a file is read whole before it is "
             "downsampled: crop it or resample it to coarser voxels first",
             path,
         )
@@ -183,7 +196,9 @@ def step_index(shape: tuple[int, ...], step: int | None, path: Path, axis: int =
     """The step to take along ``axis`` of a 4D ``shape`` (None for a 3D one), or the error ``step`` earns."""
     if len(shape) == 3:
         if step not in (None, 0):
-            raise ViewselError(f"--step {step} given, but the file holds one 3D volume, not a time series", path)
+            raise option_error(
+                "step", f"{OPTION_MARK} {step} given, but the file holds one 3D volume, not a time series", path
+            )
         return None
     if len(shape) == 4:
         count = shape[axis]
@@ -191,7 +206,9 @@ def step_index(shape: tuple[int, ...], step: int | None, path: Path, axis: int =
         if count == 0:
             raise ViewselError(f"empty time series (shape {shape})", path)
         if index >= count:
-            raise ViewselError(f"--step {index} is out of range: the file has {count} steps (0..{count - 1})", path)
+            raise option_error(
+                "step", f"{OPTION_MARK} {index} is out of range: the file has {count} steps (0..{count - 1})", path
+            )
         return index
     raise ViewselError(f"expected a 3D volume or a 4D time series, got shape {shape}", path)
 
@@ -221,7 +238,7 @@ def finish_volume(
     if bad:
         _check_float32_range(source, finite, path)
         if not nan_as_zero:
-            raise ViewselError(f"{bad} voxels are NaN or Inf; pass --nan-as-zero to treat them as empty", path)
+            raise option_error("nan_as_zero", f"{bad} voxels are NaN or Inf; {OPTION_MARK} treats them as empty", path)
         if bad == data.size:
             raise ViewselError("every voxel is NaN or Inf", path)
         # The lowest finite value keeps the transfer function's range intact; 0 could lie outside the data's

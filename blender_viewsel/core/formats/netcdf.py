@@ -18,7 +18,17 @@ import numpy as np
 from ..errors import ViewselError
 from ..paths import os_error
 from ..volume import VolumeData
-from .common import Format, ReadOptions, check_file, describe_error, finish_volume, library_messages, user_path
+from .common import (
+    OPTION_MARK,
+    Format,
+    ReadOptions,
+    check_file,
+    describe_error,
+    finish_volume,
+    library_messages,
+    option_error,
+    user_path,
+)
 
 
 def _attribute(variable, name: str):
@@ -36,7 +46,7 @@ def _variable(handle, variable: str | None, path: Path):
     if variable is None:
         if len(four_d) != 1:
             listing = ", ".join(four_d) or "none"
-            raise ViewselError(f"pick a variable with --grid (4D variables: {listing})", path)
+            raise option_error("grid", f"pick a variable with {OPTION_MARK} (4D variables: {listing})", path)
         variable = four_d[0]
     if variable not in handle.variables:
         raise ViewselError(f"no variable {variable!r} (4D variables: {', '.join(four_d) or 'none'})", path)
@@ -139,9 +149,10 @@ def read_netcdf(path, variable: str | None = None, nan_as_zero: bool = False) ->
         frame = np.ascontiguousarray(values[i].transpose(2, 1, 0))
         if np.isnan(frame).any() and not nan_as_zero:
             bad = int(np.isnan(frame).sum())
-            raise ViewselError(
+            raise option_error(
+                "nan_as_zero",
                 f"{variable}[{dims[0]}={i}]: {bad} voxels are missing (fill or out of the valid range); "
-                "pass --nan-as-zero to treat them as empty",
+                f"{OPTION_MARK} treats them as empty",
                 path,
             )
         frame, empty = finish_volume(frame, path, nan_as_zero, notes)

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Headerless ``.raw``: the caller gives ``--shape X,Y,Z --dtype TYPE``; x is the fastest axis on disk."""
+"""Headerless ``.raw``: the caller gives its shape X,Y,Z and element type (``shape``, ``dtype``), x fastest."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ViewselError
-from .common import Format, Frame, ReadOptions, check_dense_read, describe_error, pick_step
+from .common import OPTION_MARK, Format, Frame, ReadOptions, check_dense_read, describe_error, option_error, pick_step
 
 
 def _parse_shape(shape, path: Path) -> tuple[int, int, int]:
@@ -16,32 +16,40 @@ def _parse_shape(shape, path: Path) -> tuple[int, int, int]:
         parts = shape.replace("x", ",").replace("X", ",").split(",")
     else:
         parts = list(shape)
+    bad = option_error("shape", f"{OPTION_MARK} must be X,Y,Z (three positive integers), got {shape!r}", path)
     try:
         dims = tuple(int(p) for p in parts)
     except (TypeError, ValueError):
-        raise ViewselError(f"--shape must be X,Y,Z (three positive integers), got {shape!r}", path) from None
+        raise bad from None
     if len(dims) != 3 or min(dims) <= 0:
-        raise ViewselError(f"--shape must be X,Y,Z (three positive integers), got {shape!r}", path)
+        raise bad
     return dims
 
 
 def _read_raw(path: Path, shape, dtype) -> np.ndarray:
-    if shape is None or dtype is None:
-        raise ViewselError(
-            "a .raw file needs --shape X,Y,Z --dtype TYPE (e.g. --shape 256,256,128 --dtype uint8)", path
+    if shape is None:
+        raise option_error(
+            "shape", f"a .raw file needs {OPTION_MARK}: X,Y,Z, x fastest on disk (e.g. 256,256,128)", path
+        )
+    if dtype is None:
+        raise option_error(
+            "dtype", f"a .raw file needs {OPTION_MARK}: its element type (uint8, <u2, float32, ...)", path
         )
     dims = _parse_shape(shape, path)
     try:
         dt = np.dtype(dtype)
     except (TypeError, ValueError, SyntaxError):  # numpy parses '(2,3' with Python's own parser
-        raise ViewselError(f"unknown --dtype {dtype!r} (try uint8, <u2, int16, float32)", path) from None
+        raise option_error("dtype", f"unknown {OPTION_MARK} {dtype!r} (try uint8, <u2, int16, float32)", path) from None
     if dt.kind not in "biuf":
-        raise ViewselError(f"--dtype {dtype!r} is not a real number type", path)
+        raise option_error("dtype", f"{OPTION_MARK} {dtype!r} is not a real number type", path)
     expected = dims[0] * dims[1] * dims[2] * dt.itemsize
     actual = path.stat().st_size
     if actual != expected:
-        raise ViewselError(
-            f"file is {actual} bytes, but --shape {','.join(map(str, dims))} --dtype {dt.str} needs {expected} bytes",
+        each = "1 byte" if dt.itemsize == 1 else f"{dt.itemsize} bytes"
+        raise option_error(
+            "shape",
+            f"file is {actual} bytes, but {OPTION_MARK} {','.join(map(str, dims))} of {dt.name} ({each} each) "
+            f"needs {expected} bytes",
             path,
         )
     check_dense_read(dims, dt.itemsize, path)

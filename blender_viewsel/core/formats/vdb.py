@@ -18,6 +18,7 @@ from ..errors import ViewselError
 from ..paths import os_error
 from ..volume import VolumeData
 from .common import (
+    OPTION_MARK,
     ORIENTATION_NOTE,
     Format,
     Frame,
@@ -27,6 +28,7 @@ from .common import (
     clean_spacing,
     describe_error,
     is_axis_aligned,
+    option_error,
     pick_step,
     user_path,
 )
@@ -39,6 +41,7 @@ _FLOAT_GRID_TYPES = ("FloatGrid", "DoubleGrid")
 _META_INDEX_MIN = "viewsel_index_min"
 _META_INDEX_MAX = "viewsel_index_max"
 _VDB_MAGIC = 0x56444220  # "VDB " as an int64, the first 8 bytes of every .vdb file
+_BLOSC_PAD_BYTES = 128  # openvdb packs arrays shorter than this padded to this size
 _VDB_NAME_LIMIT = 1 << 16  # grid, type and metadata names are short; a huge length is corruption
 _VDB_META_SIZES = {"bool": 1, "int32": 4, "int64": 8, "float": 4, "double": 8, "vec2i": 8, "vec2s": 8, "vec2d": 16}
 _VDB_META_SIZES.update({"vec3i": 12, "vec3s": 12, "vec3d": 24, "vec4i": 16, "vec4s": 16, "vec4d": 32})
@@ -154,7 +157,10 @@ class _VdbWalker:
         else:
             end = start + packed
             # A blosc buffer's 16-byte header holds its unpacked size at bytes 4..8.
-            if packed < 16 or end > len(value) or struct.unpack_from("<I", value, start + 4)[0] != raw_size:
+            unpacked = struct.unpack_from("<I", value, start + 4)[0] if packed >= 16 and end <= len(value) else None
+            # NOTE: openvdb pads an array shorter than 128 bytes to 128 before packing it
+            # (points/StreamCompression.cc, BLOSC_PAD_BYTES), and its reader accepts that.
+            if unpacked != raw_size and not (unpacked == _BLOSC_PAD_BYTES and raw_size <= _BLOSC_PAD_BYTES):
                 self.fail("a delayed-load array whose packed size does not match its count")
         if end > len(value):
             self.fail("a delayed-load metadata value cut short")
@@ -255,7 +261,7 @@ def _choose_grid(metas, grid: str | None, path: Path):
         return floats[0]
     if not metas:
         raise ViewselError("the file holds no grids (is it truncated?)", path)
-    raise ViewselError(f"no 'density' grid; pick one with --grid (grids: {listing})", path)
+    raise option_error("grid", f"no 'density' grid; pick one with {OPTION_MARK} (grids: {listing})", path)
 
 
 def _index_box(metadata, lo_key: str, hi_key: str):

@@ -33,9 +33,9 @@ def test_raw_shape_as_string(tmp_path):
 def test_raw_errors(tmp_path):
     p = tmp_path / "ramp.raw"
     ramp().transpose(2, 1, 0).tofile(p)
-    expect_error(p, "--shape X,Y,Z --dtype")
-    expect_error(p, "--shape X,Y,Z --dtype", shape=SHAPE)
-    expect_error(p, "--shape X,Y,Z --dtype", dtype="float32")
+    expect_error(p, "needs --shape: X,Y,Z")
+    expect_error(p, "needs --dtype: its element type", shape=SHAPE)
+    expect_error(p, "needs --shape: X,Y,Z", dtype="float32")
     expect_error(p, "is 480 bytes, but .* needs 240 bytes", shape=SHAPE, dtype="<u2")
     expect_error(p, "is 480 bytes, but .* needs 960 bytes", shape=SHAPE, dtype="float64")
     expect_error(p, "unknown --dtype", shape=SHAPE, dtype="floaty")

@@ -104,7 +104,7 @@ def test_nonfinite_voxels_refused_with_count(tmp_path):
     data[1, 2, 3] = np.inf
     data[3, 4, 5] = -np.inf
     np.save(p, data)
-    expect_error(p, "3 voxels are NaN or Inf; pass --nan-as-zero")
+    expect_error(p, "3 voxels are NaN or Inf; --nan-as-zero treats them as empty")
 
 
 def test_nan_as_zero_uses_finite_minimum_and_notes(tmp_path):

@@ -109,3 +109,14 @@ def test_stills_of_an_unlit_scene_are_lit_for_them_only(scored, tmp_path):
         bpy.app.handlers.render_pre.remove(during)
     assert seen == [(True, True)] * 3
     assert scene.world is None and looks.lights_collection(scene) is None and len(bpy.data.lights) == 0
+
+
+def test_a_look_in_a_scene_with_no_camera(scored):
+    scene = bpy.context.scene
+    assert scene.camera is None
+    assert "FINISHED" in bpy.ops.viewsel.apply_preset(preset="ramp", look="coolwarm")
+    rig = looks.light_rig(scene)
+    assert rig.constraints[0].target is None  # nothing to follow yet: the rig lights the volume from the front
+    bpy.ops.viewsel.create_cameras()
+    looks.follow(scene, scene.camera)
+    assert rig.constraints[0].target == scene.camera

@@ -132,3 +132,44 @@ def test_tour_frames_follow_the_plans_clock(toured):
     turned = math.acos(np.clip(quarter @ a, -1, 1)) / math.acos(np.clip(a @ b, -1, 1))
     assert 0.1 < turned < 0.25  # smoothstep(0.25) = 0.156
     assert evaluation.stored_result(bpy.context.scene).representatives[0] == toured[1]["viewsel_views"][0]
+
+
+def test_headless_tour_is_keyed_into_the_blend_and_rendered(tmp_path, ball_npy):
+    from blender_viewsel import cli
+
+    out = tmp_path / "out"
+    argv = ["evaluate", str(ball_npy), "--sphere", "octahedron:1", "--partitions", "3", "--backend", "numpy", "--quiet",
+            "--blend", str(out / "tour.blend"), "--tour", "--tour-hold", "2", "--tour-quarter-turn", "4", "--look",
+            "magma", "--render-tour", str(out / "frames") + "/", "--resolution", "16", "--aspect", "1:1",
+            "--samples", "1"]  # fmt: skip
+    said = []
+    assert cli.main(argv, log=lambda *a, **k: said.append(" ".join(map(str, a)))) == 0, said
+    frames = sorted((out / "frames").glob("frame_*.png"))
+    bpy.ops.wm.open_mainfile(filepath=str(out / "tour.blend"))
+    scene = bpy.context.scene
+    rig = next(o for o in scene.objects if o.type == "EMPTY" and tour.RIG_TAG in o.keys())
+    assert scene.camera.parent == rig and len(camera_path.rotation_fcurves(rig)) == 4
+    assert len(frames) == scene.frame_end - scene.frame_start + 1 == rig["viewsel_leave"][-1]
+    assert looks.light_rig(scene).constraints[0].target == scene.camera
+    assert scene.world.get(looks.PROP_LOOK) == "magma" and scene.viewsel.look == "magma"
+    assert any("keyed ViewSel Tour Camera through 3 views" in line for line in said)
+
+
+def test_headless_tour_options_are_checked_before_the_work(tmp_path, capsys):
+    from blender_viewsel import cli
+
+    (tmp_path / "a_file").write_text("x")
+    for extra, message in ((["--tour-hold", "0"], "--tour-hold must be at least 1"),
+                           (["--render-tour", str(tmp_path / "a_file" / "t.mp4")], "--render-tour")):  # fmt: skip
+        code = cli.main(["evaluate", str(tmp_path / "missing.npy"), "--tour", *extra])
+        assert code == 2 and message in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # argparse refuses a look it does not list
+        cli.main(["evaluate", str(tmp_path / "missing.npy"), "--look", "neon"])
+    assert "invalid choice: 'neon'" in capsys.readouterr().err
+
+
+def test_a_tour_in_a_scene_with_no_camera(scored):
+    scene = bpy.context.scene
+    assert scene.camera is None and not any(o.type == "CAMERA" for o in scene.objects)
+    assert "FINISHED" in bpy.ops.viewsel.create_tour()
+    assert scene.camera is not None and tour.RIG_TAG in scene.camera.keys()
