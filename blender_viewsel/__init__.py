@@ -11,6 +11,7 @@ __version__ = "0.1.0"
 _MODULES = (
     "scene.properties",
     "scene.series",
+    "scene.explore",
     "ops.import_volume",
     "ops.apply_preset",
     "ops.evaluate_views",
@@ -22,9 +23,13 @@ _MODULES = (
     "ops.evaluate_series",
     "ops.create_camera_path",
     "ops.create_tour",
+    "ops.score_view",
+    "ops.refine_views",
+    "ops.starting_points",
     "ui.lists",
     "ui.panels",
     "ui.series_panel",
+    "ui.explore_panel",
 )
 
 _registered: tuple = ()

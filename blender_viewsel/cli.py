@@ -30,10 +30,12 @@ def build_parser() -> argparse.ArgumentParser:
     _input_arguments(ev)
     _view_arguments(ev)
     _series_arguments(ev)
+    _explore_arguments(ev)
     _output_arguments(ev)
     _scene_arguments(ev)
     _cluster_arguments(ev)
     _batch_parser(commands)
+    _score_parser(commands)
     return parser
 
 
@@ -41,19 +43,21 @@ def build_parser() -> argparse.ArgumentParser:
 _SETTINGS_ELSEWHERE = ("max_resolution", "bins", "opacity_threshold", "importance_mode")
 
 
-def _input_arguments(ev) -> None:
+def _input_arguments(ev, one: bool = False) -> None:
+    """The volume (``one``: a single file), how it is read, and its transfer function and noteworthiness."""
     from .core.formats import volume_help
     from .core.settings import ReadingOptions, Settings
     from .core.transfer_function import PRESET_HELP
 
-    ev.add_argument("volume", nargs="+", help=volume_help())
+    ev.add_argument("volume", nargs=1 if one else "+", help=volume_help())
     read = ev.add_argument_group("reading")
     add_options(read, *ReadingOptions.described(), Settings.described_option("max_resolution"))
-    read.add_argument(
-        "--no-series",
-        action="store_true",
-        help="score the one file given, even when numbered siblings beside it (scan1.npy, scan2.npy) make a series",
-    )
+    if not one:
+        read.add_argument(
+            "--no-series",
+            action="store_true",
+            help="score the one file given, even when numbered siblings beside it (scan1.npy, scan2.npy) make a series",
+        )
 
     tf = ev.add_argument_group("transfer function and noteworthiness")
     tf.add_argument("--tf", default="ramp", help=f"V:A,V:A,... over [0,1], or a preset: {PRESET_HELP}")
@@ -191,6 +195,11 @@ def evaluate_command(args, log=print) -> int:
 
     check_outputs(args, (*args.volume, args.importance, args.directions))
     check_scene_options(args)  # before the work, not after it, when the scene is built
+    explore = explore_options(args)
+    if (explore.perspective or explore.refine) and (args.scheduler or len(args.volume) > 1 or _is_series(args)):
+        what = "--projection perspective" if explore.perspective else "--refine"
+        where = "on a cluster" if args.scheduler else "for a time series"
+        raise ViewselError(f"{what} scores one volume on this machine; it is not available {where}")
     tf = parse_transfer_function(args.tf, parse_value_range(args.tf_range))
     sphere = load_sphere(args)
     settings = Settings.from_options(args)
@@ -207,7 +216,8 @@ def evaluate_command(args, log=print) -> int:
     importance = read_importance(args.importance, volume, **read_kwargs(args)) if args.importance else None
     backend, reason = select_backend(args.backend, log=lambda m: log(m, file=sys.stderr))
     log(f"backend: {reason}", file=sys.stderr)
-    result = drain(evaluate(volume, tf, sphere, backend, settings, importance), ProgressBar(enabled=not args.quiet))
+    run = evaluate(volume, tf, sphere, backend, settings, importance, explore_options(args))
+    result = drain(run, ProgressBar(enabled=not args.quiet))
     return _finish(args, result, log)
 
 
@@ -285,10 +295,14 @@ def _evaluate_series(args, tf, sphere, settings, log) -> int:
 
 def _finish(args, result, log, told=()) -> int:
     """Tell the notes, print the table, write the files; ``told`` are notes said already, kept in the result."""
+    if args.starting_points and result.starting_points is None:  # runs that do not add them themselves
+        from .core.refine import starting_points
+
+        result.starting_points = starting_points(result, args.starting_points)
     for note in result.notes:
         log(f"note: {note}", file=sys.stderr)
     result.notes[:0] = told
-    table_failed = _print_table(format_table(result), log)
+    table_failed = _print_table(format_table(result) + format_exploration(result), log)
     if args.json:
         result.write(args.json, timings=not args.no_timings)
         log(f"wrote {args.json}", file=sys.stderr)
@@ -427,6 +441,208 @@ def format_table(result) -> str:
     return "\n".join(lines)
 
 
+# ----------------------------------------------------------------------------- exploring: perspective, refine, score
+
+
+def _explore_arguments(ev) -> None:
+    from .core.settings import ExploreOptions
+
+    add_options(ev.add_argument_group("projection and exploring"), *ExploreOptions.described())
+
+
+def explore_options(args):
+    """The ``ExploreOptions`` of a run, checked."""
+    from .core.settings import ExploreOptions
+
+    options = ExploreOptions.from_options(args)
+    options.check_values()
+    return options
+
+
+def format_exploration(result) -> str:
+    """What ``--refine`` and ``--starting-points`` add to the table (nothing without them)."""
+    lines = []
+    if result.refined:
+        best = result.views[result.best].entropy
+        lines.append(f"{'refined':>7} {'from':>5}  {'direction (x, y, z)':<26} {'entropy':>8} {'gain':>7} {'moved':>6}")
+        for refined in result.refined:
+            direction = "(" + ", ".join(f"{c:+.3f}" for c in refined.direction) + ")"
+            lines.append(f"{'':>7} {refined.view:>5}  {direction:<26} {refined.entropy:>8.4f} {refined.gain:>+7.4f} "
+                         f"{refined.angle_degrees:>5.1f}d")  # fmt: skip
+        top = max(r.entropy for r in result.refined)
+        lines.append(f"refined best: {top:.4f} bits ({top - best:+.4f} against the best sample)")
+    if result.starting_points:
+        views = ", ".join(f"{p.view} ({p.instability:.3f})" for p in result.starting_points)
+        lines.append(f"starting points (most unstable first): {views}")
+    return "".join("\n" + line for line in lines)
+
+
+def _score_parser(commands) -> None:
+    from .core.settings import ExploreOptions, ViewOptions
+
+    score = commands.add_parser(
+        "score", help="score one view: a camera, or a direction",
+        description="Score the view of one camera (or direction) on a volume. Coordinates are in the volume's "
+        "object space: the frame of a result's center and extent (voxel [0, 0, 0] at the origin, unless the file "
+        "says otherwise), as the volume object in Blender has them before its own transform.",
+    )  # fmt: skip
+    _input_arguments(score, one=True)
+    view = score.add_argument_group("the view (object space)")
+    where = view.add_mutually_exclusive_group(required=True)
+    where.add_argument("--camera", metavar="X,Y,Z", help="where the camera stands (perspective)")
+    where.add_argument("--direction", metavar="X,Y,Z", help="toward the camera from the volume's centre "
+                       "(seen as --projection says: orthographic unless told)")  # fmt: skip
+    view.add_argument("--target", metavar="X,Y,Z", help="what the camera looks at (default: the volume's centre)")
+    lens = view.add_mutually_exclusive_group()
+    lens.add_argument("--lens", type=float, metavar="MM", help="focal length, on a 36 mm sensor (default 50)")
+    lens.add_argument("--fov", type=float, metavar="DEG", help="the narrower field of view, in degrees")
+    view.add_argument("--aspect", default="16:9", help="width:height of the picture (default 16:9)")
+    add_options(view, ExploreOptions.described_option("projection"), ExploreOptions.described_option("distance"))
+    add_options(view, ViewOptions.described_option("backend"))
+    out = score.add_argument_group("output")
+    out.add_argument("--against", metavar="RESULT.json", help="place the score among a result's sampled views "
+                     "(refused when the result was evaluated with other settings)")  # fmt: skip
+    out.add_argument("--json", help="write the score here")
+
+
+def score_command(args, log=print) -> int:
+    """``score``: one view's entropy; with ``--against``, where it stands among a result's sampled views."""
+    from .core import scoring
+    from .core.formats import read_importance
+    from .core.paths import check_output
+    from .core.progress import run
+    from .core.result import Result
+    from .core.settings import Settings
+    from .core.transfer_function import parse_transfer_function, parse_value_range
+    from .gpu import select_backend
+
+    check_output(args.json, "--json", (*args.volume, args.importance, args.against))
+    against = Result.read(args.against) if args.against else None
+    tf = parse_transfer_function(args.tf, parse_value_range(args.tf_range))
+    settings, explore = Settings.from_options(args), explore_options(args)
+    camera = _camera_of(args)  # bad numbers before the volume is read
+    volume = _read_one(args)
+    importance = read_importance(args.importance, volume, **read_kwargs(args)) if args.importance else None
+    backend, reason = select_backend(args.backend, log=lambda m: log(m, file=sys.stderr))
+    log(f"backend: {reason}", file=sys.stderr)
+    with run(scoring.ViewScorer.prepare(volume, tf, settings, backend, importance, explore)) as scorer:
+        if against is not None and (differences := scorer.setting_differences(against)):
+            raise ViewselError(f"evaluated with other settings: {'; '.join(differences)}", args.against)
+        view = camera.camera(scorer.original.center) if camera is not None else _vector(args.direction, "--direction")
+        score = scorer.score(view)
+        comparison = None
+        if against is not None:
+            nearest, _ = scoring.nearest_view(against, score.direction)
+            sample = scorer.seen(against.views[nearest].direction)
+            comparison = scoring.compare(score, against, scorer.distance(view, sample))
+    failed = _print_table(_score_text(args, score, comparison), log)
+    if args.json:
+        _write_score(args, score, comparison)
+        log(f"wrote {args.json}", file=sys.stderr)
+    if failed is not None:
+        raise failed
+    return 0
+
+
+_VECTOR_FLAGS = ("--camera", "--target", "--direction")
+
+
+def _joined_vectors(argv: list[str]) -> list[str]:
+    """``--camera -300,0,80`` as ``--camera=-300,0,80``: argparse takes a value starting with '-' for a flag."""
+    out = []
+    for arg in argv:
+        if out and out[-1] in _VECTOR_FLAGS and arg[:1] == "-" and (arg[1:2].isdigit() or arg[1:2] == "."):
+            out[-1] = f"{out[-1]}={arg}"
+        else:
+            out.append(arg)
+    return out
+
+
+def _vector(text: str | None, flag: str):
+    """Three finite numbers X,Y,Z, or a one-line error naming ``flag``."""
+    import math
+
+    try:
+        values = [float(v) for v in (text or "").split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise ViewselError(f"{flag} must be three numbers X,Y,Z, got {text!r}")
+    return values
+
+
+def _camera_of(args):
+    """The ``--camera`` (None for ``--direction``): position, target, field of view and aspect."""
+    import math
+
+    from .core import framing
+
+    if args.camera is None:
+        for flag, given in (("--target", args.target), ("--lens", args.lens), ("--fov", args.fov)):
+            if given is not None:
+                raise ViewselError(f"{flag} describes a --camera; --direction has none")
+        return None
+    try:
+        width, height = (float(v) for v in args.aspect.split(":"))
+        aspect = width / height
+    except (ValueError, ZeroDivisionError):
+        aspect = -1.0
+    if not (math.isfinite(aspect) and aspect > 0):
+        raise ViewselError(f"--aspect must be WIDTH:HEIGHT (16:9, 4:3, 1:1), got {args.aspect!r}")
+    if args.fov is not None:
+        if not 0 < args.fov < 180:
+            raise ViewselError(f"--fov must be in (0, 180) degrees, got {args.fov:g}")
+        fov = math.radians(args.fov)
+    else:
+        lens = 50.0 if args.lens is None else args.lens
+        if not (math.isfinite(lens) and lens > 0):
+            raise ViewselError(f"--lens must be a positive number of mm, got {lens:g}")
+        fov = framing.field_of_view(lens, 36.0, 24.0, "AUTO", aspect)
+    target = None if args.target is None else _vector(args.target, "--target")
+    return _Aimed(_vector(args.camera, "--camera"), target, fov, aspect)
+
+
+class _Aimed:
+    """A --camera before the volume's centre is known: its target defaults to that centre."""
+
+    def __init__(self, position, target, fov: float, aspect: float):
+        self.position, self.target, self.fov, self.aspect = position, target, fov, aspect
+
+    def camera(self, centre):
+        from .core.scoring import Camera
+
+        return Camera.looking_at(self.position, centre if self.target is None else self.target, self.fov, self.aspect)
+
+
+def _score_text(args, score, comparison) -> str:
+    from .core.scoring import describe
+
+    if score.distance is None:
+        seen = "orthographic"
+    else:
+        seen = f"from {score.distance:.2f} radii"
+        if score.framed < 1:
+            seen += f", {100 * score.framed:.0f}% of the kept voxels in frame"
+    lines = [f"{args.volume[0]}  view toward ({', '.join(f'{c:+.3f}' for c in score.direction)}), {seen}",
+             f"entropy: {score.entropy:.4f} bits (at most {score.most:.2f} for {score.kept} kept voxels)"]  # fmt: skip
+    if comparison is not None:
+        lines.append(describe(score, comparison))
+        lines.append(f"rank {comparison.rank} of {comparison.views + 1}; nearest sample's entropy "
+                     f"{comparison.nearest_entropy:.4f} bits, region {comparison.region}"
+                     + (f"; the samples were seen {comparison.projection}" if comparison.projection != "orthographic"
+                        or score.distance is not None else ""))  # fmt: skip
+    return "\n".join(lines)
+
+
+def _write_score(args, score, comparison) -> None:
+    from .core.paths import write_atomically
+    from .core.scoring import score_json
+
+    given = {"source": args.volume[0], "camera": args.camera, "target": args.target, "direction_given": args.direction}
+    text = score_json(score, comparison, given | {"result": args.against}).encode("utf-8")
+    write_atomically(args.json, lambda handle: handle.write(text), "score")
+
+
 # ----------------------------------------------------------------------------- on a Dask cluster, and batches
 
 
@@ -540,6 +756,8 @@ def main(argv: list[str] | None = None, log=print) -> int:
                 return evaluate_command(args, log)
             if args.command == "evaluate-batch":
                 return batch_command(args, log)
+            if args.command == "score":
+                return score_command(args, log)
             parser.error(f"unknown command {args.command}")
         except USER_ERRORS as error:
             log(f"error: {user_error(error)}", file=sys.stderr)
@@ -553,7 +771,7 @@ def main(argv: list[str] | None = None, log=print) -> int:
 
 def _parse(parser, argv):
     try:
-        return parser.parse_args(argv)
+        return parser.parse_args(_joined_vectors(sys.argv[1:] if argv is None else argv))
     except OSError as error:  # --help into a closed or full stdout
         raise _stdout_failed(error) from None
 

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import os
 import time
 import uuid
 from collections.abc import Callable, Generator, Iterator
@@ -567,37 +566,10 @@ def series_sources(paths, **reading) -> list[StepSource]:
 
     A file that holds a whole series (NetCDF) stands for all its steps until a worker has read it.
     """
-    import stat
+    from . import series
 
-    from . import formats, series
-    from .paths import check_file, file_status, user_path
-
-    paths = [paths] if isinstance(paths, (str, os.PathLike)) else list(paths)
-    paths = [user_path(p) for p in paths]
-    if not paths:
-        raise ViewselError("no volume files given")
     kw = tuple(sorted(reading.items()))
-
-    def each(files) -> list[StepSource]:
-        return [StepSource(str(f), reading=kw) for f in files]
-
-    if len(paths) > 1:
-        return each(sorted(paths, key=lambda p: series.natural_key(str(p))))
-    path = paths[0]
-    status = file_status(path)
-    if status is not None and stat.S_ISDIR(status.st_mode):
-        return each(series._folder_files(path))
-    if formats.is_series_file(path):
-        return [StepSource(str(path), whole=True, reading=kw)]
-    if series._pattern(path) is not None and status is None:
-        return each(series.sequence_files(path))
-    check_file(path)
-    count = formats.time_steps(path)
-    if count is not None:
-        return [StepSource(str(path), i, reading=kw) for i in range(count)]
-    if series._split_number(path) is None:
-        series.read_series(path, **reading)  # not a series by any rule: read_series says why, in its words
-    return each(series.sequence_files(path))
+    return [StepSource(str(f.path), f.step, f.whole, kw) for f in series.series_files(paths)]
 
 
 def atom_tasks(atoms: int) -> int:

@@ -9,10 +9,7 @@ top; colours for the scene (the view-sphere mesh) are float RGB arrays in [0, 1]
 
 from __future__ import annotations
 
-import contextlib
 import math
-import os
-import uuid
 from functools import cache
 from pathlib import Path
 
@@ -21,6 +18,7 @@ from PIL import Image, ImageDraw, ImageFont
 
 from .colour_maps import colour_map, srgb_to_linear
 from .errors import ViewselError
+from .paths import write_atomically
 from .result import Result, conditional_entropies, path_views
 
 # ----------------------------------------------------------------------------- font and PNG
@@ -33,27 +31,8 @@ def font(size: int) -> ImageFont.FreeTypeFont:
 
 
 def write_png(path, image: Image.Image) -> Path:
-    """Write ``image`` as a PNG, making its folder; a failed write leaves no broken file behind.
-
-    NOTE: written to a temporary file in the same folder, then renamed over ``path`` (atomic on one
-    file system), so a reader never sees half a PNG.
-    """
-    path = Path(path)
-    # NOTE: opened by name (not tempfile's 0600 files) so the PNG gets the user's usual permissions.
-    temporary = path.with_name(f".{path.name}.{uuid.uuid4().hex[:12]}.tmp")
-    created = False
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(temporary, "xb") as out:
-            created = True
-            image.save(out, format="PNG")
-        os.replace(temporary, path)
-    except OSError as error:
-        if created:
-            with contextlib.suppress(OSError):
-                temporary.unlink()
-        raise ViewselError(f"cannot write PNG ({error.strerror or error})", path) from None
-    return path
+    """Write ``image`` as a PNG, making its folder; a failed write leaves no broken file behind."""
+    return write_atomically(path, lambda handle: image.save(handle, format="PNG"), "PNG")
 
 
 def _to_image(pixels: np.ndarray) -> Image.Image:

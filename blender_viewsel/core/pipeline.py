@@ -39,7 +39,7 @@ from .noteworthiness import inverse_noteworthiness, noteworthiness, value_inform
 from .partition import Partition, partition_views
 from .progress import Progress, relay, run  # noqa: F401 - run drains evaluate(): part of this API
 from .result import Result, SeriesSection, ViewRecord
-from .settings import Settings, default_atom_budget
+from .settings import ExploreOptions, Settings, default_atom_budget
 from .transfer_function import TransferFunction
 from .view_sphere import ViewSphere
 from .visibility import rescaled_opacity
@@ -277,12 +277,18 @@ class PreparedRun:
     plan: AtomPlan
     kept_counts: list[int]
 
-    def volumes(self) -> Iterator[PreparedVolume]:
-        """Each step as the backend takes it; opacity swept per scored voxel (a downsampled voxel is longer)."""
+    def volumes(self, atoms: bool = True) -> Iterator[PreparedVolume]:
+        """Each step as the backend takes it; opacity swept per scored voxel (a downsampled voxel is longer).
+
+        ``atoms`` False: one atom and no sampled voxels, for views scored without a JS matrix (``core.scoring``).
+        """
         steps = zip(self.provider.fields(), self.provider.originals, self.provider.scored, strict=True)
         for (opacity, inverse), original, scored in steps:
             swept = rescaled_opacity(opacity, min(original.spacing), min(scored.spacing))
-            fields = VolumeFields(swept, scored.spacing, inverse, self.plan.block, self.plan.samples)
+            if atoms:
+                fields = VolumeFields(swept, scored.spacing, inverse, self.plan.block, self.plan.samples)
+            else:
+                fields = VolumeFields(swept, scored.spacing, inverse, max(scored.shape))
             yield PreparedVolume(fields, self.plan)
 
 
@@ -320,15 +326,21 @@ class ViewScores:
         return self.entropy.sum(axis=0)
 
 
-def sweep_views(backend: VisibilityBackend, prepared: PreparedRun, sphere: ViewSphere):
-    """Open the backend on each step and stream its summaries into a ``ViewScores`` (a sub-generator)."""
+def sweep_views(backend: VisibilityBackend, prepared: PreparedRun, sphere: ViewSphere, seen=None):
+    """Open the backend on each step and stream its summaries into a ``ViewScores`` (a sub-generator).
+
+    ``seen``: the views as the backend takes them, one per direction of the sphere (``Projection.views``);
+    None: the directions, orthographic.
+    """
     steps, views = len(prepared.provider.scored), sphere.count
+    seen = sphere.directions if seen is None else seen
     entropy = np.zeros((steps, views))
     masses = prepared.provider.masses(prepared.plan, views)
     for i, volume in enumerate(prepared.volumes()):
         backend.open(volume.fields)
-        order = backend.sweep_order(sphere.directions)
-        for done, (j, summary) in enumerate(zip(order, backend.summaries(sphere.directions[order]), strict=True)):
+        order = backend.sweep_order(seen)
+        ordered = [seen[j] for j in order]
+        for done, (j, summary) in enumerate(zip(order, backend.summaries(ordered), strict=True)):
             entropy[i, j] = summary.entropy
             masses.add(j, summary)
             where = f"view {done + 1}/{views}" if steps == 1 else f"step {i + 1}/{steps}, view {done + 1}/{views}"
@@ -448,16 +460,22 @@ def assemble_result(prepared: PreparedRun, sphere: ViewSphere, outcome: Outcome,
 
 
 def score_views(
-    provider: FieldProvider, sphere: ViewSphere, backend: VisibilityBackend, started: float
-) -> Generator[Progress, None, Result]:
-    """The skeleton: prepare, sweep, JS matrix, measures, Result (``started``: when the run began, for timings)."""
+    provider: FieldProvider, sphere: ViewSphere, backend: VisibilityBackend, started: float,
+    explore: ExploreOptions = ExploreOptions(),
+) -> Generator[Progress, None, Result]:  # fmt: skip
+    """The skeleton: prepare, sweep, JS matrix, measures, Result (``started``: when the run began, for timings).
+
+    ``explore``: how the views are seen (orthographic or perspective) and what the Result adds for exploring
+    (``core.refine.explore``: refined representatives, starting points).
+    """
     timings: dict[str, float] = {}
     prepared = yield from prepare(provider, sphere, backend)
     timings["prepare"] = time.perf_counter() - started
 
     clock = time.perf_counter()
+    seen = explore.seen(sphere.directions, volume_radius(provider.originals[0]))
     with backend:
-        scores = yield from sweep_views(backend, prepared, sphere)
+        scores = yield from sweep_views(backend, prepared, sphere, seen)
         timings["visibility"] = time.perf_counter() - clock
 
         clock = time.perf_counter()
@@ -471,8 +489,33 @@ def score_views(
     found = view_measures(js, sphere, scores.total, provider.settings)
     section = provider.section(scores.entropy, sphere, prepared.kept_counts)
     timings["regions"] = time.perf_counter() - clock
+    result = assemble_result(prepared, sphere, Outcome(scores, found, section, ran_on, failure), timings)
+    result.settings |= explore.resolved()
+    if explore.refine or explore.starting_points:
+        from .refine import explore_result
+
+        clock = time.perf_counter()
+        yield from explore_result(prepared, backend, result, explore)
+        timings["explore"] = time.perf_counter() - clock
     timings["total"] = sum(timings.values())
-    return assemble_result(prepared, sphere, Outcome(scores, found, section, ran_on, failure), timings)
+    return result
+
+
+def volume_radius(volume: VolumeData) -> float:
+    """The radius of the sphere around the volume's box (object units): what camera distances are measured in."""
+    return 0.5 * float(np.linalg.norm(volume.extent))
+
+
+def perspective_backend(backend: VisibilityBackend, explore: ExploreOptions, log) -> VisibilityBackend:
+    """The backend, or numpy where it cannot see in perspective (``log`` gets the one-line note; the backend
+    handed over is closed)."""
+    if not explore.perspective or backend.supports_perspective:
+        return backend
+    from ..gpu.numpy_backend import NumpyBackend
+
+    log(f"the {backend.name} backend has no perspective visibility: numpy scores the views")
+    backend.close()
+    return NumpyBackend()
 
 
 def evaluate(
@@ -482,9 +525,15 @@ def evaluate(
     backend: VisibilityBackend,
     settings: Settings = Settings(),
     importance: VolumeData | None = None,
+    explore: ExploreOptions = ExploreOptions(),
 ) -> Generator[Progress, None, Result]:
     """Score every view of ``sphere``; see the module docstring for how to drive it."""
     started = time.perf_counter()
     settings.check(sphere.count)
+    explore.check_values()
+    notes: list[str] = []
+    backend = perspective_backend(backend, explore, notes.append)
     provider = SingleVolume(volume, tf, settings, backend, importance)
-    return (yield from score_views(provider, sphere, backend, started))
+    result = yield from score_views(provider, sphere, backend, started, explore)
+    result.notes[:0] = notes
+    return result

@@ -97,6 +97,44 @@ SERIES_KEYS = tuple(f.name for f in fields(SeriesSection))
 
 
 @dataclass
+class RefineStep:
+    """One point of a refinement's path: where it stood, its entropy, and the step (degrees) that got there."""
+
+    direction: list[float]
+    entropy: float
+    step_degrees: float
+
+
+@dataclass
+class RefinedView:
+    """A local search past the samples from sampled view ``view`` (``core.refine``), kept in its ``region``."""
+
+    view: int
+    region: int
+    start: list[float]
+    direction: list[float]
+    start_entropy: float
+    entropy: float
+    gain: float  # bits over the start
+    angle_degrees: float  # from the start
+    evaluations: int  # views scored
+    path: list[RefineStep]
+
+    @classmethod
+    def from_dict(cls, data: dict) -> RefinedView:
+        return cls(**{**data, "path": [RefineStep(**p) for p in data["path"]]})
+
+
+@dataclass
+class StartingPoint:
+    """One of the most unstable views: where a small move of the camera changes the picture most."""
+
+    view: int
+    instability: float
+    direction: list[float]
+
+
+@dataclass
 class Result:
     """Everything the scene needs to make cameras, maps and reports."""
 
@@ -114,6 +152,8 @@ class Result:
     center: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     extent: list[float] = field(default_factory=lambda: [1.0, 1.0, 1.0])
     series: SeriesSection | None = None  # set by a time-series evaluation
+    refined: list[RefinedView] | None = None  # set by --refine: one per representative
+    starting_points: list[StartingPoint] | None = None  # set by --starting-points N
 
     def region_sizes(self) -> list[int]:
         sizes = [0] * len(self.representatives)
@@ -139,6 +179,10 @@ class Result:
         }
         if self.series is not None:
             data.update(self.series.to_dict())
+        # Only where a run asked for them: results without stay as they always were.
+        for key in ("refined", "starting_points"):
+            if getattr(self, key) is not None:
+                data[key] = _clean([asdict(entry) for entry in getattr(self, key)])
         data["timings"] = _clean(self.timings) if timings else None
         return data
 
@@ -169,6 +213,8 @@ class Result:
             center=data.get("center", [0.0, 0.0, 0.0]),
             extent=data.get("extent", [1.0, 1.0, 1.0]),
             series=SeriesSection.from_dict(data) if "path" in data else None,
+            refined=[RefinedView.from_dict(r) for r in data["refined"]] if "refined" in data else None,
+            starting_points=_starting_points(data.get("starting_points")),
         )
 
     @classmethod
@@ -178,6 +224,10 @@ class Result:
                 return cls.from_dict(json.load(handle))
         except (OSError, ValueError, KeyError, TypeError) as error:
             raise ViewselError(f"not a readable result file ({error})", path) from None
+
+
+def _starting_points(entries: list | None) -> list[StartingPoint] | None:
+    return None if entries is None else [StartingPoint(**entry) for entry in entries]
 
 
 def conditional_entropies(result: Result) -> np.ndarray:

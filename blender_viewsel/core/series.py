@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 import re
 import stat
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from . import formats
@@ -184,6 +185,53 @@ def sequence_note(path) -> str | None:
     )
 
 
+@dataclass(frozen=True)
+class StepFile:
+    """Where a series' step lies: a file, ``step`` of a 4D file, or (``whole``) a file that holds every step."""
+
+    path: Path
+    step: int | None = None
+    whole: bool = False
+
+    def read(self, options: ReadOptions) -> list[VolumeData]:
+        """The volumes this gives: one, or (``whole``) every step of the file."""
+        if self.whole:
+            return formats.format_of(self.path).read_series(self.path, options)
+        return [read_volume(self.path, step=self.step, **asdict(options))]
+
+
+def series_files(paths) -> list[StepFile]:
+    """Where each step of the series ``paths`` names lies, found from names and headers alone.
+
+    ``paths`` is one path (folder, sequence, 4D file, NetCDF) or several files; several files, and the
+    files of a folder, are taken in natural order (``t2`` before ``t10``).
+    """
+    if isinstance(paths, (str, os.PathLike)):
+        paths = [paths]
+    paths = [user_path(p) for p in paths]
+    if not paths:
+        raise ViewselError("no volume files given")
+    if len(paths) > 1:
+        return [StepFile(f) for f in sorted(paths, key=lambda p: natural_key(str(p)))]
+    path = paths[0]
+    status = file_status(path)
+    if status is not None and stat.S_ISDIR(status.st_mode):
+        return [StepFile(f) for f in _folder_files(path)]
+    if formats.is_series_file(path):
+        return [StepFile(path, whole=True)]
+    if _pattern(path) is not None and status is None:
+        return [StepFile(f) for f in sequence_files(path)]
+    check_file(path)
+    count = formats.time_steps(path)  # this one file is to be a series: its header's errors are the answer
+    if count is not None:
+        return [StepFile(path, i) for i in range(count)]
+    if _split_number(path) is not None:
+        return [StepFile(f) for f in sequence_files(path)]
+    raise ViewselError(
+        "one 3D volume is not a time series; give several files, a folder, a sequence or a 4D file", path
+    )
+
+
 def read_series(
     paths,
     *,
@@ -192,41 +240,11 @@ def read_series(
     dtype=None,
     nan_as_zero: bool = False,
 ) -> list[VolumeData]:
-    """Read a time series; ``paths`` is one path (folder, sequence, 4D file, NetCDF) or several files.
-
-    Several files, and the files of a folder, are taken in natural order (``t2`` before ``t10``).
-    """
-    if isinstance(paths, (str, os.PathLike)):
-        paths = [paths]
-    paths = [user_path(p) for p in paths]
-    if not paths:
-        raise ViewselError("no volume files given")
-    kw = dict(grid=grid, shape=shape, dtype=dtype, nan_as_zero=nan_as_zero)
-    if len(paths) > 1:
-        files = sorted(paths, key=lambda p: natural_key(str(p)))
-        steps = [read_volume(f, **kw) for f in files]
-    else:
-        steps = _read_one(paths[0], kw)
-    return check_steps(steps, paths[0])
-
-
-def _read_one(path: Path, kw: dict) -> list[VolumeData]:
-    status = file_status(path)
-    if status is not None and stat.S_ISDIR(status.st_mode):
-        return [read_volume(f, **kw) for f in _folder_files(path)]
-    if formats.is_series_file(path):
-        return formats.format_of(path).read_series(path, ReadOptions(**kw))
-    if _pattern(path) is not None and status is None:
-        return [read_volume(f, **kw) for f in sequence_files(path)]
-    check_file(path)
-    count = formats.time_steps(path)  # this one file is to be a series: its header's errors are the answer
-    if count is not None:
-        return [read_volume(path, step=i, **kw) for i in range(count)]
-    if _split_number(path) is not None:
-        return [read_volume(f, **kw) for f in sequence_files(path)]
-    raise ViewselError(
-        "one 3D volume is not a time series; give several files, a folder, a sequence or a 4D file", path
-    )
+    """Read a time series (see ``series_files`` for what ``paths`` may be)."""
+    files = series_files(paths)
+    options = ReadOptions(grid=grid, shape=shape, dtype=dtype, nan_as_zero=nan_as_zero)
+    steps = [volume for step_file in files for volume in step_file.read(options)]
+    return check_steps(steps, files[0].path)
 
 
 def check_steps(steps: list[VolumeData], where=None) -> list[VolumeData]:

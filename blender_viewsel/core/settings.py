@@ -4,8 +4,9 @@
 ``Settings`` for every evaluation and ``SeriesOptions`` for time series check themselves (``check``)
 before any work is done, so bad options never cost a sweep. ``ViewOptions`` (which views, on which
 backend), ``ReadingOptions`` (how a file is read), ``StillsOptions`` (how stills are rendered),
-``TourOptions`` (how the tour turns), ``LookOptions`` (how the volume is shown) and ``PresetOptions``
-(the panel's transfer-function presets) are the other front-end options.
+``TourOptions`` (how the tour turns), ``LookOptions`` (how the volume is shown), ``PresetOptions``
+(the panel's transfer-function presets) and ``ExploreOptions`` (projection, refinement, starting points,
+live scores) are the other front-end options.
 """
 
 from __future__ import annotations
@@ -16,12 +17,14 @@ from dataclasses import dataclass
 
 from ..gpu import BACKEND_CHOICES
 from .errors import ViewselError
+from .framing import field_of_view, fit_distance
 from .looks import DEFAULT_LOOK, LOOKS
 from .noteworthiness import DEFAULT_BINS, DEFAULT_OPACITY_THRESHOLD, IMPORTANCE_MODES
 from .options import OPTION_MARK, Choice, OptionError, Options, choices_of, option
 from .partition import REPRESENTATIVES
 from .transfer_function import PRESETS
 from .view_sphere import BASE_FACES, BASES, DEFAULT_SPHERE
+from .visibility import Eye
 
 DEFAULT_PARTITIONS = 5
 MIN_ATOM_BUDGET = 64
@@ -311,3 +314,70 @@ class PresetOptions(Options):
         0.5, "Parameter", "where the preset's band, step or ramp sits", minimum=0.0, maximum=1.0, cli=False,
         ui={"subtype": "FACTOR"},
     )  # fmt: skip
+
+
+# Where Create Cameras puts a camera by default, in bounding-sphere radii from the volume's centre: Blender's
+# default camera (50 mm lens, 36 x 24 mm sensor, fit AUTO) framing the sphere at the default render size,
+# 1920 x 1080 (16:9). About 5.29.
+DEFAULT_CAMERA_DISTANCE = fit_distance(1.0, field_of_view(50.0, 36.0, 24.0, "AUTO", 16 / 9))
+PROJECTION_CHOICES = (
+    Choice("orthographic", "Orthographic", "Parallel rays: the camera far away (the method's choice)"),
+    Choice("perspective", "Perspective", "Rays that meet at the camera, at --distance"),
+)
+
+
+@dataclass(frozen=True)
+class ExploreOptions(Options):
+    """How views are seen (orthographic or from a camera at a distance) and what a run adds for exploring them:
+    refined representatives, the most unstable views as starting points, live scores of the viewport."""
+
+    projection: str = option(
+        "orthographic", "Projection", "how the views are seen when they are scored", choices=PROJECTION_CHOICES,
+        panel=False,
+    )  # fmt: skip
+    distance: float | None = option(
+        None, "Distance", "perspective: the camera's distance from the volume's centre", greater_than=1.0,
+        unit="bounding-sphere radii", automatic=0.0, panel=False,
+        automatic_means=f"{DEFAULT_CAMERA_DISTANCE:.2f}, where Create Cameras puts them (a 50 mm lens at 16:9)",
+    )  # fmt: skip
+    refine: bool = option(
+        False, "Refine", "search past the samples for a better view around each representative", panel=False
+    )
+    starting_points: int = option(
+        0, "Starting Points", "add the N most unstable views: starting points for exploring", minimum=0, panel=False
+    )
+    starting_count: int = option(
+        5, "Starting Points", "how many of the most unstable views to list", minimum=1, cli=False, ui={"soft_max": 32}
+    )
+    starting_cameras: bool = option(
+        False, "Make Cameras", "also put a camera at each starting point (in their own collection)", cli=False
+    )
+    live: bool = option(False, "Live", "score the view again whenever it stops moving", cli=False)
+
+    def check_values(self) -> None:
+        super().check_values()
+        if self.distance is not None and not self.perspective:
+            raise OptionError(self.described_option("distance"), f"{OPTION_MARK} is for --projection perspective")
+
+    @property
+    def perspective(self) -> bool:
+        return self.projection == "perspective"
+
+    @property
+    def camera_distance(self) -> float:
+        """The perspective camera's distance in bounding-sphere radii, the default resolved."""
+        return DEFAULT_CAMERA_DISTANCE if self.distance is None else self.distance
+
+    def seen(self, directions, radius: float):
+        """The views as a backend takes them: the directions themselves (orthographic), or an ``Eye`` per direction
+        at the camera distance (``radius``: the volume's bounding sphere, in object units)."""
+        if not self.perspective:
+            return directions
+        return [Eye(tuple(d), self.camera_distance * radius) for d in directions]
+
+    def resolved(self) -> dict:
+        """What the Result's ``settings`` adds for these options: nothing for the method's orthographic views, so
+        that orthographic results read as they always did."""
+        if not self.perspective:
+            return {}
+        return {"projection": self.projection, "distance": self.camera_distance}

@@ -12,13 +12,21 @@ Transmittance is corrected for the length of a step: a voxel of opacity a
 lets through (1 - a) ** (step / reference) where ``reference`` is the
 smallest voxel spacing (the length at which the transfer function's opacity
 is defined), so a constant slab follows Beer-Lambert in its path length.
+
+Perspective (an ``Eye``: a camera at a finite distance): the rays converge on the camera, so the look-back
+of each voxel aims at the camera's position. In index coordinates, with the camera at e and the sweep
+axis a, the ray through voxel (s, i, j) crosses the previous slice at offset (e_i - i, e_j - j) / |e_a - s|:
+the offset along each other axis depends only on that axis' index and the slice (``PerspectiveGeometry``).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from .errors import ViewselError
 
 
 @dataclass(frozen=True)
@@ -51,6 +59,86 @@ def sweep_geometry(direction, spacing) -> SweepGeometry:
     # One slice toward the camera moves s[axis] along the axis and so step * d in space.
     offset = tuple(float(step * d[k] / s[k]) for k in others)
     return SweepGeometry(axis, bool(d[axis] > 0), offset, float(step / s.min()))
+
+
+@dataclass(frozen=True)
+class Eye:
+    """A perspective camera: ``distance`` object units from the grid's centre toward unit ``direction``.
+
+    The direction is kept as given (not recomputed from a position) so that an eye far away sweeps along
+    exactly the axis the orthographic view of that direction does.
+    """
+
+    direction: tuple[float, float, float]
+    distance: float
+
+    def __post_init__(self):
+        d = np.asarray(self.direction, dtype=np.float64).reshape(3)
+        norm = float(np.linalg.norm(d))
+        if not (math.isfinite(norm) and norm > 0 and math.isfinite(self.distance) and self.distance > 0):
+            raise ViewselError(f"a camera needs a direction and a positive distance, got {self.direction}, "
+                               f"{self.distance}")  # fmt: skip
+        object.__setattr__(self, "direction", tuple(float(c) for c in d / norm))
+        object.__setattr__(self, "distance", float(self.distance))
+
+    @classmethod
+    def at(cls, position, centre) -> Eye:
+        """The eye of a camera at object-space ``position``, for a grid centred at ``centre``."""
+        offset = np.asarray(position, dtype=np.float64) - np.asarray(centre, dtype=np.float64)
+        return cls(tuple(offset), float(np.linalg.norm(offset)))
+
+
+@dataclass(frozen=True)
+class PerspectiveGeometry:
+    """How a perspective view walks the grid: ``axis``, ``reverse`` as for ``SweepGeometry``; ``eye`` the camera
+    in index coordinates (voxel [i, j, k]'s centre at (i, j, k)); ``exponent`` the step length over the
+    reference length of a ray along the axis; ``ratio`` the spacing of the two other axes over the axis'."""
+
+    axis: int
+    reverse: bool
+    eye: tuple[float, float, float]
+    exponent: float
+    ratio: tuple[float, float]
+
+    @property
+    def others(self) -> tuple[int, int]:
+        return tuple(a for a in range(3) if a != self.axis)
+
+    def offsets(self, index: int, n1: int, n2: int) -> tuple[np.ndarray, np.ndarray]:
+        """Look-back offsets (float64, in voxels) of slice ``index`` along the two other axes: (n1,) and (n2,)."""
+        gap = abs(self.eye[self.axis] - index)
+        first, second = self.others
+        return (self.eye[first] - np.arange(n1)) / gap, (self.eye[second] - np.arange(n2)) / gap
+
+    def exponents(self, o1: np.ndarray, o2: np.ndarray) -> np.ndarray:
+        """Step length over the reference length at each voxel of a slice whose offsets are ``o1``, ``o2``: (n1, n2)."""
+        across = np.add.outer((self.ratio[0] * o1) ** 2, (self.ratio[1] * o2) ** 2)
+        return self.exponent * np.sqrt(1.0 + across)
+
+
+def perspective_geometry(eye: Eye, shape, spacing) -> PerspectiveGeometry:
+    """The sweep of a perspective view: along the axis most parallel to the central ray (as ``sweep_geometry``)
+    where the camera is beyond every slice of it, else the next most parallel such axis.
+
+    A camera inside the volume's box is refused: no slicing sweeps front to back from there.
+    """
+    n = np.asarray(shape, dtype=np.float64)
+    s = np.asarray(spacing, dtype=np.float64)
+    d = np.asarray(eye.direction, dtype=np.float64)
+    position = (n - 1) / 2 + eye.distance * d / s  # index coordinates
+    beyond = np.abs(position - (n - 1) / 2) > n / 2  # past the box's faces along that axis
+    if not beyond.any():
+        raise ViewselError(
+            f"the camera stands inside the volume's box ({eye.distance:.4g} units from its centre, the box's "
+            f"half-sizes are {', '.join(f'{h:.4g}' for h in n * s / 2)}): move it out of the volume to score the view"
+        )
+    for axis in np.argsort(-(np.abs(d) / s), kind="stable"):
+        if beyond[axis]:
+            break
+    others = [a for a in range(3) if a != axis]
+    ratio = (float(s[others[0]] / s[axis]), float(s[others[1]] / s[axis]))
+    return PerspectiveGeometry(int(axis), bool(position[axis] > (n[axis] - 1) / 2), tuple(float(p) for p in position),
+                               float(s[axis] / s.min()), ratio)  # fmt: skip
 
 
 def rescaled_opacity(opacity: np.ndarray, opacity_length: float, voxel_length: float) -> np.ndarray:

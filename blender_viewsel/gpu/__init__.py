@@ -73,6 +73,10 @@ class FallbackBackend(VisibilityBackend):
         return self.primary.supports_samples
 
     @property
+    def supports_perspective(self) -> bool:
+        return self.primary.supports_perspective
+
+    @property
     def renderer(self) -> str | None:
         return self.active.renderer
 

@@ -8,6 +8,8 @@ Required: ``name``, ``open``, ``visibility`` and ``summary``. Every optional cap
 here, which a backend overrides where it can do better; callers never probe for one:
 
 - ``supports_samples`` (False): it reports u at single voxels (``VolumeFields.samples``).
+- ``supports_perspective`` (False): it takes a ``core.visibility.Eye`` (a camera at a finite distance, rays
+  meeting there) wherever it takes a direction; the pipeline scores perspective views on numpy otherwise.
 - ``max_resolution(block)`` (None, no limit): the longest axis it can hold; the pipeline scores a
   downsampled copy beyond it.
 - ``summaries(directions)`` (one ``summary`` after another): a batched sweep.
@@ -83,6 +85,7 @@ class VisibilityBackend(ABC):
 
     name = "abstract"
     supports_samples = False
+    supports_perspective = False
     failure: str | None = None
     renderer: str | None = None
     is_software = False

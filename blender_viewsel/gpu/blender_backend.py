@@ -111,8 +111,8 @@ class _Batch:
 
     ``slice_shape`` is a slice's (n1, n2); ``tiles`` the atom blocks per slice; the atom atlas (of
     ``atlas_size``) holds a strip per layer of blocks, ``per_column`` strips to a column. ``params`` is
-    the (2, views, 4) table of look-back offsets and exponents; ``samples`` (width, rows, table texture,
-    offsets, order) where the sampled voxels are read.
+    the (4, views, 4) table of look-back offsets, exponents, eyes and ratios (``common.ViewParameters``);
+    ``samples`` (width, rows, table texture, offsets, order) where the sampled voxels are read.
     """
 
     axis: int
@@ -307,7 +307,7 @@ class BlenderGPUBackend(GLBackend):
         self._shaders = {}
 
     def visibility(self, direction) -> np.ndarray:
-        axis = view_parameters(direction, self.spacing)[0]
+        axis = view_parameters(direction, self.spacing, self.shape).axis
         n1, n2 = (self.shape[a] for a in range(3) if a != axis)
         out = np.empty((self.shape[axis], n1, n2), dtype=np.float32)
 
@@ -324,8 +324,8 @@ class BlenderGPUBackend(GLBackend):
             chunk = directions[start : start + _CHUNK_VIEWS]
             groups: dict[tuple[int, bool], list[int]] = {}
             for index, direction in enumerate(chunk):
-                axis, reverse = view_parameters(direction, self.spacing)[:2]
-                groups.setdefault((axis, reverse), []).append(index)
+                view = view_parameters(direction, self.spacing, self.shape)
+                groups.setdefault((view.axis, view.reverse), []).append(index)
             results: list[ViewSummary | None] = [None] * len(chunk)
             for (axis, _), members in groups.items():
                 size = self._views_per_batch(axis)
@@ -368,8 +368,8 @@ class BlenderGPUBackend(GLBackend):
 
     def _plan_batch(self, directions, sampled: bool) -> _Batch:
         """The layout of one batch on the GPU, or raise when it does not fit."""
-        params = [view_parameters(d, self.spacing) for d in directions]
-        axis, reverse = params[0][:2]
+        params = [view_parameters(d, self.spacing, self.shape) for d in directions]
+        axis, reverse = params[0].axis, params[0].reverse
         views = len(directions)
         layout = self._batch_layout(self.shape, self.block, axis, views)
         if layout is None:
@@ -381,10 +381,12 @@ class BlenderGPUBackend(GLBackend):
             if sample_layout is None:
                 raise VolumeTooLargeForGPU("the sampled voxels of a batch do not fit the GPU", 0)
             samples = (*sample_layout, *self._sample_tables[axis])
-        table = np.zeros((2, views, 4), dtype=np.float32)
-        for v, (_, _, f, w, exponent) in enumerate(params):
-            table[0, v] = (*f, *w)
-            table[1, v, 0] = exponent
+        table = np.zeros((4, views, 4), dtype=np.float32)
+        for v, view in enumerate(params):
+            table[0, v] = (*view.floor, *view.weight)
+            table[1, v, 0] = view.exponent
+            table[2, v] = view.eye
+            table[3, v, :2] = view.ratio
         return _Batch(axis, reverse, views, self.shape[axis], slice_shape, tiles, per_column, (atlas_w, atlas_h),
                       table, samples)  # fmt: skip
 
@@ -394,7 +396,8 @@ class BlenderGPUBackend(GLBackend):
         import gpu
 
         (n1, n2), (atlas_w, atlas_h) = batch.slice_shape, batch.atlas_size
-        passes = {"params": gpu.types.GPUTexture((batch.views, 2), format="RGBA32F", data=_float_buffer(batch.params))}
+        params = gpu.types.GPUTexture((batch.views, 4), format="RGBA32F", data=_float_buffer(batch.params))
+        passes = {"params": params}
         passes["states"] = [gpu.types.GPUTexture((batch.views * n2, n1), format="RGBA32F") for _ in range(2)]
         passes["atlas"] = gpu.types.GPUTexture((atlas_w, atlas_h), format="RGBA32F")
         passes["targets"] = [gpu.types.GPUFrameBuffer(color_slots=(t,)) for t in (*passes["states"], passes["atlas"])]

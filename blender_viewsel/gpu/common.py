@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import math
 from abc import abstractmethod
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..core.errors import ViewselError
 from ..core.measures import as_steps
-from ..core.visibility import block_shape, sweep_geometry
+from ..core.visibility import Eye, block_shape, perspective_geometry, sweep_geometry
 from .base import ViewSummary, VisibilityBackend, VolumeFields
 
 # Renderer strings of CPU rasterisers: GL there runs 5-25x slower than the numpy backend (bench/bench_backends.py
@@ -49,6 +50,7 @@ class GLBackend(VisibilityBackend):
     """What the two GL backends share: how ``open`` starts, one view's summary as a batch of one, the JS steps."""
 
     supports_samples = True  # reports u at single voxels (``samples``) beside the block sums, as numpy does
+    supports_perspective = True  # the shaders aim each voxel's look-back at an eye (``ViewParameters``)
     samples: np.ndarray | None = None
     has_weights = False
 
@@ -106,13 +108,37 @@ class GLBackend(VisibilityBackend):
             raise RuntimeError("open() the backend with inverse_weight to get summaries")
 
 
-def view_parameters(direction, spacing) -> tuple[int, bool, tuple[int, int], tuple[float, float], float]:
-    """(axis, reverse, floor of the look-back offset, its fraction, exponent), rounded as the numpy reference."""
+@dataclass(frozen=True)
+class ViewParameters:
+    """One view as the shaders take it, rounded as the numpy reference rounds it.
+
+    Orthographic: the sweep ``axis`` and side (``reverse``), the look-back offset's ``floor`` and fraction
+    (``weight``) along the slice's two axes, and the transmittance ``exponent``. Perspective (``eye[3]`` is 1):
+    ``eye`` is the camera in index coordinates across the slice (two) and along the axis, ``ratio`` the
+    spacing across over the spacing along, and each voxel finds its own offset and exponent from them.
+    """
+
+    axis: int
+    reverse: bool
+    floor: tuple[int, int] = (0, 0)
+    weight: tuple[float, float] = (0.0, 0.0)
+    exponent: float = 1.0
+    eye: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    ratio: tuple[float, float] = (0.0, 0.0)
+
+
+def view_parameters(direction, spacing, shape) -> ViewParameters:
+    """The parameters of a direction (orthographic) or of an ``Eye`` (perspective) on a grid of ``shape``."""
+    if isinstance(direction, Eye):
+        g = perspective_geometry(direction, shape, spacing)
+        first, second = g.others
+        eye = (g.eye[first], g.eye[second], g.eye[g.axis], 1.0)
+        return ViewParameters(g.axis, g.reverse, exponent=float(np.float32(g.exponent)), eye=eye, ratio=g.ratio)
     g = sweep_geometry(direction, spacing)
     (o1, o2) = g.offset
     f1, f2 = math.floor(o1), math.floor(o2)
     w = (float(np.float32(o1 - f1)), float(np.float32(o2 - f2)))
-    return g.axis, g.reverse, (f1, f2), w, float(np.float32(g.exponent))
+    return ViewParameters(g.axis, g.reverse, (f1, f2), w, float(np.float32(g.exponent)))
 
 
 def summaries_from_atoms(sums: np.ndarray, samples: np.ndarray | None = None) -> list[ViewSummary]:

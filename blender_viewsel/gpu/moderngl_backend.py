@@ -197,11 +197,15 @@ class ModernGLBackend(GLBackend):
         """Sweep a batch of views in one dispatch; returns (views, out floats) float32."""
         if self._volume is None:
             raise RuntimeError("open() the backend first")
-        views = np.zeros(len(directions), dtype=[("i", "<i4", 4), ("f", "<f4", 4)])
+        views = np.zeros(
+            len(directions), dtype=[("i", "<i4", 4), ("f", "<f4", 4), ("eye", "<f4", 4), ("ratio", "<f4", 4)]
+        )
         for row, direction in zip(views, directions, strict=True):
-            axis, reverse, f, w, exponent = view_parameters(direction, self.spacing)
-            row["i"] = (axis, int(reverse), *f)
-            row["f"] = (*w, exponent, 0.0)
+            view = view_parameters(direction, self.spacing, self.shape)
+            row["i"] = (view.axis, int(view.reverse), *view.floor)
+            row["f"] = (*view.weight, view.exponent, 0.0)
+            row["eye"] = view.eye
+            row["ratio"] = (*view.ratio, 0.0, 0.0)
         stride = slice_texels(self.shape)
         out_floats = self._out_floats(mode)
         program = self._program("sweep_compute.glsl", {"LOCAL_SIZE": self.local_size})

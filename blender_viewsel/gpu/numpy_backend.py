@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.visibility import block_shape, sweep_geometry
+from ..core.visibility import Eye, PerspectiveGeometry, block_shape, perspective_geometry, sweep_geometry
 from .base import ViewSummary, VisibilityBackend, VolumeFields
 
 # The smallest float32 normal: log2 of a zero u stays finite and u log u stays 0.
@@ -234,6 +234,59 @@ def _transmittances(log_transmit, exponents, order: range, ahead: bool) -> Itera
                 yield done[:, k]
 
 
+def _perspective_sweep(layout: _AxisLayout, view: PerspectiveGeometry) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+    """As ``_sweep``, for one perspective view: each voxel looks back toward the camera's position.
+
+    The look-back offset along each of the slice's two axes depends only on that axis' index (and the
+    slice), so the bilinear look-back is two 1-D gathers of the framed previous slice: whole rows, then
+    columns of those. The step length, and so the transmittance's exponent, varies per voxel.
+    """
+    log_transmit, width = layout.log_transmit, layout.width
+    count, n1, _ = log_transmit.shape
+    n2 = layout.slice_shape[1]
+    framed = np.ones((n1 + 2, n2 + 2), dtype=np.float32)  # the previous slice framed by ones (outside: visible)
+    interior = framed[1:-1, 1:-1]
+    low, high = np.empty((n1, n2 + 2), dtype=np.float32), np.empty((n1, n2 + 2), dtype=np.float32)
+    left, right = np.empty((n1, n2), dtype=np.float32), np.empty((n1, n2), dtype=np.float32)
+    transmit = np.empty((n1, n2), dtype=np.float32)
+    visibility = np.ones((1, n1 * width), dtype=np.float32)
+    grid = visibility.reshape(n1, width)[:, :n2]
+    scratch = np.empty_like(visibility)
+    order = range(count - 1, -1, -1) if view.reverse else range(count)
+    for step, index in enumerate(order):
+        o1, o2 = view.offsets(index, n1, n2)
+        if step:
+            rows, w1 = _lerp_points(o1)
+            columns, w2 = _lerp_points(o2)
+            np.take(framed, rows, axis=0, out=low)
+            np.take(framed, rows + 1, axis=0, out=high)
+            _lerp(low, high, w1[:, None], out=high)
+            np.take(high, columns, axis=1, out=left)
+            np.take(high, columns + 1, axis=1, out=right)
+            np.subtract(right, left, out=right)
+            right *= w2
+            np.add(right, left, out=grid)
+        yield index, visibility, scratch
+        if step + 1 < count:
+            np.multiply(log_transmit[index][:, :n2], view.exponents(o1, o2), out=transmit)
+            np.exp(transmit, out=transmit)
+            np.multiply(grid, transmit, out=interior)
+            if step % FLUSH_EVERY == 0:
+                framed += FLUSH
+                framed -= FLUSH
+
+
+def _lerp_points(offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where the look-back of each voxel of a row reads the framed previous slice: (lower index, weight float32).
+
+    Points beyond the frame are pulled onto it, where every value is 1 (visible), as outside the slice.
+    """
+    n = len(offsets)
+    at = np.clip(np.arange(n) + offsets + 1.0, 0.0, n + 1.0)
+    lower = np.minimum(np.floor(at), n).astype(np.intp)
+    return lower, (at - lower).astype(np.float32)
+
+
 def _lerp(a: np.ndarray, b: np.ndarray, weight: np.ndarray, out: np.ndarray) -> None:
     """out = a + weight * (b - a), without temporaries (``weight`` broadcasts per view)."""
     np.subtract(b, a, out=out)
@@ -258,7 +311,10 @@ class _Reduction:
         self.sample_mass = None if samples is None else np.zeros((views, samples))
         self.logs = np.empty((views, n1 * width, 1), dtype=np.float32)
         self.ones = np.ones((n1 * width, 1), dtype=np.float32)
-        self.layer_u = None if layout.block == 1 else np.zeros((views, b1 * layout.block, width), dtype=np.float32)
+        # One atom for the whole volume (views scored without a JS matrix): its mass is sigma, no sums per block.
+        self.one_atom = layout.layer_shape == (1, 1, 1)
+        blocks = layout.block > 1 and not self.one_atom
+        self.layer_u = np.zeros((views, b1 * layout.block, width), dtype=np.float32) if blocks else None
         self.layer: int | None = None
 
     def add(self, index: int, visibility: np.ndarray, scratch: np.ndarray) -> None:
@@ -270,16 +326,19 @@ class _Reduction:
         dense, sparse = layout.dense[index], layout.sparse[index]
         if dense is not None:
             u = np.multiply(visibility, dense, out=scratch)
-            self._add_layer(index, u)
+            if not self.one_atom:
+                self._add_layer(index, u)
             logs = np.log2(np.maximum(u, _TINY, out=self.logs[:, :, 0]), out=self.logs[:, :, 0])
             u, logs = u[:, None, :], self.logs
         elif sparse is not None:
             kept, inverse, atom = sparse
             u = visibility[:, kept]
             u *= inverse
-            cells = self.mass.shape[2]
-            where = (atom + cells * np.arange(views)[:, None]).ravel()
-            self.mass[:, index // layout.block] += np.bincount(where, u.ravel(), views * cells).reshape(views, cells)
+            if not self.one_atom:
+                cells = self.mass.shape[2]
+                where = (atom + cells * np.arange(views)[:, None]).ravel()
+                masses = np.bincount(where, u.ravel(), views * cells).reshape(views, cells)
+                self.mass[:, index // layout.block] += masses
             logs = np.log2(np.maximum(u, _TINY))
             u, logs = u[:, None, :], logs[:, :, None]
         else:
@@ -320,6 +379,8 @@ class _Reduction:
             self.layer = None
         layers, b1, b2 = self.layout.layer_shape
         out = []
+        if self.one_atom:
+            self.mass[:, 0, 0] = self.sigma
         for v in range(self.views):
             atom_mass = np.moveaxis(self.mass[v].reshape(layers, b1, b2), 0, self.layout.axis).ravel()
             samples = None
@@ -335,6 +396,7 @@ class NumpyBackend(VisibilityBackend):
 
     name = "numpy"
     supports_samples = True  # reports u at single voxels (``samples``) beside the block sums
+    supports_perspective = True
 
     def __init__(self, threads: int | None = None):
         self.threads = max(1, threads or os.cpu_count() or 1)  # 1: no second thread for the transmittance
@@ -376,28 +438,43 @@ class NumpyBackend(VisibilityBackend):
 
     def sweep_order(self, directions) -> np.ndarray:
         """One axis at a time, views of one side and step length next to each other: ``summaries`` stacks them."""
-        keys = [_View.of(d, self.spacing).key for d in directions]
+        views = [self._view(d) for d in directions]
+        keys = [(v.axis, v.reverse, math.inf) if isinstance(v, PerspectiveGeometry) else v.key for v in views]
         return np.array(sorted(range(len(keys)), key=lambda i: keys[i]), dtype=np.intp)
 
+    def _view(self, direction) -> _View | PerspectiveGeometry:
+        """An orthographic view of a direction, or a perspective one of an ``Eye``."""
+        if isinstance(direction, Eye):
+            return perspective_geometry(direction, self.shape, self.spacing)
+        return _View.of(np.asarray(direction, dtype=np.float64), self.spacing)
+
+    def _sweep(self, views: list, ahead: bool = False):
+        """The layout and the slice-by-slice sweep of a batch of orthographic views, or of one perspective view."""
+        layout = self._layout(views[0].axis)
+        if isinstance(views[0], PerspectiveGeometry):
+            return layout, _perspective_sweep(layout, views[0])
+        return layout, _sweep(layout, views, ahead)
+
     def visibility(self, direction) -> np.ndarray:
-        view = _View.of(direction, self.spacing)
-        layout = self._layout(view.axis)
+        view = self._view(direction)
+        layout, sweep = self._sweep([view], ahead=self.threads > 1)
         n1, n2 = layout.slice_shape
         out = np.empty((layout.log_transmit.shape[0], n1, n2), dtype=np.float32)
-        for index, slice_visibility, _ in _sweep(layout, [view], ahead=self.threads > 1):
+        for index, slice_visibility, _ in sweep:
             out[index] = slice_visibility[0].reshape(n1, -1)[:, :n2]
         return np.moveaxis(out, 0, view.axis)
 
     def summary(self, direction) -> ViewSummary:
-        return self._summaries([_View.of(direction, self.spacing)], ahead=self.threads > 1)[0]
+        return self._summaries([self._view(direction)], ahead=self.threads > 1)[0]
 
-    def _summaries(self, views: list[_View], ahead: bool = False) -> list[ViewSummary]:
-        """The summaries of a batch of views sharing axis and side (``ahead``: see ``_transmittances``)."""
+    def _summaries(self, views: list, ahead: bool = False) -> list[ViewSummary]:
+        """The summaries of a batch of orthographic views sharing axis and side, or of one perspective view
+        (``ahead``: see ``_transmittances``)."""
         if self._inverse is None:
             raise RuntimeError("open() the backend with inverse_weight to get summaries")
-        layout = self._layout(views[0].axis)
+        layout, sweep = self._sweep(views, ahead)
         reduction = _Reduction(layout, len(views), None if self._samples is None else len(self._samples))
-        for index, visibility, scratch in _sweep(layout, views, ahead):
+        for index, visibility, scratch in sweep:
             reduction.add(index, visibility, scratch)
         return reduction.summaries()
 
@@ -405,10 +482,15 @@ class NumpyBackend(VisibilityBackend):
         # NOTE: one batch after another. Two at once, on two threads, ran 10-25% slower on the 2-core machine
         # of the bench: their many calls of a few hundred kB contend for the GIL more than they gain. A second
         # thread computes the transmittance ahead instead, where a batch shares it little.
-        views = [_View.of(np.asarray(d, dtype=np.float64), self.spacing) for d in directions]
-        for batch in _batches(views, self._slice_values):
-            shared = len(batch) / len({v.exponent for v in batch})
-            yield from self._summaries(batch, ahead=self.threads > 1 and shared < AHEAD_BELOW_SHARED)
+        views = [self._view(d) for d in directions]
+        for perspective, run in itertools.groupby(views, key=lambda v: isinstance(v, PerspectiveGeometry)):
+            if perspective:  # each alone: no two share their look-backs
+                for view in run:
+                    yield from self._summaries([view])
+                continue
+            for batch in _batches(list(run), self._slice_values):
+                shared = len(batch) / len({v.exponent for v in batch})
+                yield from self._summaries(batch, ahead=self.threads > 1 and shared < AHEAD_BELOW_SHARED)
 
 
 def _batches(views: list[_View], slice_values) -> list[list[_View]]:

@@ -4,6 +4,8 @@
 import bpy
 from bpy.props import IntProperty
 
+from .common import reports_errors
+
 
 class VIEWSEL_OT_look_through_view(bpy.types.Operator):
     """Turn the 3D viewport to look through this view"""
@@ -14,13 +16,18 @@ class VIEWSEL_OT_look_through_view(bpy.types.Operator):
 
     index: IntProperty(name="View", default=-1, description="View index (-1: the list's active view)")
 
+    @reports_errors
     def execute(self, context):
-        from ..scene import viewport
+        from ..core.errors import ViewselError
+        from ..scene import evaluation, viewport
 
         props = context.scene.viewsel
         index = self.index if self.index >= 0 else props.active_index
+        result, _ = evaluation.scored_volume(context.scene)  # a clear error when the result or its volume is gone
+        if not 0 <= index < len(result.views):
+            raise ViewselError(f"no view {index} to look through: the result has views 0..{len(result.views) - 1}")
         if not viewport.look_through(context, index):
-            self.report({"WARNING"}, "no 3D viewport or no scored view to look through")
+            self.report({"WARNING"}, "no 3D viewport to turn (or Look Through on Click is off)")
             return {"CANCELLED"}
         return {"FINISHED"}
 

@@ -6,7 +6,7 @@ from bpy.props import StringProperty
 
 
 class VIEWSEL_OT_set_active_camera(bpy.types.Operator):
-    """Make this camera the scene's active camera"""
+    """Make this camera the scene's active camera (the look's lights follow it)"""
 
     bl_idname = "viewsel.set_active_camera"
     bl_label = "Set Active Camera"
@@ -19,7 +19,10 @@ class VIEWSEL_OT_set_active_camera(bpy.types.Operator):
         if obj is None or obj.type != "CAMERA":
             self.report({"ERROR"}, f"no camera {self.camera!r}" if self.camera else "the active object is no camera")
             return {"CANCELLED"}
+        from ..scene import looks
+
         context.scene.camera = obj
+        looks.follow(context.scene, obj)
         return {"FINISHED"}
 
 

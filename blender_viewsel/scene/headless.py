@@ -113,7 +113,9 @@ def _import(inputs: SceneInputs, series: bool, log):
     context, reading = bpy.context, inputs.reading
     if series:
         source = inputs.sources if len(inputs.sources) > 1 else inputs.sources[0]
-        obj, steps = volume.import_series(context, source, reading.grid)
+        obj, steps = volume.import_series(
+            context, source, reading.grid, shape=reading.shape, dtype=reading.dtype, nan_as_zero=reading.nan_as_zero
+        )
         _info(log, f"imported {obj.name}, a sequence of {len(steps)} steps ({obj.data.filepath})")
         return obj
     obj = volume.import_volume(

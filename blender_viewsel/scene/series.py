@@ -138,6 +138,7 @@ class _ImportUndo:
         self.made = [obj, obj.data, *(m for m in obj.data.materials if m is not None)]
 
     def __call__(self) -> None:
+        self.selection.restore()  # first: see ops.common.kept_on_error
         made, self.made = self.made, []
         _remove_made(made)
         for path in self.files:
@@ -146,7 +147,6 @@ class _ImportUndo:
             except OSError:
                 pass
         self.files = []
-        self.selection.restore()
 
 
 def _remove_made(made) -> None:
@@ -210,9 +210,12 @@ _read_once = functools.lru_cache(maxsize=1)(_read)  # keyed by the JSON text: a 
 
 
 def series_result_object(scene):
-    """The sequence object the last series Result scored (None when none was kept), or a clear error when it left."""
+    """The sequence object the last series Result scored, or a clear error when it has left the scene.
+
+    NOTE: a deleted object leaves the pointer empty, and every stored series result has one: empty means gone.
+    """
     obj = scene.viewsel_series.result_object
-    if obj is not None and scene.objects.get(obj.name) is None:
+    if obj is None or scene.objects.get(obj.name) is None:
         raise ViewselError("the scored series is no longer in the scene: run Evaluate Series again")
     return obj
 

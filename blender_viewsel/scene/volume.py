@@ -14,7 +14,7 @@ from pathlib import Path
 import bpy
 
 from ..core.errors import ViewselError
-from ..core.paths import file_status, not_a_file
+from ..core.paths import file_status, not_a_file, user_path
 
 # Custom properties on a volume object: the data range the material's Map Range was built from,
 # the grid scored, and the file it came from.
@@ -141,7 +141,7 @@ def import_volume(context, path: str, *, grid: str | None = None, **read_options
         vdb_path, grid_name = _stored_path(folder, stored, name), "density"
     else:
         # NOTE: the reader's own grid choice, so the material shows the grid that was read.
-        vdb_path, grid_name = os.path.abspath(path), vdb.chosen_grid(path, grid)
+        vdb_path, grid_name = os.path.abspath(user_path(path)), vdb.chosen_grid(path, grid)
     data = bpy.data.volumes.new(volume.name)
     data.filepath = vdb_path
     return _link_volume_object(context, volume.name, data, [volume], grid_name, path)
@@ -279,8 +279,9 @@ def _write_sequence(steps, numbers: list[int], folder: Path, stored: str) -> tup
     return files, _stored_path(folder, stored, files[0].name)
 
 
-def import_series(context, source, grid: str | None, written: list | None = None):
-    """Read a series and link it as a volume sequence object with the transfer-function material.
+def import_series(context, source, grid: str | None, written: list | None = None, **read_options):
+    """Read a series (``read_options``: ``series.read_series``'s) and link it as a volume sequence object
+    with the transfer-function material.
 
     A VDB series that Blender can show as a sequence is used as it is; any other is written as
     numbered .vdb files first (their paths appended to ``written`` when it is given; none are left
@@ -290,7 +291,7 @@ def import_series(context, source, grid: str | None, written: list | None = None
     from ..core import series
     from ..core.formats import vdb
 
-    steps = series.read_series(source, grid=grid)
+    steps = series.read_series(source, grid=grid, **read_options)
     files = [Path(s.source) for s in steps]
     numbers = sequence_numbers([series.frame_number(f) for f in files])
     if _is_blender_sequence(files, numbers):

@@ -98,6 +98,24 @@ def test_headless_series_keys_the_camera_path(tmp_path):
     assert [len(c.keyframe_points) for c in curves] == [len(path)] * 4
 
 
+def test_headless_series_passes_its_reading_options_to_the_scene(tmp_path):
+    """A series read with --nan-as-zero is imported into the .blend with it too, not refused there."""
+    from blender_viewsel import cli
+
+    steps = []
+    for step in range(3):
+        data = sphere_volume(16) * (1.0 + 0.5 * step)
+        data[0, 0, : step + 1] = np.nan
+        steps.append(tmp_path / f"holes_{step + 1:04d}.npy")
+        np.save(steps[-1], data.astype(np.float32))
+    blend = tmp_path / "out" / "holes.blend"
+    argv = ["evaluate", *map(str, steps), "--nan-as-zero", "--sphere", "octahedron:0", "--partitions", "2",
+            "--backend", "numpy", "--quiet", "--blend", str(blend)]  # fmt: skip
+    assert cli.main(argv, log=lambda *a, **k: None) == 0
+    bpy.ops.wm.open_mainfile(filepath=str(blend))
+    assert bpy.context.scene.viewsel.result_object.data.frame_duration == 3
+
+
 def test_scene_builder_takes_plain_inputs(tmp_path):
     """What the command line builds, a Python caller builds too: SceneInputs, no parsed arguments."""
     from blender_viewsel.core.formats import read_volume

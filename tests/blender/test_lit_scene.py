@@ -11,7 +11,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from blender_viewsel.core.looks import LOOKS  # noqa: E402
-from blender_viewsel.scene import looks, material  # noqa: E402
+from blender_viewsel.scene import cameras, looks, material  # noqa: E402
 
 
 def _views(scene) -> list:
@@ -52,6 +52,9 @@ def test_apply_preset_sets_the_look_and_a_second_run_replaces_it(scored):
         assert len(bpy.data.lights) == len(LOOKS[look].lights) + 1
     assert scene.objects.get("My Lamp") is not None  # the user's own light stays
     assert looks.light_rig(scene).constraints[0].target == scene.camera  # the lights follow the scene camera
+    other = next(c for c in cameras.viewpoint_cameras(scene) if c != scene.camera)
+    assert "FINISHED" in bpy.ops.viewsel.set_active_camera(camera=other.name)
+    assert looks.light_rig(scene).constraints[0].target == other == scene.camera  # and follow a new one
     world = scene.world
     assert world.name.startswith(looks.WORLD) and len(bpy.data.worlds) == 1
     backdrop = next(n for n in world.node_tree.nodes if n.label == "Backdrop")

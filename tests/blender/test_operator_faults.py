@@ -54,6 +54,12 @@ def _mine():
     return mine
 
 
+def _delete(obj) -> None:
+    """Delete an object as the user does: the view layer catches up afterwards, as it does after an operator."""
+    bpy.data.objects.remove(obj)
+    bpy.context.view_layer.update()
+
+
 def _imported(path) -> tuple:
     assert "FINISHED" in bpy.ops.viewsel.import_volume(filepath=str(path))
     obj = bpy.context.active_object
@@ -425,17 +431,62 @@ def test_the_import_dialog_names_its_options_as_it_shows_them(tmp_path):
 # ----------------------------------------------------------------------------- a failed run makes nothing
 
 
-@pytest.mark.parametrize("error", [ViewselError("the preset went wrong"), KeyError("a bug")])
-def test_a_failed_import_leaves_no_half_made_object(ball_npy, monkeypatch, error):
+@pytest.mark.parametrize("kind", [ViewselError, KeyError])  # bad input, and a bug
+def test_a_failed_import_leaves_no_half_made_object(ball_npy, monkeypatch, kind):
     from blender_viewsel.scene import material
 
     _mine()
     before = _state()
 
     def fail(*args, **kwargs):
-        raise error
+        # NOTE: made here, not in the parameters: pytest keeps those to the end, and a raised exception's
+        # traceback would keep bpy alive through exit, which hangs bpy 4.5 (its sound thread's condvar).
+        raise kind("the preset went wrong")
 
     monkeypatch.setattr(material, "apply_preset", fail)  # after the object, its data and material are made
-    with pytest.raises(RuntimeError, match="the preset went wrong|a bug"):
+    with pytest.raises(RuntimeError, match="the preset went wrong"):
         bpy.ops.viewsel.import_volume(filepath=str(ball_npy))
+    assert _state() == before
+
+
+# ----------------------------------------------------------------------------- the scored volume renamed or deleted
+
+
+def test_result_operators_follow_a_rename_and_refuse_a_deleted_volume(scored, tmp_path):
+    obj, _ = scored
+    obj.name = "Renamed"
+    assert "FINISHED" in bpy.ops.viewsel.create_cameras()  # the result keeps the object, not its name
+    _delete(obj)
+    before = _state()
+    for operator in (
+        bpy.ops.viewsel.create_cameras,
+        bpy.ops.viewsel.view_sphere_map,
+        bpy.ops.viewsel.look_through_view,
+    ):
+        with pytest.raises(RuntimeError, match="the scored volume is no longer in the scene: run Evaluate Views again"):
+            operator()
+    camera = cameras.viewpoint_cameras(bpy.context.scene)[0].name
+    _delete(bpy.data.objects[camera])
+    with pytest.raises(RuntimeError, match=f"no camera '{camera}'"):
+        bpy.ops.viewsel.set_active_camera(camera=camera)
+    assert _state() == {**before, "objects": sorted(set(before["objects"]) - {camera}),
+                        "cameras": _state()["cameras"], "camera": _state()["camera"]}  # fmt: skip
+
+
+def test_look_through_and_the_map_png_refuse_what_they_cannot_do(scored, tmp_path):
+    with pytest.raises(RuntimeError, match=r"no view 999 to look through: the result has views 0\.\.31"):
+        bpy.ops.viewsel.look_through_view(index=999)
+    (tmp_path / "a_file").write_text("not a folder")
+    with pytest.raises(RuntimeError, match=r"cannot write the map PNG: \S+a_file is a file, not a folder"):
+        bpy.ops.viewsel.save_view_sphere_png(filepath=str(tmp_path / "a_file" / "map.png"))
+    with pytest.raises(RuntimeError, match="the map PNG needs a file, not a folder"):
+        bpy.ops.viewsel.save_view_sphere_png(filepath=str(tmp_path))
+
+
+def test_create_camera_path_refuses_a_deleted_sequence(tmp_path, fast_settings):
+    obj, _ = _sequence(tmp_path, 3)
+    _delete(obj)
+    before = _state()
+    with pytest.raises(RuntimeError, match="the scored series is no longer in the scene: run Evaluate Series again"):
+        bpy.ops.viewsel.create_camera_path()
     assert _state() == before

@@ -136,3 +136,18 @@ def test_a_vdb_sequence_imported_by_blender_is_keyed_on_its_frames(tmp_path, fas
     assert "FINISHED" in bpy.ops.viewsel.evaluate_series()
     assert "FINISHED" in bpy.ops.viewsel.create_camera_path()
     assert _check_steps_on_their_frames(obj, data) == [1, 2, 3]
+
+
+def test_a_raw_series_is_brought_in_with_its_reading_options(tmp_path):
+    """What ``evaluate FOLDER --shape --dtype --blend`` needs of the scene's import (see scene/headless.py)."""
+    from blender_viewsel.scene import volume
+
+    folder = tmp_path / "raw"
+    folder.mkdir()
+    data = [np.round(100 * d).astype(np.uint8) for d in _step_data(3)]
+    for i, values in enumerate(data):
+        values.transpose(2, 1, 0).tofile(folder / f"r_{i}.raw")  # x fastest on disk
+    obj, steps = volume.import_series(bpy.context, str(folder), None, shape="12,12,12", dtype="uint8")
+    assert obj.data.frame_duration == 3 and len(steps) == 3
+    for frame, values in zip((1, 2, 3), data, strict=True):
+        np.testing.assert_array_equal(read_volume(bpy.path.abspath(_shown_file(obj, frame))).data, values)

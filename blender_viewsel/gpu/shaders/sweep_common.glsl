@@ -29,6 +29,23 @@ float vs_lookback(int view, ivec2 ij, ivec2 n, ivec2 f, vec2 w)
     return r0 + w.y * (r1 - r0);
 }
 
+// A perspective view's look-back at texel ij of slice s, toward the eye (`eye.xy` across the slice, `eye.z` along
+// the axis, in index coordinates): sets the floor `f` and fraction `w` of the offset and the step's `exponent`
+// (the ray's step length over the reference length; `ratio`: spacing across over spacing along the axis).
+// An orthographic view (`eye.w` 0) keeps its own, the same for every texel.
+void vs_aim(vec4 eye, vec2 ratio, int s, ivec2 ij, inout ivec2 f, inout vec2 w, inout float exponent)
+{
+    if (eye.w == 0.0) {
+        return;
+    }
+    vec2 o = (eye.xy - vec2(ij)) / abs(eye.z - float(s));
+    vec2 lower = floor(o);
+    f = ivec2(lower);
+    w = o - lower;
+    vec2 across = ratio * o;
+    exponent = exponent * sqrt(1.0 + dot(across, across));
+}
+
 // Transmittance of one step from log(1 - opacity), corrected for the step length.
 float vs_transmit(float log_transmit, float exponent)
 {

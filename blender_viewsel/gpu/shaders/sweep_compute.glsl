@@ -18,8 +18,10 @@ uniform int sample_out;    // where in a view's output u at the sampled voxels s
 uniform int sampled;       // 1: write u at the sampled voxels (buffers 4 and 5 are bound)
 
 struct View {
-    ivec4 i;  // axis, reverse, floor of the look-back offset (2)
-    vec4 f;   // fractional look-back offset (2), transmittance exponent, unused
+    ivec4 i;      // axis, reverse, floor of the look-back offset (2)
+    vec4 f;       // fractional look-back offset (2), transmittance exponent, unused
+    vec4 eye;     // perspective: the eye across the slice (2) and along the axis, 1; orthographic: 0
+    vec4 ratio;   // perspective: spacing across over spacing along the axis (2), unused (2)
 };
 
 layout(std430, binding = 0) readonly buffer Views { View views[]; };
@@ -50,6 +52,8 @@ void main()
     ivec2 f = views[v].i.zw;
     vec2 w = views[v].f.xy;
     float exponent = views[v].f.z;
+    vec4 eye = views[v].eye;
+    vec2 ratio = views[v].ratio.xy;
 
     ivec2 n = vs_slice_shape(axis, shape);
     int count = shape[axis];
@@ -72,10 +76,14 @@ void main()
         for (int t = lid; t < texels; t += LOCAL_SIZE) {
             int row = t / n.y;
             ivec2 ij = ivec2(row, t - row * n.y);
-            float vis = k == 0 ? 1.0 : vs_lookback(v, ij, n, f, w);
+            ivec2 fv = f;
+            vec2 wv = w;
+            float ev = exponent;
+            vs_aim(eye, ratio, s, ij, fv, wv, ev);
+            float vis = k == 0 ? 1.0 : vs_lookback(v, ij, n, fv, wv);
             ivec3 x = vs_voxel(axis, s, ij);
             vec2 texel = texelFetch(volume, x.zyx, 0).rg;
-            state[current + t] = vis * vs_transmit(texel.x, exponent);
+            state[current + t] = vis * vs_transmit(texel.x, ev);
             if (mode == 1) {
                 out_values[obase + (x.x * shape.y + x.y) * shape.z + x.z] = vis;
             } else {
@@ -91,7 +99,11 @@ void main()
                 ivec2 entry = sample_entries[e];
                 int row = entry.x / n.y;
                 ivec2 ij = ivec2(row, entry.x - row * n.y);
-                float vis = k == 0 ? 1.0 : vs_lookback(v, ij, n, f, w);
+                ivec2 fv = f;
+                vec2 wv = w;
+                float ev = exponent;
+                vs_aim(eye, ratio, s, ij, fv, wv, ev);
+                float vis = k == 0 ? 1.0 : vs_lookback(v, ij, n, fv, wv);
                 float inverse = texelFetch(volume, vs_voxel(axis, s, ij).zyx, 0).g;
                 out_values[obase + sample_out + entry.y] = vis * inverse;
             }
