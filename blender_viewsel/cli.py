@@ -135,7 +135,7 @@ def option_help(option) -> str:
 
 
 class ProgressBar:
-    """A one-line bar on stderr, redrawn at most ten times a second."""
+    """A one-line bar on stderr, redrawn at most ten times a second, with the time left once it can be told."""
 
     def __init__(self, stream=None, enabled: bool = True, width: int = 30):
         self.stream = stream or sys.stderr
@@ -151,7 +151,9 @@ class ProgressBar:
         self._last = now
         filled = int(round(self.width * min(max(fraction, 0.0), 1.0)))
         bar = "#" * filled + "-" * (self.width - filled)
-        self.stream.write(f"\r[{bar}] {100 * fraction:5.1f}% {now - self._start:6.1f}s {message[:40]:<40}")
+        elapsed = now - self._start
+        self.stream.write(f"\r[{bar}] {100 * fraction:5.1f}% {elapsed:6.1f}s {time_left(fraction, elapsed):>11} "
+                          f"{message[:40]:<40}")  # fmt: skip
         self.stream.flush()
 
     def close(self) -> None:
@@ -161,78 +163,71 @@ class ProgressBar:
             self.stream.flush()
 
 
-def drain(generator, bar: ProgressBar):
-    """Run a pipeline generator to the end, feeding the bar; return its result."""
-    while True:
-        try:
-            progress = next(generator)
-        except StopIteration as stop:
-            bar.close()
-            return stop.value
-        bar.update(progress.fraction, progress.message)
+def time_left(fraction: float, elapsed: float) -> str:
+    """ "~3m20s left" from the share done so far, once there is enough of it to tell (5% and 2 s); else ""."""
+    if not 0.05 <= fraction < 1.0 or elapsed < 2.0:
+        return ""
+    seconds = round(elapsed * (1.0 - fraction) / fraction)
+    return f"~{seconds // 60}m{seconds % 60:02d}s left" if seconds >= 60 else f"~{seconds}s left"
 
 
 def load_sphere(args):
-    from .core.view_sphere import DEFAULT_SPHERE, load_directions, parse_sphere, sphere_for_view_count
+    """The views ``--directions``, ``--views`` or ``--sphere`` name."""
+    from .api import view_sphere
+    from .core.view_sphere import load_directions
 
     if args.directions:
         return load_directions(args.directions)
-    if args.views is not None:
-        return sphere_for_view_count(args.views)
-    return parse_sphere(args.sphere or DEFAULT_SPHERE)
+    return view_sphere(args.views if args.views is not None else args.sphere)
 
 
-def read_kwargs(args) -> dict:
-    return dict(grid=args.grid, shape=args.shape, dtype=args.dtype, nan_as_zero=args.nan_as_zero)
+def _stderr(log):
+    """``log`` for the API's remarks: they go to stderr, the table to stdout."""
+    return lambda message: log(message, file=sys.stderr)
+
+
+def _progress(args, run):
+    """``run(progress)`` with the progress bar (unless ``--quiet``); its result."""
+    bar = ProgressBar(enabled=not args.quiet)
+    result = run(bar.update)
+    bar.close()
+    return result
 
 
 def evaluate_command(args, log=print) -> int:
-    from .core.formats import read_importance
-    from .core.pipeline import evaluate
-    from .core.settings import Settings
-    from .core.transfer_function import parse_transfer_function, parse_value_range
-    from .gpu import select_backend
+    from . import api
+    from .core.settings import ReadingOptions, Settings
 
     check_outputs(args, (*args.volume, args.importance, args.directions))
     check_scene_options(args)  # before the work, not after it, when the scene is built
     explore = explore_options(args)
-    if (explore.perspective or explore.refine) and (args.scheduler or len(args.volume) > 1 or _is_series(args)):
+    series = len(args.volume) > 1 or _is_series(args)
+    if (explore.perspective or explore.refine) and series:
         what = "--projection perspective" if explore.perspective else "--refine"
-        where = "on a cluster" if args.scheduler else "for a time series"
-        raise ViewselError(f"{what} scores one volume on this machine; it is not available {where}")
-    tf = parse_transfer_function(args.tf, parse_value_range(args.tf_range))
+        raise ViewselError(f"{what} scores one volume on this machine; it is not available for a time series")
+    api.transfer_function(args.tf, args.tf_range)  # a bad --tf before the views
     sphere = load_sphere(args)
     settings = Settings.from_options(args)
     _check_no_series(args)
-    if len(args.volume) > 1 or _is_series(args):
-        return _evaluate_series(args, tf, sphere, settings, log)
+    if series:
+        return _evaluate_series(args, sphere, settings, log)
     if args.plot:
         raise ViewselError(
             f"--plot draws each step's entropy over time: it needs a time series, and {args.volume[0]} is one volume"
         )
-    if args.scheduler:
-        return _evaluate_volume_on_cluster(args, tf, sphere, settings, log)
-    volume = _read_one(args)
-    importance = read_importance(args.importance, volume, **read_kwargs(args)) if args.importance else None
-    backend, reason = select_backend(args.backend, log=lambda m: log(m, file=sys.stderr))
-    log(f"backend: {reason}", file=sys.stderr)
-    run = evaluate(volume, tf, sphere, backend, settings, importance, explore_options(args))
-    result = drain(run, ProgressBar(enabled=not args.quiet))
+    result = _progress(args, lambda progress: api.evaluate(
+        args.volume[0], args.tf, tf_range=args.tf_range, views=sphere, settings=settings, explore=explore,
+        importance=args.importance, reading=ReadingOptions.from_options(args), backend=args.backend,
+        cluster=_cluster(args), progress=progress, log=_stderr(log),
+    ))  # fmt: skip
     return _finish(args, result, log)
 
 
-def _read_one(args):
-    """The volume to score: a file, or one --step of a 4D file or of a NetCDF variable."""
-    from .core import series
-    from .core.formats import is_series_file, read_volume
+def _cluster(args):
+    """The ``ClusterOptions`` of ``--scheduler``, or None without it."""
+    from .core.cluster import ClusterOptions
 
-    path = args.volume[0]
-    if args.step is not None and is_series_file(path):
-        steps = series.read_series(path, **read_kwargs(args))
-        if not 0 <= args.step < len(steps):
-            raise ViewselError(f"--step {args.step} is out of range: the series has steps 0..{len(steps) - 1}", path)
-        return steps[args.step]
-    return read_volume(path, step=args.step, **read_kwargs(args))
+    return ClusterOptions.from_options(args) if args.scheduler else None
 
 
 def _is_series(args) -> bool:
@@ -267,10 +262,10 @@ def check_outputs(args, inputs) -> None:
     check_tour_output(args, inputs)
 
 
-def _evaluate_series(args, tf, sphere, settings, log) -> int:
-    from .core import drawing, series, timevarying
-    from .core.settings import SeriesOptions
-    from .gpu import select_backend
+def _evaluate_series(args, sphere, settings, log) -> int:
+    from . import api
+    from .core import drawing, series
+    from .core.settings import ReadingOptions, SeriesOptions
 
     if args.importance:
         raise ViewselError("--importance is for a single volume; a time series weighs voxels by their change")
@@ -279,15 +274,12 @@ def _evaluate_series(args, tf, sphere, settings, log) -> int:
     told = (guessed,) if guessed else ()
     for note in told:
         log(f"note: {note}", file=sys.stderr)
-    if args.scheduler:
-        return _evaluate_series_on_cluster(args, tf, sphere, settings, told, log)
-    steps = series.read_series(args.volume, **read_kwargs(args))
-    check_outputs(args, [step.source for step in steps])
-    backend, reason = select_backend(args.backend, log=lambda m: log(m, file=sys.stderr))
-    log(f"backend: {reason}", file=sys.stderr)
-    options = SeriesOptions.from_options(args)
-    generator = timevarying.evaluate_series(steps, tf, sphere, backend, settings, options)
-    result = drain(generator, ProgressBar(enabled=not args.quiet))
+    check_outputs(args, [step.path for step in series.series_files(args.volume)])
+    result = _progress(args, lambda progress: api.evaluate_series(
+        args.volume, args.tf, tf_range=args.tf_range, views=sphere, settings=settings,
+        series=SeriesOptions.from_options(args), reading=ReadingOptions.from_options(args), backend=args.backend,
+        cluster=_cluster(args), progress=progress, log=_stderr(log),
+    ))  # fmt: skip
     if args.plot:
         drawing.write_entropy_plot(result, args.plot)
     return _finish(args, result, log, told)
@@ -372,32 +364,19 @@ def check_tour_output(args, inputs) -> None:
         check_output(args.render_tour, "--render-tour", inputs, folder=is_frames_folder(args.render_tour))
 
 
-def scene_inputs(args):
-    """What ``--blend/--render/--map/--tour/--render-tour`` build, as the scene builder takes it
-    (``scene.headless.SceneInputs``)."""
-    from .core.settings import LookOptions, ReadingOptions, StillsOptions, TourOptions
-    from .scene.headless import SceneInputs
-
-    return SceneInputs(
-        sources=tuple(args.volume),
-        reading=ReadingOptions.from_options(args),
-        transfer_function=args.tf,
-        blend=args.blend,
-        render=args.render,
-        map=args.map,
-        stills=StillsOptions.from_options(args),
-        look=LookOptions.from_options(args).look,
-        tour=TourOptions.from_options(args) if args.tour or args.render_tour else None,
-        render_tour=args.render_tour,
-    )
-
-
 def build_scene(args, result, log) -> None:
     """The scene half of a run, with the add-on registered for it when it is not (the bpy module from Python)."""
-    from .scene import headless
+    from . import api
+    from .core.settings import LookOptions, ReadingOptions, StillsOptions, TourOptions
 
     with addon_registered():
-        headless.build_scene(scene_inputs(args), result, log)
+        api.build_scene(
+            result, args.volume, tf=args.tf, reading=ReadingOptions.from_options(args), blend=args.blend,
+            render=args.render, sphere_map=args.map, stills=StillsOptions.from_options(args),
+            look=LookOptions.from_options(args).look,
+            tour=TourOptions.from_options(args) if args.tour or args.render_tour else None,
+            render_tour=args.render_tour, log=_stderr(log),
+        )  # fmt: skip
 
 
 @contextlib.contextmanager
@@ -507,34 +486,20 @@ def _score_parser(commands) -> None:
 
 def score_command(args, log=print) -> int:
     """``score``: one view's entropy; with ``--against``, where it stands among a result's sampled views."""
-    from .core import scoring
-    from .core.formats import read_importance
+    from . import api
     from .core.paths import check_output
-    from .core.progress import run
-    from .core.result import Result
-    from .core.settings import Settings
-    from .core.transfer_function import parse_transfer_function, parse_value_range
-    from .gpu import select_backend
+    from .core.settings import ReadingOptions, Settings
 
     check_output(args.json, "--json", (*args.volume, args.importance, args.against))
-    against = Result.read(args.against) if args.against else None
-    tf = parse_transfer_function(args.tf, parse_value_range(args.tf_range))
+    api.transfer_function(args.tf, args.tf_range)  # a bad --tf before the volume is read
     settings, explore = Settings.from_options(args), explore_options(args)
     camera = _camera_of(args)  # bad numbers before the volume is read
-    volume = _read_one(args)
-    importance = read_importance(args.importance, volume, **read_kwargs(args)) if args.importance else None
-    backend, reason = select_backend(args.backend, log=lambda m: log(m, file=sys.stderr))
-    log(f"backend: {reason}", file=sys.stderr)
-    with run(scoring.ViewScorer.prepare(volume, tf, settings, backend, importance, explore)) as scorer:
-        if against is not None and (differences := scorer.setting_differences(against)):
-            raise ViewselError(f"evaluated with other settings: {'; '.join(differences)}", args.against)
-        view = camera.camera(scorer.original.center) if camera is not None else _vector(args.direction, "--direction")
-        score = scorer.score(view)
-        comparison = None
-        if against is not None:
-            nearest, _ = scoring.nearest_view(against, score.direction)
-            sample = scorer.seen(against.views[nearest].direction)
-            comparison = scoring.compare(score, against, scorer.distance(view, sample))
+    view = camera if camera is not None else _vector(args.direction, "--direction")
+    score, comparison = api.score(
+        args.volume[0], view, args.tf, tf_range=args.tf_range, against=args.against, settings=settings,
+        explore=explore, importance=args.importance, reading=ReadingOptions.from_options(args),
+        backend=args.backend, log=_stderr(log),
+    )  # fmt: skip
     failed = _print_table(_score_text(args, score, comparison), log)
     if args.json:
         _write_score(args, score, comparison)
@@ -598,20 +563,10 @@ def _camera_of(args):
         if not (math.isfinite(lens) and lens > 0):
             raise ViewselError(f"--lens must be a positive number of mm, got {lens:g}")
         fov = framing.field_of_view(lens, 36.0, 24.0, "AUTO", aspect)
+    from .core.scoring import Aim
+
     target = None if args.target is None else _vector(args.target, "--target")
-    return _Aimed(_vector(args.camera, "--camera"), target, fov, aspect)
-
-
-class _Aimed:
-    """A --camera before the volume's centre is known: its target defaults to that centre."""
-
-    def __init__(self, position, target, fov: float, aspect: float):
-        self.position, self.target, self.fov, self.aspect = position, target, fov, aspect
-
-    def camera(self, centre):
-        from .core.scoring import Camera
-
-        return Camera.looking_at(self.position, centre if self.target is None else self.target, self.fov, self.aspect)
+    return Aim(tuple(_vector(args.camera, "--camera")), None if target is None else tuple(target), fov, aspect)
 
 
 def _score_text(args, score, comparison) -> str:
@@ -652,52 +607,6 @@ def _cluster_arguments(parser) -> None:
     add_options(parser.add_argument_group("cluster (needs dask[distributed])"), *ClusterOptions.described())
 
 
-@contextlib.contextmanager
-def _connected(args, log):
-    """The Dask cluster ``--scheduler`` names (None without it), for the run in the block."""
-    if not args.scheduler:
-        yield None
-        return
-    from .core import cluster
-
-    cluster.ClusterOptions.from_options(args).check_values()
-    with cluster.connect(args.scheduler, args.scheduler_timeout) as connection:
-        workers = connection.workers
-        log(f"scheduler: {args.scheduler}, {workers} workers; backend: {args.backend} on each", file=sys.stderr)
-        yield connection
-
-
-def _evaluate_volume_on_cluster(args, tf, sphere, settings, log) -> int:
-    """One volume on the cluster: its workers read it (``_read_one``, as here) and its importance themselves."""
-    import functools
-
-    from .core import cluster
-    from .core.formats import read_importance
-
-    read = functools.partial(_read_one, args)
-    weigh = functools.partial(read_importance, args.importance, **read_kwargs(args)) if args.importance else None
-    with _connected(args, log) as connection:
-        run = cluster.evaluate_volume(connection, read, tf, sphere, settings, args.backend, weigh)
-        result = drain(run, ProgressBar(enabled=not args.quiet))
-    return _finish(args, result, log)
-
-
-def _evaluate_series_on_cluster(args, tf, sphere, settings, told, log) -> int:
-    """A series on the cluster: the steps are found here from names and headers, read by the workers."""
-    from .core import cluster, drawing
-    from .core.settings import SeriesOptions
-
-    sources = cluster.series_sources(args.volume, **read_kwargs(args))
-    check_outputs(args, [source.path for source in sources])
-    options = SeriesOptions.from_options(args)
-    with _connected(args, log) as connection:
-        run = cluster.evaluate_series(connection, sources, tf, sphere, settings, options, args.backend)
-        result = drain(run, ProgressBar(enabled=not args.quiet))
-    if args.plot:
-        drawing.write_entropy_plot(result, args.plot)
-    return _finish(args, result, log, told)
-
-
 def _batch_parser(commands) -> None:
     from .core.settings import ReadingOptions, Settings
     from .core.transfer_function import PRESET_HELP
@@ -720,23 +629,17 @@ def _batch_parser(commands) -> None:
 
 def batch_command(args, log=print) -> int:
     """``evaluate-batch``: a Result per volume, the summary table on stdout and in ``--out``; 2 if any failed."""
+    from . import api
     from .core import batch
-    from .core.paths import check_output
-    from .core.settings import Settings
-    from .core.transfer_function import parse_transfer_function, parse_value_range
+    from .core.settings import ReadingOptions, Settings
 
-    tf = parse_transfer_function(args.tf, parse_value_range(args.tf_range))
+    api.transfer_function(args.tf, args.tf_range)  # a bad --tf before the views
     sphere = load_sphere(args)
-    settings = Settings.from_options(args)
-    files = batch.batch_files(args.folder)
-    check_output(args.out, "--out", files, folder=True)
-    reading = read_kwargs(args) | {"step": args.step}
-    with _connected(args, log) as connection:
-        run = batch.evaluate_batch(
-            files, args.out, tf, sphere, settings, reading, args.backend, connection, not args.no_timings,
-            log=lambda message: log(message, file=sys.stderr),
-        )  # fmt: skip
-        entries = drain(run, ProgressBar(enabled=not args.quiet))
+    entries = _progress(args, lambda progress: api.evaluate_batch(
+        args.folder, args.out, args.tf, tf_range=args.tf_range, views=sphere, settings=Settings.from_options(args),
+        reading=ReadingOptions.from_options(args), backend=args.backend, cluster=_cluster(args),
+        timings=not args.no_timings, progress=progress, log=_stderr(log),
+    ))  # fmt: skip
     failed = _print_table(batch.summary_text(entries, not args.no_timings, separator="  "), log)
     done = sum(entry.result is not None for entry in entries)
     log(f"wrote {done} of {len(entries)} results and {batch.SUMMARY} in {args.out}", file=sys.stderr)

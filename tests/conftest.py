@@ -11,6 +11,7 @@ import builtins
 import importlib.util
 import os
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 
@@ -41,6 +42,31 @@ def private_blender_user_folder() -> Path:
 
 
 BLENDER_USER_FOLDER = private_blender_user_folder()
+
+
+def pytest_sessionfinish(session, exitstatus):
+    session.config.stash[EXIT_STATUS] = int(exitstatus)
+
+
+EXIT_STATUS = pytest.StashKey[int]()
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    """End a run that imported bpy 4.x here, once pytest has said everything, with the run's exit status.
+
+    WORKAROUND: the bpy 4.5 module can hang at interpreter exit when one process has done much (the whole
+    suite): a static destructor in bpy (``GlobalState``) destroys a condition variable that its own
+    ``delayed_close_thread_run`` thread still waits on, so exit never returns (seen in CI and here, bpy
+    4.5.17; the tiers alone exit). Nothing is left to do by then: the user folder is removed first.
+    """
+    bpy = sys.modules.get("bpy")
+    if bpy is None or EXIT_STATUS not in config.stash or bpy.app.version >= (5, 0, 0):
+        return
+    shutil.rmtree(BLENDER_USER_FOLDER, ignore_errors=True)
+    for stream in (sys.stdout, sys.stderr):
+        stream.flush()
+    os._exit(config.stash[EXIT_STATUS])
 
 
 @pytest.fixture(scope="session")

@@ -167,6 +167,15 @@ def connect(scheduler: str, timeout: float = DEFAULT_TIMEOUT) -> Iterator[Cluste
 # ----------------------------------------------------------------------------- the tasks of one run
 
 
+@contextlib.contextmanager
+def connected(options: ClusterOptions, backend: str, log=print) -> Iterator[Cluster]:
+    """``connect`` with the options checked, saying where the work goes (``log``)."""
+    options.check_values()
+    with connect(options.scheduler, options.scheduler_timeout) as cluster:
+        log(f"scheduler: {options.scheduler}, {cluster.workers} workers; backend: {backend} on each")
+        yield cluster
+
+
 class Dropped(ViewselError):
     """A task the scheduler gave up: cancelled, or its input lost with a worker (scattered data is not rerun)."""
 

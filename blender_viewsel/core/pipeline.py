@@ -22,7 +22,6 @@ Esc can stop it between views. The visibility backend is passed in: the core kno
 
 from __future__ import annotations
 
-import os
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Generator, Iterator
@@ -35,7 +34,9 @@ from ..gpu.numpy_backend import LAYOUT_CACHE_BYTES
 from . import measures
 from .atoms import AtomPlan, SummedMasses, ViewMasses, plan_atoms
 from .errors import ViewselError
+from .formats.common import available_memory as _available_memory
 from .noteworthiness import inverse_noteworthiness, noteworthiness, value_information
+from .options import OPTION_MARK, OptionError
 from .partition import Partition, partition_views
 from .progress import Progress, relay, run  # noqa: F401 - run drains evaluate(): part of this API
 from .result import Result, SeriesSection, ViewRecord
@@ -77,12 +78,31 @@ def check_memory(shape: tuple[int, int, int], views: int, budget: int, source: s
     while edge > 2 and _needed_memory(_downsampled_voxels(shape, edge), views, budget) > available:
         edge = min(edge - 1, int(edge * 0.95))
     if edge <= 2:
-        advice = f"try a smaller --atom-budget (now {budget}) or fewer views (now {views})"
+        option, advice = "atom_budget", f"try a smaller {OPTION_MARK} (now {budget}) or fewer views (now {views})"
     else:
-        advice = f"try --max-resolution {edge}"
-    raise ViewselError(
+        option, advice = "max_resolution", f"try {OPTION_MARK} {edge}"
+    raise OptionError(
+        Settings.described_option(option),
         f"volume {'x'.join(map(str, shape))} needs about {_size(needed)}, {_size(available)} is free; {advice}",
         source or None,
+    )
+
+
+LARGE_VOXELS = 1 << 24  # past 256^3 a run takes minutes on a CPU: say so before it starts
+
+
+def size_note(shape: tuple[int, int, int], settings: Settings) -> OptionError | None:
+    """For a volume past ``LARGE_VOXELS`` scored whole: that it takes a while, and the copy that would not.
+
+    An ``OptionError`` to tell, not to raise: each front end names ``--max-resolution`` its own way.
+    """
+    if settings.max_resolution is not None or int(np.prod(shape)) <= LARGE_VOXELS:
+        return None
+    smaller = _downsampled_voxels(shape, 256)
+    return OptionError(
+        Settings.described_option("max_resolution"),
+        f"{'x'.join(map(str, shape))} is {int(np.prod(shape)) / 1e6:.0f}M voxels, scored whole: expect minutes on a "
+        f"CPU; {OPTION_MARK} 256 scores a copy {int(np.prod(shape)) / smaller:.0f} times smaller",
     )
 
 
@@ -100,28 +120,15 @@ def check_js_time(views: int, atoms: int) -> None:
     """Refuse a JS matrix that would take over ten minutes: views^2 grows fast (20,480 views are 2e8 pairs)."""
     seconds = views * (views - 1) / 2 * atoms * _JS_SECONDS_PER_ATOM_PAIR
     if seconds > MAX_JS_SECONDS:
-        raise ViewselError(
+        raise OptionError(
+            Settings.described_option("atom_budget"),
             f"the distances between {views} views over {atoms} atoms would take about {seconds / 60:.0f} minutes; "
-            "use fewer views (--views) or a smaller --atom-budget"
+            f"use fewer views or a smaller {OPTION_MARK}",
         )
 
 
 def _size(count: float) -> str:
     return f"{count / 2**30:.1f} GiB" if count >= 2**30 else f"{count / 2**20:.0f} MiB"
-
-
-def _available_memory() -> int | None:
-    try:
-        with open("/proc/meminfo") as handle:
-            for line in handle:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return None
 
 
 def scored_copy(volume: VolumeData, settings: Settings, backend: VisibilityBackend) -> VolumeData:

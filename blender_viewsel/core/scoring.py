@@ -74,6 +74,19 @@ class Camera:
         return np.linalg.solve(self.to_camera, np.array([0.0, 0.0, 0.0, 1.0]))[:3]
 
 
+@dataclass(frozen=True)
+class Aim:
+    """A camera at ``position`` looking at ``target``: None for the volume's centre, known once it is read."""
+
+    position: tuple[float, float, float]
+    target: tuple[float, float, float] | None = None
+    fov: float | None = None  # as ``Camera.looking_at`` takes it
+    aspect: float = 16 / 9
+
+    def camera(self, centre) -> Camera:
+        return Camera.looking_at(self.position, centre if self.target is None else self.target, self.fov, self.aspect)
+
+
 def frame_tangents(fov: float, aspect: float) -> tuple[float, float]:
     """tan(half the field of view) across x and y of a picture ``aspect`` = width / height whose narrower
     field of view is ``fov`` (radians)."""
@@ -250,6 +263,21 @@ class ViewScorer:
             return self.probabilities_of(Eye.at(view.position, self.original.center), self.frame_mask(view))
         return self.probabilities_of(view)
 
+    def place(self, view, score: ViewScore, result: Result, distance: bool = True) -> Comparison:
+        """Where ``score`` (of ``view``) stands among ``result``'s sampled views, ranked as they were seen: a
+        camera's line of sight, or a direction seen otherwise than the samples, is scored once more as the
+        samples were (a camera's own lens and distance do not compare). ``distance``: with the JS distance
+        to the nearest sample (one sweep more)."""
+        samples = explore_of(result)
+        as_sampled = lambda direction: samples.seen([tuple(float(c) for c in direction)], self.radius)[0]  # noqa: E731
+        same = not isinstance(view, Camera) and samples == self.explore
+        ranked = score if same else self.score(as_sampled(score.direction))
+        js = None
+        if distance:
+            nearest, _ = nearest_view(result, score.direction)
+            js = self.distance(view, as_sampled(result.views[nearest].direction))
+        return compare(score, result, js, ranked.entropy)
+
     def setting_differences(self, result: Result) -> list[str]:
         """What this scorer does otherwise than ``result`` was evaluated (see the module function)."""
         return setting_differences(self.facts, result)
@@ -291,7 +319,8 @@ class Comparison:
 
     ``better_than`` is the share of sampled views with a lower entropy, ``rank`` 1 + how many score
     higher; ``nearest`` the sampled view nearest in direction, ``angle`` the degrees to it;
-    ``projection`` how the samples were seen; ``js`` the distance to the nearest sample, when measured.
+    ``projection`` how the samples were seen; ``js`` the distance to the nearest sample, when measured;
+    ``ranked`` the entropy that was ranked: the score's, seen as the samples were.
     """
 
     views: int
@@ -303,6 +332,7 @@ class Comparison:
     region: int
     projection: str
     js: float | None = None
+    ranked: float | None = None
 
 
 def nearest_view(result: Result, direction) -> tuple[int, float]:
@@ -320,14 +350,24 @@ def angle_between(a, b) -> float:
     return math.degrees(math.atan2(float(np.linalg.norm(np.cross(a, b))), float(np.dot(a, b))))
 
 
-def compare(score: ViewScore, result: Result, js: float | None = None) -> Comparison:
-    """Place ``score`` among ``result``'s sampled views (``js``: its distance to the nearest, if measured)."""
+def explore_of(result: Result | None) -> ExploreOptions:
+    """How ``result`` saw its views (orthographic unless it says otherwise)."""
+    if result is None or result.settings.get("projection") != "perspective":
+        return ExploreOptions()
+    return ExploreOptions(projection="perspective", distance=result.settings.get("distance"))
+
+
+def compare(score: ViewScore, result: Result, js: float | None = None, ranked: float | None = None) -> Comparison:
+    """Place ``score`` among ``result``'s sampled views (``js``: its distance to the nearest, if measured), by
+    ``ranked``: its entropy seen as the samples were (None: ``score``'s own)."""
     entropies = np.asarray([v.entropy for v in result.views])
     nearest, angle = nearest_view(result, score.direction)
     projection = result.settings.get("projection", "orthographic")
+    ranked = score.entropy if ranked is None else ranked
+    tie = _POINT_TOLERANCE  # a Result keeps 6 decimals: a sample that close scores the same
     return Comparison(
-        len(entropies), float(np.mean(entropies < score.entropy)), 1 + int(np.sum(entropies > score.entropy)),
-        nearest, angle, float(entropies[nearest]), result.views[nearest].partition, projection, js,
+        len(entropies), float(np.mean(entropies < ranked - tie)), 1 + int(np.sum(entropies > ranked + tie)),
+        nearest, angle, float(entropies[nearest]), result.views[nearest].partition, projection, js, ranked,
     )  # fmt: skip
 
 
@@ -338,6 +378,8 @@ def describe(score: ViewScore, comparison: Comparison | None = None) -> str:
     if comparison is None:
         return text
     c = comparison
+    if c.ranked is not None and f"{c.ranked:.2f}" != f"{score.entropy:.2f}":
+        text += f" ({c.ranked:.2f} seen as the samples were, {c.projection})"
     text += (f": better than {100 * c.better_than:.0f}% of the {c.views} sampled views, nearest sample #{c.nearest} "
              f"({c.angle:.1f} deg away")  # fmt: skip
     text += f", JS {c.js:.3f} bits)" if c.js is not None else ")"
@@ -366,7 +408,7 @@ def setting_differences(facts: dict, result: Result) -> list[str]:
         if not same(mine, other):
             out.append(f"{label} ({_shown(key, facts)} here, {_shown(key, theirs)} in the result)")
 
-    differ("tf_points", "transfer function", _close)
+    differ("tf_points", "transfer function", _same_function)
     differ("tf_range", "tf range", _close)
     differ("bins", "bins", _equal)
     differ("opacity_threshold", "opacity threshold", _close)
@@ -387,6 +429,16 @@ def _close(a, b) -> bool:
         return a is b
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
     return a.shape == b.shape and bool(np.allclose(a, b, rtol=_POINT_TOLERANCE, atol=_POINT_TOLERANCE))
+
+
+def _same_function(a, b) -> bool:
+    """Two transfer functions' (value, opacity) points give the same opacities: compared where the one with more
+    points has them (a material's ramp is read back as 256 samples of the spec a command line gave)."""
+    if a is None or b is None:
+        return a is b
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    xs = (a if len(a) >= len(b) else b)[:, 0]
+    return _close(np.interp(xs, a[:, 0], a[:, 1]), np.interp(xs, b[:, 0], b[:, 1]))
 
 
 def _base(path) -> str | None:

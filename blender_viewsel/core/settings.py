@@ -322,7 +322,7 @@ class PresetOptions(Options):
 DEFAULT_CAMERA_DISTANCE = fit_distance(1.0, field_of_view(50.0, 36.0, 24.0, "AUTO", 16 / 9))
 PROJECTION_CHOICES = (
     Choice("orthographic", "Orthographic", "Parallel rays: the camera far away (the method's choice)"),
-    Choice("perspective", "Perspective", "Rays that meet at the camera, at --distance"),
+    Choice("perspective", "Perspective", "Rays that meet at the camera, at its distance"),
 )
 
 
@@ -332,12 +332,11 @@ class ExploreOptions(Options):
     refined representatives, the most unstable views as starting points, live scores of the viewport."""
 
     projection: str = option(
-        "orthographic", "Projection", "how the views are seen when they are scored", choices=PROJECTION_CHOICES,
-        panel=False,
-    )  # fmt: skip
+        "orthographic", "Projection", "how the views are seen when they are scored", choices=PROJECTION_CHOICES
+    )
     distance: float | None = option(
         None, "Distance", "perspective: the camera's distance from the volume's centre", greater_than=1.0,
-        unit="bounding-sphere radii", automatic=0.0, panel=False,
+        unit="bounding-sphere radii", automatic=0.0,
         automatic_means=f"{DEFAULT_CAMERA_DISTANCE:.2f}, where Create Cameras puts them (a 50 mm lens at 16:9)",
     )  # fmt: skip
     refine: bool = option(
@@ -357,7 +356,7 @@ class ExploreOptions(Options):
     def check_values(self) -> None:
         super().check_values()
         if self.distance is not None and not self.perspective:
-            raise OptionError(self.described_option("distance"), f"{OPTION_MARK} is for --projection perspective")
+            raise OptionError(self.described_option("distance"), f"{OPTION_MARK} is for the perspective projection")
 
     @property
     def perspective(self) -> bool:

@@ -20,13 +20,14 @@ class VIEWSEL_OT_create_camera_path(bpy.types.Operator):
 
     @reports_errors
     def execute(self, context):
-        from ..scene import camera_path, series
+        from .. import api
+        from ..scene import series
 
         result = series.stored_series_result(context.scene)
         obj = series.series_result_object(context.scene)
         frames_per_step = context.scene.viewsel_series.frames_per_step
-        empty, camera = camera_path.create_camera_path(result, obj, context.scene, frames_per_step=frames_per_step)
-        frames = list(empty["viewsel_frames"])
+        camera = api.key_path(result, obj, scene=context.scene, frames_per_step=frames_per_step)
+        frames = list(camera.parent["viewsel_frames"])
         self.report({"INFO"}, f"Keyed {camera.name!r} on {len(frames)} steps, frames {frames[0]}..{frames[-1]}")
         return {"FINISHED"}
 

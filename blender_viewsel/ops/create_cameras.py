@@ -15,10 +15,10 @@ class VIEWSEL_OT_create_cameras(bpy.types.Operator):
 
     @reports_errors
     def execute(self, context):
-        from ..scene import cameras, evaluation
+        from .. import api
+        from ..scene import cameras
 
-        result, obj = evaluation.scored_volume(context.scene)
-        made = cameras.create_cameras(context.scene, obj, result)
+        made = api.make_cameras(context.scene)
         self.report({"INFO"}, f"Made {len(made)} cameras in '{cameras.COLLECTION}'")
         return {"FINISHED"}
 

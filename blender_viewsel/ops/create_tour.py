@@ -1,8 +1,6 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Create Tour: key a camera that visits the representative views, turning least, and make it the scene camera."""
 
-import math
-
 import bpy
 
 from .common import reports_errors
@@ -22,21 +20,15 @@ class VIEWSEL_OT_create_tour(bpy.types.Operator):
 
     @reports_errors
     def execute(self, context):
-        from ..core import tour
+        from .. import api
         from ..core.settings import TourOptions
-        from ..scene import evaluation
-        from ..scene import tour as scene_tour
+        from ..scene import tour
         from ..scene.properties import options_named_as_shown
 
         scene = context.scene
-        result, obj = evaluation.scored_volume(scene)
         with options_named_as_shown():
-            options = TourOptions.from_options(scene.viewsel, properties=True)
-            _, camera, plan = scene_tour.create_tour(result, obj, scene, options)
-        turned = math.degrees(tour.path_length(range(len(plan.views)), tour.turn_angles(plan.directions)))
-        first, last = plan.frame_range
-        self.report({"INFO"}, f"Keyed {camera.name!r}: {len(set(plan.views))} views, {turned:.0f} degrees of turning, "
-                              f"frames {first}-{last}")  # fmt: skip
+            camera = api.make_tour(scene, TourOptions.from_options(scene.viewsel, properties=True))
+        self.report({"INFO"}, f"Keyed {camera.name!r}: {tour.summary(camera)}")
         return {"FINISHED"}
 
 

@@ -23,12 +23,11 @@ class VIEWSEL_OT_import_volume(bpy.types.Operator, ImportHelper):
 
     @reports_errors
     def execute(self, context):
-        from ..scene import material, volume
+        from .. import api
+        from ..scene import material
 
-        obj = volume.import_volume(
-            context, self.filepath, grid=self.grid or None, shape=self.shape or None,
-            dtype=self.dtype or None, nan_as_zero=self.nan_as_zero,
-        )  # fmt: skip
+        reading = api.ReadingOptions(self.grid or None, None, self.shape or None, self.dtype or None, self.nan_as_zero)
+        obj = api.import_volume(self.filepath, reading=reading)
         props = context.scene.viewsel
         material.apply_preset(obj, props.preset, props.preset_parameter)
         self.report({"INFO"}, f"Imported {obj.name} ({obj.data.filepath})")

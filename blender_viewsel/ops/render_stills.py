@@ -20,9 +20,8 @@ class VIEWSEL_OT_render_stills(bpy.types.Operator):
 
     @reports_errors
     def execute(self, context):
-        from ..core.errors import ViewselError
+        from .. import api
         from ..core.settings import StillsOptions
-        from ..scene import evaluation, stills
         from ..scene.properties import options_named_as_shown
 
         props = context.scene.viewsel
@@ -35,15 +34,8 @@ class VIEWSEL_OT_render_stills(bpy.types.Operator):
             return {"CANCELLED"}
         with options_named_as_shown():
             options = StillsOptions.from_options(props, properties=True)
-            written = stills.render_stills(context.scene, folder, options, log=lambda m: None)
-        try:
-            result = evaluation.stored_result(context.scene)
-        except ViewselError:  # cameras of an older result: rank and entropy only
-            result = None
-        sheet = stills.write_contact_sheet(
-            written, os.path.join(folder, "contact_sheet.png"), result, options.sheet_map
-        )
-        self.report({"INFO"}, f"Wrote {len(written)} stills and {sheet}")
+            written = api.render_stills(folder, scene=context.scene, stills=options)
+        self.report({"INFO"}, f"Wrote {len(written)} stills and {os.path.join(folder, 'contact_sheet.png')}")
         return {"FINISHED"}
 
 

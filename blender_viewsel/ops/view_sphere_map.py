@@ -25,10 +25,9 @@ class VIEWSEL_OT_view_sphere_map(bpy.types.Operator):
 
     @reports_errors
     def execute(self, context):
-        from ..scene import evaluation, sphere_map
+        from .. import api
 
-        result, obj = evaluation.scored_volume(context.scene)
-        sphere_map.create_map(context.scene, obj, result, self.colour_by)
+        api.make_map(context.scene, by=self.colour_by)
         return {"FINISHED"}
 
 

@@ -101,7 +101,12 @@ def _scene_cameras(scene) -> list[bpy.types.Object]:
 
 def remove_cameras(scene) -> None:
     """Remove the cameras an earlier run made in this scene (only those: the user's own objects stay)."""
-    for obj in _scene_cameras(scene):
+    remove_camera_objects(_scene_cameras(scene))
+
+
+def remove_camera_objects(objects) -> None:
+    """Remove these camera objects, and their camera data where nothing else uses it."""
+    for obj in objects:
         data = obj.data
         bpy.data.objects.remove(obj)
         if data.users == 0:

@@ -3,10 +3,12 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import bpy
 
 from ..core.errors import ViewselError
-from ..core.settings import Settings, ViewOptions
+from ..core.settings import ExploreOptions, Settings, ViewOptions
 from . import material, volume
 from .properties import options_named_as_shown
 
@@ -56,9 +58,11 @@ class Job:
         self.fraction, self.message = progress.fraction, progress.message
         return False
 
-    def run(self):
+    def run(self, progress=None):
+        """Step to the end (the background path), telling ``progress(fraction, message)`` on the way."""
         while not self.step():
-            pass
+            if progress is not None:
+                progress(self.fraction, self.message)
         return self.result
 
     def close(self) -> None:
@@ -93,9 +97,9 @@ class Job:
 class EvaluationJob(Job):
     """``pipeline.evaluate`` for one volume object (the active one unless given), with the panel's settings."""
 
-    def __init__(self, context, obj=None, log=print):
+    def __init__(self, context, obj=None):
         from ..core.formats import read_importance
-        from ..core.pipeline import evaluate
+        from ..core.pipeline import evaluate, size_note
         from ..gpu import select_backend
 
         props = context.scene.viewsel
@@ -103,13 +107,20 @@ class EvaluationJob(Job):
         tf = material.transfer_function(obj)
         data = volume.read_object_volume(obj)
         changed = volume.changed_range_warning(obj, [data])
-        warnings = [changed] if changed else []
+        large = size_note(data.shape, Settings.from_options(props, properties=True))
+        warnings = [w for w in (changed, large and str(large.named(lambda option: option.label))) if w]
         importance = None
         if props.importance_path:
             importance = read_importance(bpy.path.abspath(props.importance_path), data)
         settings, sphere, backend_name = run_inputs(props)
+        seen = context.scene.viewsel_explore  # how the views are seen (its starting_points is the panel's list)
+        explore = ExploreOptions.from_options(
+            SimpleNamespace(projection=seen.projection, distance=seen.distance), properties=True
+        )
+        with options_named_as_shown():
+            explore.check_values()
         backend, reason = select_backend(backend_name, log=warnings.append)
-        generator = evaluate(data, tf, sphere, backend, settings, importance)
+        generator = evaluate(data, tf, sphere, backend, settings, importance, explore)
         super().__init__(generator, store_result, obj, warnings, reason)
 
 

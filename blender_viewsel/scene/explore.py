@@ -122,13 +122,6 @@ def stored_result_of(scene, obj):
     return evaluation.stored_result(scene) if props.result_json and props.result_object == obj else None
 
 
-def explore_of(result) -> ExploreOptions:
-    """How ``result`` saw its views (orthographic unless it says otherwise)."""
-    if result is None or result.settings.get("projection") != "perspective":
-        return ExploreOptions()
-    return ExploreOptions(projection="perspective", distance=result.settings.get("distance"))
-
-
 def scorer_for(scene, obj, explore: ExploreOptions = ExploreOptions()) -> scoring.ViewScorer:
     """A scorer of ``obj`` with the panel's settings, prepared again only when what it depends on changed."""
     from ..core.formats import read_importance
@@ -166,11 +159,13 @@ def _stamp(path: str):
 
 @dataclass(frozen=True)
 class Looking:
-    """Where the view comes from: a 3D viewport's space, its region_3d and window region (all None: the camera)."""
+    """Where the view comes from: a 3D viewport's space, its region_3d and window region (all None: ``camera``,
+    None for the scene's camera)."""
 
     space: object = None
     region: object = None
     window: object = None
+    camera: object = None
 
     @property
     def through_camera(self) -> bool:
@@ -180,13 +175,13 @@ class Looking:
 def looking(context) -> Looking:
     """The 3D viewport of ``context`` (the sidebar's own); without one (a script, background mode) the scene's
     camera, or the screen's first viewport when there is no camera."""
-    from .viewport import _views
+    from .viewport import screen_views
 
     space = getattr(context, "space_data", None)
     if space is not None and getattr(space, "type", "") == "VIEW_3D":
         window = next((r for r in context.area.regions if r.type == "WINDOW"), None)
         return Looking(space, space.region_3d, window)
-    views = _views(context)
+    views = screen_views(context)
     return Looking(*views[0]) if views and context.scene.camera is None else Looking()
 
 
@@ -194,9 +189,10 @@ def seen_view(scene, obj, where: Looking):
     """(what the scorer takes for the view, a name for it): a ``scoring.Camera``, or a direction (orthographic)."""
     matrix = np.array(obj.matrix_world)
     if where.through_camera:
-        camera = scene.camera
+        camera = where.camera or scene.camera
         if camera is None or camera.type != "CAMERA":
-            raise ViewselError("no view to score: there is no 3D viewport here and the scene has no camera")
+            why = "there is no 3D viewport here and the scene has no camera" if camera is None else "not a camera"
+            raise ViewselError(f"no view to score: {why}" + (f" ({camera.name!r})" if camera is not None else ""))
         pose = np.array(camera.matrix_world)
         if camera.data.type == "ORTHO":
             return _object_direction(matrix, pose), f"camera {camera.name!r} (orthographic)"
@@ -245,16 +241,13 @@ def score_view(scene, where: Looking, view_layer=None, distance: bool = True) ->
     obj = scored_object(scene, view_layer)
     result = stored_result_of(scene, obj)
     scorer = scorer_for(scene, obj)
+    # A camera a script placed a moment ago has its matrix_world once the view layer is updated (cheap when current).
+    (view_layer or bpy.context.view_layer).update()
     view, what = seen_view(scene, obj, where)
     score = scorer.score(view)
     if result is None:
         return Scored(f"{scoring.describe(score)} ({what}; Evaluate Views to compare)", False, score, None)
-    js = None
-    if distance:
-        nearest, _ = scoring.nearest_view(result, score.direction)
-        sample = explore_of(result).seen([result.views[nearest].direction], scorer.radius)[0]
-        js = scorer.distance(view, sample)
-    comparison = scoring.compare(score, result, js)
+    comparison = scorer.place(view, score, result, distance)
     text = scoring.describe(score, comparison)
     differences = scorer.setting_differences(result)
     if differences:
@@ -366,7 +359,7 @@ class RefineJob(Job):
         result, obj = evaluation.scored_volume(scene)
         if result.series is not None:
             raise ViewselError("Refine searches the views of one volume; the stored result is a time series")
-        scorer = scorer_for(scene, obj, explore_of(result))
+        scorer = scorer_for(scene, obj, scoring.explore_of(result))
         differences = scorer.setting_differences(result)
         if differences:
             raise ViewselError(f"the stored result was evaluated with other settings ({'; '.join(differences)}): "
@@ -484,11 +477,7 @@ def start_cameras(scene) -> list:
 
 def remove_start_cameras(scene) -> None:
     """Remove the cameras an earlier Starting Points made in this scene (only those)."""
-    for obj in start_cameras(scene):
-        data = obj.data
-        bpy.data.objects.remove(obj)
-        if data.users == 0:
-            bpy.data.cameras.remove(data)
+    cameras.remove_camera_objects(start_cameras(scene))
 
 
 def _start_cameras(scene, obj, result, points) -> None:

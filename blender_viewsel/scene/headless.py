@@ -2,14 +2,13 @@
 """A fresh scene built from a scored volume: the scene half of ``evaluate --blend/--render/--map``.
 
 ``build_scene(SceneInputs(...), result)`` takes plain inputs, so the command line and Python callers
-share it. It needs ``Scene.viewsel`` (the add-on registered): the caller sees to that (``cli.addon_registered``).
+share it (``api.build_scene``). It needs ``Scene.viewsel`` (the add-on registered): ``api.build_scene`` sees to that.
 Works in ``blender -b --command viewsel`` and with the bpy module from plain Python.
 """
 
 from __future__ import annotations
 
 import os
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -36,12 +35,25 @@ class SceneInputs:
     render_tour: str | None = None  # render the tour to this video file, or PNG frames into this FOLDER/
 
 
-def _info(log, message: str) -> None:
-    log(message, file=sys.stderr)
+@dataclass
+class Built:
+    """What ``build_scene`` made: the volume object, its cameras (best first), the series path's and the tour's
+    camera (None without), and the files written (None, or empty, for those not asked for)."""
+
+    volume: object
+    cameras: list = field(default_factory=list)
+    path_camera: object = None
+    tour_camera: object = None
+    stills: list[Path] = field(default_factory=list)
+    contact_sheet: Path | None = None
+    map: Path | None = None
+    tour_render: Path | None = None
+    blend: Path | None = None
 
 
-def build_scene(inputs: SceneInputs, result, log=print) -> None:
-    """Import the volume into a fresh scene with its look, the cameras, a tour, the map and stills; save it."""
+def build_scene(inputs: SceneInputs, result, log=print) -> Built:
+    """Import the volume into a fresh scene with its look, the cameras, a tour, the map and stills; save it.
+    Returns what it made."""
     from . import camera_path, cameras, evaluation, looks, sphere_map
 
     _check(inputs)
@@ -55,31 +67,38 @@ def build_scene(inputs: SceneInputs, result, log=print) -> None:
     if blend is not None:
         blend.parent.mkdir(parents=True, exist_ok=True)
         _save(blend)  # first, so that the converted .vdb goes beside it, with a relative path
-    obj = _import(inputs, result.series is not None, log)
+    built = Built(_import(inputs, result.series is not None, log))
+    obj = built.volume
     _fill_material(obj, inputs.transfer_function, result)
     evaluation.store_result(scene, obj, result)
     scene.viewsel.look = inputs.look
-    shots = cameras.create_cameras(scene, obj, result)
-    _info(log, f"made {len(shots)} cameras in '{cameras.COLLECTION}'")
-    looks.apply_look(scene, obj, inputs.look, shots[0] if shots else None)
+    built.cameras = cameras.create_cameras(scene, obj, result)
+    log(f"made {len(built.cameras)} cameras in '{cameras.COLLECTION}'")
+    if result.refined:  # --refine: each representative's camera at its refined view
+        from .explore import move_refined_cameras
+
+        log(f"moved {move_refined_cameras(scene, obj, result)} cameras to their refined views")
+    looks.apply_look(scene, obj, inputs.look, built.cameras[0] if built.cameras else None)
     if result.series is not None:
-        _, camera = camera_path.create_camera_path(result, obj, scene)
-        _info(log, f"keyed {camera.name} along the path, frames {scene.frame_start}-{scene.frame_end}")
+        _, built.path_camera = camera_path.create_camera_path(result, obj, scene)
+        log(f"keyed {built.path_camera.name} along the path, frames {scene.frame_start}-{scene.frame_end}")
     if inputs.tour is not None:
-        _tour(scene, obj, result, inputs.tour, log)
+        built.tour_camera = _tour(scene, obj, result, inputs.tour, log)
     sphere_map.create_map(scene, obj, result, "entropy")
     if inputs.map:
-        sphere_map.write_png(result, inputs.map)
-        _info(log, f"wrote {inputs.map}")
+        built.map = sphere_map.write_png(result, inputs.map)
+        log(f"wrote {inputs.map}")
     if inputs.render:
-        _render(scene, inputs, result, log)
+        _render(scene, inputs, built, log)
     if inputs.render_tour:
         from . import tour
 
-        tour.render_tour(scene, inputs.render_tour, inputs.stills, log=lambda m: _info(log, m))
+        built.tour_render = tour.render_tour(scene, inputs.render_tour, inputs.stills, log=log)
     if blend is not None:
         _save(blend)
-        _info(log, f"wrote {blend}")
+        built.blend = blend
+        log(f"wrote {blend}")
+    return built
 
 
 def _check(inputs: SceneInputs) -> None:
@@ -94,16 +113,12 @@ def _check(inputs: SceneInputs) -> None:
         raise ViewselError("--render-tour renders the tour: it needs one (--tour, or SceneInputs.tour)")
 
 
-def _tour(scene, obj, result, options: TourOptions, log) -> None:
-    import math
-
-    from ..core.tour import path_length, turn_angles
+def _tour(scene, obj, result, options: TourOptions, log):
     from . import tour
 
-    _, camera, plan = tour.create_tour(result, obj, scene, options)
-    turned = math.degrees(path_length(range(len(plan.views)), turn_angles(plan.directions)))
-    _info(log, f"keyed {camera.name} through {len(set(plan.views))} views ({turned:.0f} degrees of turning), "
-               f"frames {scene.frame_start}-{scene.frame_end}")  # fmt: skip
+    _, camera, _ = tour.create_tour(result, obj, scene, options)
+    log(f"keyed {camera.name} through {tour.summary(camera)}")
+    return camera
 
 
 def _import(inputs: SceneInputs, series: bool, log):
@@ -116,13 +131,13 @@ def _import(inputs: SceneInputs, series: bool, log):
         obj, steps = volume.import_series(
             context, source, reading.grid, shape=reading.shape, dtype=reading.dtype, nan_as_zero=reading.nan_as_zero
         )
-        _info(log, f"imported {obj.name}, a sequence of {len(steps)} steps ({obj.data.filepath})")
+        log(f"imported {obj.name}, a sequence of {len(steps)} steps ({obj.data.filepath})")
         return obj
     obj = volume.import_volume(
         context, inputs.sources[0], grid=reading.grid, step=reading.step, shape=reading.shape,
         dtype=reading.dtype, nan_as_zero=reading.nan_as_zero,
     )  # fmt: skip
-    _info(log, f"imported {obj.name} ({obj.data.filepath})")
+    log(f"imported {obj.name} ({obj.data.filepath})")
     return obj
 
 
@@ -137,14 +152,15 @@ def _fill_material(obj, spec: str, result) -> None:
     map_range.inputs["From Min"].default_value, map_range.inputs["From Max"].default_value = lo, hi
 
 
-def _render(scene, inputs: SceneInputs, result, log) -> None:
+def _render(scene, inputs: SceneInputs, built: Built, log) -> None:
     from . import stills
 
     folder = os.path.abspath(inputs.render)
-    written = stills.render_stills(scene, folder, inputs.stills, log=lambda m: _info(log, m))
-    sheet = Path(folder).parent / "contact_sheet.png"
-    stills.write_contact_sheet(written, sheet, result, inputs.stills.sheet_map)
-    _info(log, f"wrote {sheet}")
+    written, built.contact_sheet = stills.render_stills_with_sheet(
+        scene, folder, inputs.stills, Path(folder).parent / "contact_sheet.png", log=log
+    )
+    built.stills = [Path(path) for path, _ in written]
+    log(f"wrote {built.contact_sheet}")
 
 
 def _save(path: Path) -> None:

@@ -96,6 +96,21 @@ def render_stills(scene, folder, options: StillsOptions | None = None, log=print
     return written
 
 
+def render_stills_with_sheet(scene, folder, options: StillsOptions | None = None, sheet=None, log=print):
+    """``render_stills``, then their contact sheet at ``sheet`` (None: contact_sheet.png in ``folder``), labelled
+    with the scene's stored result when it has one. Returns ([(path, camera)], the sheet's path)."""
+    from .evaluation import stored_result
+
+    options = options or StillsOptions()
+    written = render_stills(scene, folder, options, log)
+    try:
+        result = stored_result(scene)
+    except ViewselError:  # cameras of an older result: rank and entropy only
+        result = None
+    sheet = Path(folder) / "contact_sheet.png" if sheet is None else Path(sheet)
+    return written, write_contact_sheet(written, sheet, result, options.sheet_map)
+
+
 def keep_field_of_view(change, cam, fov: float, scene) -> None:
     """Zoom a perspective camera so that its narrower field of view is ``fov`` at the scene's aspect now."""
     data = cam.data

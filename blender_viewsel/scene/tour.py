@@ -11,15 +11,15 @@ exactly as ``core.tour.TourPlan.pose_at`` computes it.
 
 from __future__ import annotations
 
-import os
+import math
 from pathlib import Path
 
 import bpy
 
-from ..core import drawing, tour
+from ..core import tour
 from ..core.errors import ViewselError
 from ..core.settings import StillsOptions, TourOptions
-from . import camera_path, cameras, looks, stills
+from . import animation, camera_path, cameras, looks
 
 RIG_TAG = "viewsel_tour_of"  # custom property naming the volume (or "") a tour rig object belongs to
 NAME = "ViewSel Tour"
@@ -51,6 +51,7 @@ def create_tour(result, volume_object=None, scene=None, options: TourOptions | N
     ease(camera_path.fcurves(camera, "rotation_euler"))
     empty["viewsel_views"] = [result.representatives[i] for i in plan.views]
     empty["viewsel_arrive"], empty["viewsel_leave"] = list(plan.arrive), list(plan.leave)
+    empty["viewsel_turned"] = math.degrees(tour.path_length(range(len(plan.views)), tour.turn_angles(plan.directions)))
     scene.frame_start, scene.frame_end = plan.frame_range[0], max(plan.frame_range[1], plan.frame_range[0] + 1)
     if make_active:
         scene.camera = camera
@@ -73,88 +74,18 @@ def ease(curves) -> None:
         curve.update()
 
 
+def summary(camera) -> str:
+    """How a tour camera goes: its views, its turning and its frames."""
+    rig = camera.parent
+    return (f"{len(set(rig['viewsel_views']))} views, {rig['viewsel_turned']:.0f} degrees of turning, "
+            f"frames {rig['viewsel_arrive'][0]}-{rig['viewsel_leave'][-1]}")  # fmt: skip
+
+
 def tour_camera(scene):
     """The scene's tour camera (of the scored volume, else any), or a clear error."""
-    rigs = [o for o in scene.objects if o.type == "CAMERA" and RIG_TAG in o.keys()]
-    if not rigs:
-        raise ViewselError("the scene has no tour: run Create Tour first")
-    owner = getattr(getattr(scene, "viewsel", None), "result_object", None)
-    return next((o for o in rigs if owner is not None and o[RIG_TAG] == owner.name), rigs[0])
+    return camera_path.rig_camera(scene, RIG_TAG, "the scene has no tour: run Create Tour first")
 
 
 def render_tour(scene, target, options: StillsOptions | None = None, log=print) -> Path:
-    """Render the tour to a video (``target`` a file: H.264 in MPEG-4) or to PNG frames (``target`` a folder).
-
-    Checked before anything renders: a tour, FFmpeg in this Blender for a video, an even picture size
-    and an opaque background for a video, a folder that takes files. Every setting is put back, the
-    camera's lens too (zoomed, as the stills are, to keep the framing at another aspect).
-    """
-    options = options or StillsOptions()
-    options.check_values()
-    camera = tour_camera(scene)
-    rig = camera.parent
-    first, last = rig["viewsel_arrive"][0], rig["viewsel_leave"][-1]
-    target = os.fspath(target)
-    video = not tour.is_frames_folder(target)
-    if video:
-        _check_video(target, options)
-        folder = stills.make_folder(os.path.dirname(os.path.abspath(target)) or ".", "video's folder")
-        output = folder / os.path.basename(target)
-    else:
-        output = stills.make_folder(target, "frames folder")
-    framed_for = cameras.field_of_view(camera.data, scene)
-    with stills.render_setup(scene, options, log) as change, looks.following(scene):
-        stills.keep_field_of_view(change, camera, framed_for, scene)
-        change(scene, "camera", camera)
-        looks.follow(scene, camera)
-        change(scene, "frame_start", first)
-        change(scene, "frame_end", last)
-        if video:
-            _video_output(change, scene)
-            change(scene.render, "filepath", str(output))
-        else:
-            change(scene.render, "filepath", str(output / "frame_####"))
-        bpy.ops.render.render(animation=True)
-    return _finished(output, video, first, last, options, log)
-
-
-def _check_video(target: str, options: StillsOptions) -> None:
-    if not bpy.app.build_options.codec_ffmpeg:
-        raise ViewselError("this Blender has no FFmpeg to write a video: give a folder (ending in /) for PNG frames",
-                           target)  # fmt: skip
-    if options.background != "look":
-        raise ViewselError(f"a video has no transparency and no --background {options.background}: render it to a "
-                           "folder of PNG frames (ending in /), or use the look's backdrop", target)  # fmt: skip
-    width, height = options.size()
-    if width % 2 or height % 2:
-        raise ViewselError(f"H.264 video needs an even width and height, got {width}x{height}", target)
-
-
-def _video_output(change, scene) -> None:
-    """H.264 in an MPEG-4 file, at a quality that keeps a volume's gradients."""
-    settings = scene.render.image_settings
-    if hasattr(settings, "media_type"):  # NOTE: 5.0 chooses video among the media types first
-        change(settings, "media_type", "VIDEO")
-    change(settings, "file_format", "FFMPEG")
-    ffmpeg = scene.render.ffmpeg
-    change(ffmpeg, "format", "MPEG4")
-    change(ffmpeg, "codec", "H264")
-    change(ffmpeg, "constant_rate_factor", "HIGH")
-
-
-def _finished(output: Path, video: bool, first: int, last: int, options: StillsOptions, log) -> Path:
-    """Check what the render wrote (and lay PNG frames on the chosen colour); say it."""
-    if video:
-        if not output.is_file():
-            raise ViewselError("the render wrote no video", output)
-        log(f"wrote {output} (frames {first}-{last})")
-        return output
-    frames = [output / f"frame_{frame:04d}.png" for frame in range(first, last + 1)]
-    missing = [f for f in frames if not f.is_file()]
-    if missing:
-        raise ViewselError(f"the render wrote no frame {missing[0].name}", output)
-    if options.background_colour() is not None:
-        for frame in frames:
-            drawing.lay_on_colour(frame, options.background_colour())
-    log(f"wrote {len(frames)} frames to {output}")
-    return output
+    """Render the tour to a video (``target`` a file: H.264 in MPEG-4) or to PNG frames (``target`` a folder)."""
+    return animation.render_animation(scene, target, tour_camera(scene), options, log)

@@ -7,7 +7,7 @@ from ..core import framing
 from ..core.errors import ViewselError
 
 
-def _views(context) -> list:
+def screen_views(context) -> list:
     """(space, region_3d, window region) of each 3D viewport on the screen."""
     screen = getattr(context, "screen", None)
     if screen is None:
@@ -39,7 +39,7 @@ def look_through(context, index: int) -> bool:
         return False
     if index >= len(result.views):
         return False
-    views = _views(context)
+    views = screen_views(context)
     if not views:
         return False
     volume = cameras.placed_volume(obj, result)

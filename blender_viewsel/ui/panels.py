@@ -86,6 +86,10 @@ class VIEWSEL_PT_evaluate(_ViewselPanel, bpy.types.Panel):
             col.prop(props, "importance_mode")
         col.prop(props, "max_resolution")
         col.prop(props, "backend")
+        seen = context.scene.viewsel_explore  # how the views are seen: the Explore panel's options
+        col.prop(seen, "projection")
+        if seen.projection == "perspective":
+            col.prop(seen, "distance")
         layout.operator("viewsel.evaluate_views", icon="VIEWZOOM")
 
 

@@ -8,6 +8,7 @@ through the job it steps, and a viewport is the real screen's first 3D view (its
 from __future__ import annotations
 
 import json
+import re
 from types import SimpleNamespace
 
 import numpy as np
@@ -49,7 +50,10 @@ def test_score_view_scores_the_active_camera_as_the_core_does(scored):
         fov = framing.field_of_view(50.0, 36.0, 24.0, "AUTO", 1920 / 1080)
         camera = scoring.Camera.from_pose(np.array(best.matrix_world), np.array(obj.matrix_world), fov, 16 / 9)
         want = reference.score(camera)
-    assert props.score_text.startswith(f"{want.entropy:.2f} bits: better than ")
+        as_sampled = reference.score(result.views[best["viewsel_view"]].direction)  # ranked as the samples were
+    assert as_sampled.entropy == pytest.approx(result.views[best["viewsel_view"]].entropy, abs=1e-5)
+    seen = f"({as_sampled.entropy:.2f} seen as the samples were, orthographic)"
+    assert props.score_text.startswith(f"{want.entropy:.2f} bits {seen}: better than "), props.score_text
     assert f"of the 32 sampled views, nearest sample #{best['viewsel_view']} (0.0 deg away" in props.score_text
 
 
@@ -116,7 +120,7 @@ def test_live_scores_once_the_view_has_stopped_moving(scored, monkeypatch):
     assert not live.tick(scene, where, 5.1)
     assert not live.tick(scene, where, 5.2)
     assert live.tick(scene, where, 5.2 + explore.LIVE_SETTLE) and len(scores) == 2
-    assert " bits: better than " in scene.viewsel_explore.score_text
+    assert re.match(r"\d+\.\d\d bits .*: better than ", scene.viewsel_explore.score_text)
 
 
 def test_live_is_off_by_default_and_its_timer_is_registered_with_the_add_on():
@@ -277,3 +281,27 @@ def test_the_explore_panel_draws_its_controls(scored):
     operators = [entry[1] for entry in log if entry[0] == "operator"]
     assert operators == ["viewsel.score_view", "viewsel.refine_views", "viewsel.starting_points"]
     assert ("prop", "live") in log and ("label", "13.82 bits") in log and ("list", "starting_points") in log
+
+
+def test_the_panel_evaluates_perspective_views_as_the_core_does(ball_npy, fast_settings):
+    """Projection and Distance in the Evaluate panel: the views are seen by a camera at that distance."""
+    from blender_viewsel.core.pipeline import evaluate
+    from blender_viewsel.core.settings import ExploreOptions, Settings
+    from blender_viewsel.core.view_sphere import parse_sphere
+    from blender_viewsel.gpu import NumpyBackend
+    from blender_viewsel.scene import evaluation, material, volume
+
+    assert bpy.ops.viewsel.import_volume(filepath=str(ball_npy)) == {"FINISHED"}
+    obj = bpy.context.active_object
+    seen = bpy.context.scene.viewsel_explore
+    seen.projection, seen.distance = "perspective", 3.0
+    assert bpy.ops.viewsel.evaluate_views() == {"FINISHED"}
+    result = evaluation.stored_result(bpy.context.scene)
+    assert result.settings["projection"] == "perspective" and result.settings["distance"] == pytest.approx(3.0)
+    data, tf = volume.read_object_volume(obj), material.transfer_function(obj)
+    explore = ExploreOptions(projection="perspective", distance=3.0)
+    want = run(evaluate(data, tf, parse_sphere("octahedron:1"), NumpyBackend(), Settings(partitions=3), None, explore))
+    assert [v.entropy for v in result.views] == pytest.approx([v.entropy for v in want.views], abs=1e-6)
+    seen.projection = "orthographic"  # a distance is for perspective: refused, named as the panel shows it
+    with pytest.raises(RuntimeError, match="Distance is for the perspective projection"):
+        bpy.ops.viewsel.evaluate_views()

@@ -155,3 +155,28 @@ def test_bad_stills_options_are_refused_before_the_scene_is_touched(tmp_path):
     with pytest.raises(ViewselError, match="--engine must be one of CYCLES, EEVEE"):
         headless.build_scene(inputs, result=None)
     assert bpy.data.objects.get("Mine") is not None
+
+
+def test_headless_refine_puts_the_cameras_at_the_refined_views(tmp_path):
+    from blender_viewsel import cli
+    from blender_viewsel.core import framing
+    from blender_viewsel.scene import cameras
+
+    volume = tmp_path / "ball.npy"
+    np.save(volume, sphere_volume(16))
+    argv = ["evaluate", str(volume), "--sphere", "octahedron:1", "--partitions", "2", "--backend", "numpy",
+            "--quiet", "--refine", "--blend", str(tmp_path / "r.blend")]  # fmt: skip
+    said = []
+    assert cli.main(argv, log=lambda *a, **k: said.append(a[0])) == 0
+    assert any(line.startswith("moved ") and "refined views" in line for line in said)
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "r.blend"))
+    scene = bpy.context.scene
+    result = json.loads(scene.viewsel.result_json)
+    refined = {r["view"]: r for r in result["refined"]}
+    obj = scene.viewsel.result_object
+    placed = framing.PlacedVolume.of(np.array(result["center"]), np.array(result["extent"]), np.array(obj.matrix_world))
+    for camera in cameras.viewpoint_cameras(scene):
+        want = placed.direction([refined[camera["viewsel_view"]]["direction"]])[0]
+        toward = np.array(camera.matrix_world.translation) - placed.world_centre
+        assert np.dot(toward / np.linalg.norm(toward), want / np.linalg.norm(want)) > 0.9999
+        assert camera["viewsel_entropy"] == pytest.approx(refined[camera["viewsel_view"]]["entropy"])

@@ -176,7 +176,7 @@ def test_each_view_is_scored_from_where_the_camera_stands(tooth):
 def test_a_distance_inside_the_bounding_sphere_is_refused(tooth):
     with pytest.raises(ViewselError, match="--distance must be > 1"):
         _evaluate(tooth, parse_sphere("octahedron:1"), ExploreOptions(projection="perspective", distance=0.9))
-    with pytest.raises(ViewselError, match="--distance is for --projection perspective"):
+    with pytest.raises(ViewselError, match="--distance is for the perspective projection"):
         _evaluate(tooth, parse_sphere("octahedron:1"), ExploreOptions(distance=3.0))
 
 

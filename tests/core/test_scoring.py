@@ -141,6 +141,21 @@ def test_a_score_is_placed_among_the_sampled_views(volume, result):
     assert re.match(pattern, text), text
 
 
+def test_a_camera_is_ranked_as_the_samples_were_seen(volume, result):
+    """A camera on a sample's line of sight ranks where that sample does: its own lens and distance change its
+    entropy, and the ranking would otherwise put every camera below orthographic samples (or above)."""
+    best = result.views[result.best]
+    with scorer_of(volume) as scorer:
+        centre = scorer.original.center
+        camera = scoring.Camera.looking_at(centre + 3 * scorer.radius * np.asarray(best.direction), centre)
+        score = scorer.score(camera)
+        comparison = scorer.place(camera, score, result)
+    assert abs(score.entropy - best.entropy) > 1e-3, "perspective differs from orthographic here"
+    assert comparison.ranked == pytest.approx(best.entropy, abs=1e-5)
+    assert comparison.rank == 1 and comparison.nearest == result.best
+    assert f"({best.entropy:.2f} seen as the samples were, orthographic)" in scoring.describe(score, comparison)
+
+
 def test_settings_that_change_the_scores_are_named(volume, result):
     with scorer_of(volume) as scorer:
         assert scorer.setting_differences(result) == []

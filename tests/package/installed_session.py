@@ -4,8 +4,9 @@
     python installed_session.py REPORT.json EXTENSION.zip OTHER.zip TOOTH.nrrd SMALL.nii WORKDIR
 
 Installs another extension that bundles a wheel (the user's own), then ours, into the default local
-repository; imports and evaluates the tooth through the installed add-on, creates the cameras, imports a
-NIfTI file, uninstalls ours and writes what it saw to REPORT.json. Asserts nothing itself.
+repository; imports and evaluates the tooth through the installed add-on, creates the cameras, scores the
+best one with an example script (which must find the installed API), imports a NIfTI file, uninstalls
+ours and writes what it saw to REPORT.json. Asserts nothing itself.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import json
 import sys
 from pathlib import Path
 
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 DEVELOPER_PACKAGES = ("scipy", "moderngl", "glcontext", "nrrd", "nibabel", "PIL", "dask", "blender_viewsel")
 BUNDLED = {"scipy": "scipy", "moderngl": "moderngl", "nrrd": "pynrrd", "nibabel": "nibabel", "PIL": "pillow"}
 
@@ -31,7 +33,9 @@ def _origins(site_packages: Path) -> dict[str, str]:
 
 
 def _evaluate(module_name: str, tooth: str, nifti: str, workdir: Path) -> dict:
-    """Import, evaluate and frame the tooth through the installed add-on's operators, then import a NIfTI file."""
+    """Import, evaluate and frame the tooth through the installed add-on's operators, score the best camera with
+    examples/score_active_camera.py, then import a NIfTI file."""
+    import addon_utils
     import bpy
 
     bpy.ops.wm.read_homefile(use_empty=True)
@@ -44,6 +48,8 @@ def _evaluate(module_name: str, tooth: str, nifti: str, workdir: Path) -> dict:
     result = json.loads(settings.result_json)
     viewpoints = bpy.data.collections.get("Viewpoints")
     cameras = [o.name for o in viewpoints.objects if o.type == "CAMERA"] if viewpoints else []
+    bpy.context.scene.camera = bpy.data.objects.get(cameras[0]) if cameras else None
+    example = _run_example(EXAMPLES / "score_active_camera.py")
     steps["nifti"] = bpy.ops.viewsel.import_volume(filepath=nifti)
     return {
         "steps": {name: sorted(value) for name, value in steps.items()},
@@ -52,7 +58,28 @@ def _evaluate(module_name: str, tooth: str, nifti: str, workdir: Path) -> dict:
         "cameras": cameras,
         "ran_from": str(Path(sys.modules[module_name].__file__).resolve().parent),
         "nifti_object": bpy.context.active_object.name if bpy.context.active_object else None,
+        "example": example,
+        "addon_utils": sorted(m.__name__ for m in addon_utils.modules() if m.__name__.endswith(".blender_viewsel")),
     }
+
+
+def _run_example(script: Path) -> dict:
+    """An example script as ``blender -b FILE.blend --python SCRIPT`` runs it: it must find the installed API."""
+    import contextlib
+    import io
+    import runpy
+
+    said = io.StringIO()
+    argv, sys.argv = sys.argv, [str(script)]
+    try:
+        with contextlib.redirect_stdout(said):
+            runpy.run_path(str(script), run_name="__main__")
+        code = None
+    except SystemExit as end:
+        code = end.code
+    finally:
+        sys.argv = argv
+    return {"exit": code, "said": said.getvalue()}
 
 
 def _registered() -> dict:

@@ -14,6 +14,7 @@ import importlib.util
 import json
 import os
 import platform
+import re
 import subprocess
 import sys
 import zipfile
@@ -173,6 +174,10 @@ def test_installed_zip_works_with_its_own_wheels_and_uninstalls_cleanly(
     assert max(session["scored_shape"]) == 32
     assert len(session["cameras"]) == len(session["representatives"]) == 3
     assert session["nifti_object"]
+    # A script reaches the installed API as the README says: bl_ext.user_default.blender_viewsel, or addon_utils.
+    assert session["example"]["exit"] == 0, session["example"]
+    assert re.search(r"^rank 1 of 33: ", session["example"]["said"], re.MULTILINE), session["example"]
+    assert session["addon_utils"] == [module]
 
     assert report["uninstall"] == ["FINISHED"]
     assert report["after"] == {"types": [], "scene_property": False, "addons": [], "package_folder": False}

@@ -1,0 +1,104 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The public API's scene half, step by step as a script calls it, and the operators going through it."""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+import pytest
+from conftest import sphere_volume
+
+STILLS = dict(resolution=32, samples=1, aspect="1:1", denoise="off")
+
+
+def test_a_script_scores_a_volume_object_and_makes_everything_of_it(tmp_path, ball_npy, fast_settings):
+    from blender_viewsel import api
+    from blender_viewsel.scene import evaluation
+
+    obj = api.import_volume(ball_npy)
+    assert obj.type == "VOLUME" and bpy.context.active_object == obj
+    told = []
+    result = api.evaluate_object(obj, progress=lambda fraction, message: told.append(fraction))
+    assert told and len(result.views) == 32 and len(result.representatives) == 3
+    assert evaluation.stored_result(bpy.context.scene).representatives == result.representatives
+    cameras = api.make_cameras()
+    assert [c["viewsel_rank"] for c in cameras] == [1, 2, 3]
+    sphere = api.make_map(png=tmp_path / "map.png")
+    assert sphere.type == "MESH" and (tmp_path / "map.png").stat().st_size > 0
+    stills = api.render_stills(tmp_path / "stills", stills=api.StillsOptions(**STILLS))
+    assert [p.name for p in map(_path, stills)] == ["view_01.png", "view_02.png", "view_03.png"]
+    assert (tmp_path / "stills" / "contact_sheet.png").is_file()
+    tour = api.make_tour(options=api.TourOptions(tour_hold=2, tour_quarter_turn=4))
+    assert bpy.context.scene.camera == tour
+    frames = api.render_animation(tour, f"{tmp_path / 'tour'}/", stills=api.StillsOptions(**STILLS))
+    first, last = bpy.context.scene.frame_start, bpy.context.scene.frame_end
+    assert sorted(p.name for p in frames.iterdir()) == [f"frame_{f:04d}.png" for f in range(first, last + 1)]
+
+
+def _path(entry):
+    """A still as ``render_stills`` lists it: (path, camera)."""
+    from pathlib import Path
+
+    return Path(entry[0])
+
+
+def test_a_script_scores_the_camera_it_placed(scored):
+    from blender_viewsel import api
+
+    obj, result = scored
+    best = api.make_cameras()[0]
+    scored_camera = api.score_camera(best)
+    assert scored_camera.comparison.rank == 1 and scored_camera.comparison.nearest == result.best
+    assert not scored_camera.stale and scored_camera.text.startswith(f"{scored_camera.score.entropy:.2f} bits")
+    with pytest.raises(api.ViewselError, match="not a camera"):
+        api.score_camera(obj)
+
+
+def test_a_script_keys_a_series_path(tmp_path):
+    from blender_viewsel import api
+    from blender_viewsel.scene import camera_path
+
+    steps = []
+    for step in range(3):
+        steps.append(tmp_path / f"blob_{step + 1:04d}.npy")
+        np.save(steps[-1], sphere_volume(14, offset=(2.0 * step - 2.0, 0.0, 0.0)))
+    result = api.evaluate_series(steps, views=8, backend="numpy")
+    obj = api.import_series(steps)
+    assert obj.data.is_sequence and obj.data.frame_duration == 3
+    camera = api.key_path(result, obj)
+    keys = [len(curve.keyframe_points) for curve in camera_path.rotation_fcurves(camera.parent)]
+    assert keys == [3, 3, 3, 3] and bpy.context.scene.camera == camera
+    frames = api.render_animation(camera, f"{tmp_path / 'frames'}/", stills=api.StillsOptions(**STILLS))
+    assert len(list(frames.glob("frame_*.png"))) == 3
+
+
+def test_scene_calls_without_a_result_say_so_and_change_nothing():
+    from blender_viewsel import api
+
+    before = {kind: len(getattr(bpy.data, kind)) for kind in ("objects", "cameras", "meshes", "collections")}
+    for call in (api.make_cameras, api.make_map, api.make_tour):
+        with pytest.raises(api.ViewselError, match="no views scored yet"):
+            call()
+    assert {kind: len(getattr(bpy.data, kind)) for kind in before} == before
+    plain = bpy.data.objects.new("Plain", bpy.data.cameras.new("Plain"))
+    with pytest.raises(api.ViewselError, match="not the camera of a tour or of a camera path"):
+        api.render_animation(plain, "frames/")
+
+
+@pytest.mark.parametrize(
+    ("operator", "function"),
+    [
+        ("create_cameras", "make_cameras"),
+        ("view_sphere_map", "make_map"),
+        ("create_tour", "make_tour"),
+    ],
+)
+def test_the_operators_go_through_the_api(scored, monkeypatch, operator, function):
+    """One path per job: the panel's buttons call the same functions a script does."""
+    from blender_viewsel import api
+
+    calls = []
+    real = getattr(api, function)
+    monkeypatch.setattr(api, function, lambda *a, **k: calls.append(function) or real(*a, **k))
+    assert getattr(bpy.ops.viewsel, operator)() == {"FINISHED"}
+    assert calls == [function]
