@@ -84,6 +84,8 @@ bench: venv
 	$(SANDBOX) $(PY) bench/bench_pipeline.py
 	$(SANDBOX) $(PY) bench/bench_backends.py
 	$(SANDBOX) $(PY) bench/bench_timevarying.py
+	$(SANDBOX) $(PY) bench/bench_scoring.py
+	$(SANDBOX) $(PY) bench/bench_cluster.py
 
 # One zip per platform in dist/, each carrying the wheels for both Python lines (downloads cached in build/wheels).
 addon: venv

@@ -445,13 +445,30 @@ def _register() -> None:
         atexit.register(unregister)  # before bpy's own exit: atexit runs the last registered first
 
 
+def _in_scene(call):
+    """A scene call: the add-on registered for it, and on failure the file as it was (what the call made removed,
+    the selection put back: ``ops.common.kept_on_error``, as the operators do)."""
+
+    @functools.wraps(call)
+    def wrapper(*args, **kwargs):
+        import bpy
+
+        from .ops.common import kept_on_error
+
+        _register()
+        with kept_on_error(bpy.context):
+            return call(*args, **kwargs)
+
+    return wrapper
+
+
 def _scene(scene):
     import bpy
 
-    _register()
     return scene or bpy.context.scene
 
 
+@_in_scene
 def import_volume(path, *, reading: ReadingOptions = ReadingOptions()):
     """Import a volume file into the current scene as an OpenVDB volume object with the add-on's material (a
     ramp over the file's value range); it becomes the active object. Returns the object.
@@ -462,24 +479,24 @@ def import_volume(path, *, reading: ReadingOptions = ReadingOptions()):
 
     from .scene import volume
 
-    _register()
     reading.check_values()
     return volume.import_volume(bpy.context, str(path), step=reading.step, **_read_keywords(reading))
 
 
+@_in_scene
 def import_series(sources, *, reading: ReadingOptions = ReadingOptions()):
     """Import a time series (as ``evaluate_series`` takes it) as one volume sequence object; returns it."""
     import bpy
 
     from .scene import volume
 
-    _register()
     reading.check_values()
     listed = [str(s) for s in sources] if isinstance(sources, (list, tuple)) else [str(sources)]
     obj, _ = volume.import_series(bpy.context, listed if len(listed) > 1 else listed[0], **_read_keywords(reading))
     return obj
 
 
+@_in_scene
 def evaluate_object(obj=None, *, scene=None, progress: Progress | None = None) -> Result:
     """Score a volume object (the active one unless given) with its material's transfer function and the
     scene's settings (``scene.viewsel``, as the panel shows them: set them first to change them); store
@@ -495,6 +512,7 @@ def evaluate_object(obj=None, *, scene=None, progress: Progress | None = None) -
     return job.result
 
 
+@_in_scene
 def store_result(result: Result, obj, scene=None) -> None:
     """Keep ``result`` (of the file ``obj`` shows, from ``evaluate``) on the scene, as ``evaluate_object`` does."""
     from .scene import evaluation
@@ -508,6 +526,7 @@ def _scored(scene):
     return evaluation.scored_volume(scene)
 
 
+@_in_scene
 def make_cameras(scene=None) -> list:
     """A camera at each region's representative view of the scene's stored Result, best first, in the
     "Viewpoints" collection (replacing the ones made before); returns them."""
@@ -518,6 +537,7 @@ def make_cameras(scene=None) -> list:
     return cameras.create_cameras(scene, obj, result)
 
 
+@_in_scene
 def make_map(scene=None, png=None, by: str = "entropy"):
     """The view-sphere map of the stored Result around its volume (coloured ``by`` "entropy" or "region"),
     its representatives marked; also written as a PNG to ``png`` when given. Returns the map object."""
@@ -531,23 +551,18 @@ def make_map(scene=None, png=None, by: str = "entropy"):
     return made
 
 
+@_in_scene
 def render_stills(folder, *, scene=None, stills: StillsOptions = StillsOptions(), contact_sheet=None) -> list[Path]:
     """Render every viewpoint camera to a PNG in ``folder``, and a contact sheet labelled by rank, entropy and
     region (``contact_sheet``: its path; None: ``contact_sheet.png`` in ``folder``). Returns the stills."""
-    from .scene import evaluation
     from .scene import stills as rendering
 
-    scene = _scene(scene)
-    written = rendering.render_stills(scene, Path(folder).expanduser().resolve(), stills, log=_quiet)
-    try:
-        result = evaluation.stored_result(scene)
-    except ViewselError:  # cameras of an older result: rank and entropy only
-        result = None
-    sheet = Path(folder) / "contact_sheet.png" if contact_sheet is None else Path(contact_sheet)
-    rendering.write_contact_sheet(written, sheet, result, stills.sheet_map)
-    return written
+    folder = Path(folder).expanduser().resolve()
+    written, _ = rendering.render_stills_with_sheet(_scene(scene), folder, stills, contact_sheet, log=_quiet)
+    return [Path(path) for path, _ in written]
 
 
+@_in_scene
 def make_tour(scene=None, options: TourOptions = TourOptions()):
     """Key a tour through the stored Result's representative views (``options``: hold, speed, loop); it becomes
     the scene's camera and sets the frame range. Returns the tour camera."""
@@ -559,6 +574,7 @@ def make_tour(scene=None, options: TourOptions = TourOptions()):
     return camera
 
 
+@_in_scene
 def key_path(result: Result, obj=None, *, scene=None, frames_per_step: int = 1):
     """Key a series Result's camera path for the volume sequence ``obj`` (None: the volume's space at the
     origin); it becomes the scene's camera and sets the frame range. Returns the path camera."""
@@ -568,6 +584,7 @@ def key_path(result: Result, obj=None, *, scene=None, frames_per_step: int = 1):
     return camera
 
 
+@_in_scene
 def render_animation(camera, target, *, scene=None, stills: StillsOptions = StillsOptions()) -> Path:
     """Render a tour or path camera (``make_tour``, ``key_path``) over its keyed frames: to a video (``target``
     a file: H.264 in MPEG-4) or PNG frames ``frame_0001.png``... (``target`` a folder ending in ``/``)."""
@@ -576,6 +593,7 @@ def render_animation(camera, target, *, scene=None, stills: StillsOptions = Stil
     return animation.render_animation(_scene(scene), target, camera, stills, log=_quiet)
 
 
+@_in_scene
 def score_camera(camera=None, *, scene=None):
     """Score what ``camera`` (None: the scene's camera) sees of the scored volume; with the stored Result of that
     volume, where it stands among the sampled views. Returns a ``Scored``: ``text`` (one line, as the panel

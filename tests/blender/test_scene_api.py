@@ -26,20 +26,13 @@ def test_a_script_scores_a_volume_object_and_makes_everything_of_it(tmp_path, ba
     sphere = api.make_map(png=tmp_path / "map.png")
     assert sphere.type == "MESH" and (tmp_path / "map.png").stat().st_size > 0
     stills = api.render_stills(tmp_path / "stills", stills=api.StillsOptions(**STILLS))
-    assert [p.name for p in map(_path, stills)] == ["view_01.png", "view_02.png", "view_03.png"]
+    assert [p.name for p in stills] == ["view_01.png", "view_02.png", "view_03.png"]
     assert (tmp_path / "stills" / "contact_sheet.png").is_file()
     tour = api.make_tour(options=api.TourOptions(tour_hold=2, tour_quarter_turn=4))
     assert bpy.context.scene.camera == tour
     frames = api.render_animation(tour, f"{tmp_path / 'tour'}/", stills=api.StillsOptions(**STILLS))
     first, last = bpy.context.scene.frame_start, bpy.context.scene.frame_end
     assert sorted(p.name for p in frames.iterdir()) == [f"frame_{f:04d}.png" for f in range(first, last + 1)]
-
-
-def _path(entry):
-    """A still as ``render_stills`` lists it: (path, camera)."""
-    from pathlib import Path
-
-    return Path(entry[0])
 
 
 def test_a_script_scores_the_camera_it_placed(scored):
@@ -70,6 +63,21 @@ def test_a_script_keys_a_series_path(tmp_path):
     assert keys == [3, 3, 3, 3] and bpy.context.scene.camera == camera
     frames = api.render_animation(camera, f"{tmp_path / 'frames'}/", stills=api.StillsOptions(**STILLS))
     assert len(list(frames.glob("frame_*.png"))) == 3
+
+
+def test_a_failed_scene_call_leaves_the_file_as_it_was(scored, monkeypatch):
+    from blender_viewsel import api
+    from blender_viewsel.scene import cameras
+
+    def half_way(scene, obj, result):  # makes a camera, then fails as a full disk or a bug would
+        bpy.data.objects.new("Half", bpy.data.cameras.new("Half"))
+        raise api.ViewselError("cannot make the cameras")
+
+    monkeypatch.setattr(cameras, "create_cameras", half_way)
+    names = sorted(o.name for o in bpy.data.objects)
+    with pytest.raises(api.ViewselError, match="cannot make the cameras"):
+        api.make_cameras()
+    assert sorted(o.name for o in bpy.data.objects) == names and "Half" not in bpy.data.cameras
 
 
 def test_scene_calls_without_a_result_say_so_and_change_nothing():
