@@ -8,8 +8,11 @@ The file's layout is checked before openvdb reads it (see ``_check_vdb_layout``)
 from __future__ import annotations
 
 import contextlib
+import importlib.machinery
+import importlib.util
 import os
 import struct
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -51,29 +54,46 @@ _VDB_MAP_TYPES += ("UniformScaleTranslateMap", "NonlinearFrustumMap")
 
 
 def import_openvdb(path=None):
-    """Return the ``openvdb`` module: importable as it is inside Blender, or exposed by the bpy module."""
+    """Return the ``openvdb`` module: importable as it is inside Blender, else the one the pip bpy module carries."""
     try:
         import openvdb
 
         return openvdb
     except ImportError:
         pass
-    # NOTE: the pip bpy module keeps Blender's bundled openvdb off sys.path until
-    # bpy.utils.expose_bundled_modules() puts it there (bpy 4.5 and 5.3 both have it; inside Blender
-    # it does nothing, openvdb being importable already). The core imports bpy only here: lazily, and
-    # only when a .vdb is read or written and openvdb is not importable otherwise. The extension
-    # rules forbid adding to sys.path ourselves.
-    try:
-        import bpy
+    bundled = _bundled_openvdb()
+    if bundled is None:
+        raise ViewselError("reading .vdb needs the openvdb module that ships with Blender (pip install bpy)", path)
+    return bundled
 
-        bpy.utils.expose_bundled_modules()
-        import openvdb
 
-        return openvdb
-    except (ImportError, AttributeError):  # no bpy, or one older than 4.5 without expose_bundled_modules
-        raise ViewselError(
-            "reading .vdb needs the openvdb module that ships with Blender (pip install bpy)", path
-        ) from None
+def _bundled_openvdb():
+    """The openvdb bindings in the pip bpy module's folder (``bpy/<version>/python/lib/[pythonX.Y/]site-packages``),
+    loaded from their file; None where there are none.
+
+    NOTE: not through ``bpy.utils.expose_bundled_modules()``: the core does not import bpy (a .vdb read in a plain
+    process or on a cluster worker then costs no Blender start), and that call puts the folder on sys.path, which
+    the extension rules forbid us to do. The bindings find their libraries beside them by themselves.
+    """
+    spec = importlib.util.find_spec("bpy")  # where bpy is, without importing it
+    if spec is None or spec.origin is None:
+        return None
+    root = Path(spec.origin).parent
+    line = f"python{sys.version_info[0]}.{sys.version_info[1]}"
+    folders = [*root.glob(f"*/python/lib/{line}/site-packages"), *root.glob("*/python/lib/site-packages")]  # Windows
+    for file in sorted(f for folder in folders for f in folder.glob("openvdb*")):
+        if not file.name.endswith(tuple(importlib.machinery.EXTENSION_SUFFIXES)):
+            continue
+        module_spec = importlib.util.spec_from_file_location("openvdb", file)
+        module = importlib.util.module_from_spec(module_spec)
+        sys.modules["openvdb"] = module  # as an import would: one module, whoever imports it next
+        try:
+            module_spec.loader.exec_module(module)
+        except ImportError:
+            del sys.modules["openvdb"]
+            return None
+        return module
+    return None
 
 
 def _grid_type(grid) -> str:

@@ -256,15 +256,14 @@ print("bpy" in sys.modules, module.__file__, sys.path[0])
 
 
 @pytest.mark.skipif(not HAS_BPY, reason="needs the bpy module")
-def test_bpy_module_exposes_its_bundled_openvdb():
-    # The pip bpy module: openvdb is not importable until bpy.utils.expose_bundled_modules() puts
-    # Blender's own site-packages first on sys.path (it inserts; the old code appended).
+def test_the_bpy_modules_bundled_openvdb_is_found_without_bpy():
+    # The pip bpy module keeps Blender's own openvdb bindings in its folder, off sys.path: they are loaded from
+    # there, without importing bpy (the core never does) and without touching sys.path (the extension rules).
     before, after = _python(_FIND)
-    assert before == "False"  # the core leaves bpy alone until a .vdb needs it
+    assert before == "False"
     imported_bpy, module_file, first_path = after.split(" ")
-    assert imported_bpy == "True"
-    assert Path(module_file).parent == Path(first_path)
-    assert f"{os.sep}bpy{os.sep}" in module_file
+    assert imported_bpy == "False"
+    assert f"{os.sep}bpy{os.sep}" in module_file and Path(module_file).parent != Path(first_path)
 
 
 @pytest.mark.skipif(not HAS_BPY, reason="needs the bpy module")
@@ -288,11 +287,24 @@ def _changes_sys_path(node: ast.AST) -> bool:
 
 
 def test_the_package_never_changes_sys_path():
-    # The extension rules forbid it; openvdb is found through bpy.utils.expose_bundled_modules() instead.
+    # The extension rules forbid it; the bpy module's openvdb is loaded from its file instead.
     offenders = [
         f"{path.relative_to(PACKAGE)}:{node.lineno}"
         for path in sorted(PACKAGE.rglob("*.py"))
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8")))
         if _changes_sys_path(node)
     ]
+    assert offenders == []
+
+
+def test_the_core_never_imports_blender():
+    """Data flows one way: nothing under core/ may import bpy (or its parts), not even lazily."""
+    core = PACKAGE / "core"
+    offenders = []
+    for path in sorted(core.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
+            names += [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level else []
+            if any(n.split(".")[0] in ("bpy", "bpy_extras", "mathutils", "gpu") for n in names):
+                offenders.append(f"{path.relative_to(PACKAGE)}:{node.lineno}")
     assert offenders == []
