@@ -497,18 +497,17 @@ def import_series(sources, *, reading: ReadingOptions = ReadingOptions()):
 
 
 @_in_scene
-def evaluate_object(obj=None, *, scene=None, progress: Progress | None = None) -> Result:
-    """Score a volume object (the active one unless given) with its material's transfer function and the
-    scene's settings (``scene.viewsel``, as the panel shows them: set them first to change them); store
-    the Result on the scene, where the other scene calls find it, and return it."""
+def evaluate_object(obj=None, *, progress: Progress | None = None) -> Result:
+    """Score a volume object (the active one unless given) with its material's transfer function and the current
+    scene's settings (``scene.viewsel``, as the panel shows them: set them first to change them); store the
+    Result on that scene, where the other scene calls find it, and return it."""
     import bpy
 
     from .scene.evaluation import EvaluationJob
 
-    scene = _scene(scene)
     job = EvaluationJob(bpy.context, obj)
     job.run(progress)
-    job.store(scene)
+    job.store(bpy.context.scene)
     return job.result
 
 

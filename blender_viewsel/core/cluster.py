@@ -39,7 +39,7 @@ from . import cluster_tasks as tasks
 from .cluster_tasks import Job, StepSource
 from .errors import USER_ERRORS, ViewselError
 from .options import Options, option
-from .pipeline import Outcome, PreparedRun, SingleVolume, ViewScores, assemble_result, check_js_time, view_measures
+from .pipeline import Outcome, PreparedRun, SingleVolume, ViewScores, assemble_result, check_js_time, measured_views
 from .progress import Progress, relay
 from .result import Result
 from .settings import SeriesOptions, Settings
@@ -337,18 +337,14 @@ class _Run:
 
 def _finish(work: _Run, prepared: PreparedRun, scores: ViewScores, timings: dict) -> Generator[Progress, None, Result]:
     """View distances, measures and the Result, as ``pipeline.score_views`` ends a run."""
-    provider, sphere = prepared.provider, work.job.sphere
+    sphere = work.job.sphere
     clock = time.perf_counter()
     yield Progress(0.9, "view distances")
     js = yield from relay(
         scores.masses.js_steps(work.js_steps), lambda f: Progress(between(0.9, 0.97, f), "view distances")
     )
     timings["js_matrix"] = time.perf_counter() - clock
-    clock = time.perf_counter()
-    yield Progress(0.97, provider.measures_message)
-    found = view_measures(js, sphere, scores.total, provider.settings)
-    section = provider.section(scores.entropy, sphere, prepared.kept_counts)
-    timings["regions"] = time.perf_counter() - clock
+    found, section = yield from measured_views(prepared, sphere, scores, js, timings)
     timings["total"] = sum(timings.values())
     outcome = Outcome(scores, found, section, work.label(), work.failure)
     return work.mark(assemble_result(prepared, sphere, outcome, timings))

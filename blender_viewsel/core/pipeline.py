@@ -466,6 +466,17 @@ def assemble_result(prepared: PreparedRun, sphere: ViewSphere, outcome: Outcome,
     )
 
 
+def measured_views(prepared: PreparedRun, sphere: ViewSphere, scores: ViewScores, js, timings: dict):
+    """The views' measures and regions (and a series' section) from the JS matrix, timed as ``regions``."""
+    provider = prepared.provider
+    clock = time.perf_counter()
+    yield Progress(0.97, provider.measures_message)
+    found = view_measures(js, sphere, scores.total, provider.settings)
+    section = provider.section(scores.entropy, sphere, prepared.kept_counts)
+    timings["regions"] = time.perf_counter() - clock
+    return found, section
+
+
 def score_views(
     provider: FieldProvider, sphere: ViewSphere, backend: VisibilityBackend, started: float,
     explore: ExploreOptions = ExploreOptions(),
@@ -491,11 +502,7 @@ def score_views(
         ran_on, failure = backend.name, backend.failure  # after the JS: a GPU backend may have fallen back by then
     timings["js_matrix"] = time.perf_counter() - clock
 
-    clock = time.perf_counter()
-    yield Progress(0.97, provider.measures_message)
-    found = view_measures(js, sphere, scores.total, provider.settings)
-    section = provider.section(scores.entropy, sphere, prepared.kept_counts)
-    timings["regions"] = time.perf_counter() - clock
+    found, section = yield from measured_views(prepared, sphere, scores, js, timings)
     result = assemble_result(prepared, sphere, Outcome(scores, found, section, ran_on, failure), timings)
     result.settings |= explore.resolved()
     if explore.refine or explore.starting_points:

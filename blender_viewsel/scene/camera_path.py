@@ -143,20 +143,6 @@ def create_camera_path(
     return empty, camera
 
 
-def rig_camera(scene, tag: str, missing: str):
-    """The scene's camera of the rig tagged ``tag`` (the scored volume's, else any), or ``missing`` as an error."""
-    rigs = [o for o in scene.objects if o.type == "CAMERA" and tag in o.keys()]
-    if not rigs:
-        raise ViewselError(missing)
-    owner = getattr(getattr(scene, "viewsel", None), "result_object", None)
-    return next((o for o in rigs if owner is not None and o[tag] == owner.name), rigs[0])
-
-
-def path_camera(scene):
-    """The scene's camera path camera, or a clear error."""
-    return rig_camera(scene, RIG_TAG, "the scene has no camera path: evaluate a series and key its path first")
-
-
 def rotation_fcurves(obj) -> list:
     """The W, X, Y, Z F-curves of an object's keyed rotation_quaternion."""
     return fcurves(obj, "rotation_quaternion")

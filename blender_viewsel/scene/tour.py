@@ -83,7 +83,11 @@ def summary(camera) -> str:
 
 def tour_camera(scene):
     """The scene's tour camera (of the scored volume, else any), or a clear error."""
-    return camera_path.rig_camera(scene, RIG_TAG, "the scene has no tour: run Create Tour first")
+    rigs = [o for o in scene.objects if o.type == "CAMERA" and RIG_TAG in o.keys()]
+    if not rigs:
+        raise ViewselError("the scene has no tour: run Create Tour first")
+    owner = getattr(getattr(scene, "viewsel", None), "result_object", None)
+    return next((o for o in rigs if owner is not None and o[RIG_TAG] == owner.name), rigs[0])
 
 
 def render_tour(scene, target, options: StillsOptions | None = None, log=print) -> Path:
