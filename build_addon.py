@@ -30,7 +30,7 @@ WHEEL_CACHE = ROOT / "build" / "wheels"
 
 # Blender's Python lines, each with the requirements file whose pins its compiled wheels follow.
 PYTHON_LINES = {"3.11": ROOT / "requirements-py311.txt", "3.13": ROOT / "requirements.txt"}
-COMPILED = ("scipy", "moderngl", "glcontext", "pillow")
+COMPILED = ("scipy", "moderngl", "glcontext", "pillow", "numba", "llvmlite")
 # NOTE: at install Blender drops the wheels for another Python or platform (bl_pkg/bl_extension_ops.py,
 # _extensions_wheel_filter_for_this_system), then of the wheels left with one name extracts only the newest
 # (_bpy_internal/extensions/wheel_manager.py, wheel_list_deduplicate_as_skip_set). A pure wheel passes the
@@ -51,9 +51,12 @@ PLATFORMS = {
     "macos-x64": [f"macosx_10_{v}_x86_64" for v in (9, 13, 14, 15)] + [f"macosx_{v}_0_x86_64" for v in (11, 12, 13)],
 }
 # NOTE: Blender 5.0 and later have no Intel macOS build, so macos-x64 needs the 3.11 line only; moderngl and
-# glcontext stopped shipping macOS x86_64 wheels after 5.12 and 3.0.
+# glcontext stopped shipping macOS x86_64 wheels after 5.12 and 3.0, numba and llvmlite after 0.62.1 and 0.45.1
+# (which the compiled kernels' tests pass on too, with numpy 1.26).
 PLATFORM_PYTHONS = {"macos-x64": ("3.11",)}
-PLATFORM_PINS = {"macos-x64": {"moderngl": "5.12.0", "glcontext": "3.0.0"}}
+PLATFORM_PINS = {
+    "macos-x64": {"moderngl": "5.12.0", "glcontext": "3.0.0", "numba": "0.62.1", "llvmlite": "0.45.1"},
+}
 
 
 def pinned_versions(requirements: Path) -> dict[str, str]:

@@ -6,7 +6,9 @@
    (downsampled). Each is one ``python -m blender_viewsel evaluate`` process, timed from its start to its
    exit (the best of ``--repeat``), with its peak RSS and the split the Result records. The floor is one
    read and write pass over the same number of float32 voxels (``np.multiply(a, 1.0001, out=b)``, the best
-   of 20), measured here: a run of 128 views is compared with 128 such passes.
+   of 20), measured here: a run of 128 views is compared with 128 such passes. Each volume runs on the
+   compiled kernels (numba, loaded from their cache) and on numpy's own passes (``VIEWSEL_COMPILED=0``: the
+   figures before the kernels); the dense one also with an empty kernel cache (its first compile).
 2. The dense field at 256^3 (target: under 15 s within 2 GiB).
 3. One view of the dense 256^3 field, on a backend already opened (target: under 50 ms).
 4. The default JS matrix against the exact one (single-voxel atoms), with the error the run estimates, on
@@ -84,16 +86,17 @@ def memory_floor(voxels: int) -> float:
     return best
 
 
-def cli_run(path: Path, tf: str, repeat: int, package: Path = ROOT) -> dict:
-    """The best of ``repeat`` command-line runs of the package in ``package``: wall seconds from process start to
-    exit, peak RSS, timings."""
+def cli_run(path: Path, tf: str, repeat: int, package: Path = ROOT, env: dict | None = None) -> dict:
+    """The best of ``repeat`` command-line runs of the package in ``package`` (``env``: more environment): wall
+    seconds from process start to exit, peak RSS, timings."""
     best = None
     for _ in range(repeat):
         out = path.with_suffix(".json")
         argv = [sys.executable, "-m", "blender_viewsel", "evaluate", str(path), "--tf", tf, "--sphere", SPHERE,
                 "--partitions", "5", "--backend", "numpy", "--quiet", "--json", str(out)]  # fmt: skip
         start = time.perf_counter()
-        process = subprocess.Popen(argv, cwd=package, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        process = subprocess.Popen(argv, cwd=package, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                   env=_environment(env))  # fmt: skip
         _, status, usage = os.wait4(process.pid, 0)
         wall = time.perf_counter() - start
         process.returncode = os.waitstatus_to_exitcode(status)
@@ -107,6 +110,12 @@ def cli_run(path: Path, tf: str, repeat: int, package: Path = ROOT) -> dict:
         if best is None or wall < best["wall"]:
             best = row
     return best
+
+
+def _environment(more: dict | None) -> dict:
+    """This environment plus ``more``, with Python's bytecode cache on, as a user's Python (and Blender) has it:
+    a shell that turns it off (PYTHONDONTWRITEBYTECODE) would have each run compile the package again."""
+    return {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"} | (more or {})
 
 
 def print_runs(rows: dict, floor: float, size: int) -> None:
@@ -151,7 +160,7 @@ def single_view(size: int) -> tuple[float, float]:
 def masses_for(opacity, inverse, spacing, plan, directions) -> ViewMasses:
     masses = ViewMasses(plan, len(directions))
     with NumpyBackend() as backend:
-        backend.open(VolumeFields(opacity, spacing, inverse, plan.block, plan.samples))
+        backend.open(VolumeFields(opacity, spacing, inverse, plan.block, plan.samples, plan.kept_blocks))
         order = backend.sweep_order(directions)
         for view, summary in zip(order, backend.summaries(directions[order]), strict=True):
             masses.add(view, summary)
@@ -204,7 +213,8 @@ def main() -> None:
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; Python "
           f"{platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}")  # fmt: skip
     print(f"load average (1, 5, 15 min): {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
-    print(f"{VIEWS} views ({SPHERE}), numpy backend, whole runs: python -m blender_viewsel evaluate ... --partitions 5")
+    print(f"{VIEWS} views ({SPHERE}), numpy backend ({NumpyBackend().renderer}), whole runs: "
+          "python -m blender_viewsel evaluate ... --partitions 5")  # fmt: skip
     for name, (tf, what) in VOLUMES.items():
         print(f"  {name}: {what}, --tf {tf}")
     with tempfile.TemporaryDirectory() as folder:
@@ -213,11 +223,16 @@ def main() -> None:
             paths[name] = Path(folder) / f"{name}.npy"
             np.save(paths[name], volume(name, args.size).data)
         rows = {}
+        cli_run(paths["tooth"], VOLUMES["tooth"][0], 1)  # fills the kernel and bytecode caches, should they be empty
         for name in VOLUMES:
             rows[name] = cli_run(paths[name], VOLUMES[name][0], args.repeat)
+            rows[f"{name} numpy"] = cli_run(paths[name], VOLUMES[name][0], args.repeat, env={"VIEWSEL_COMPILED": "0"})
             if args.compare:
                 rows[f"{name} (compare)"] = cli_run(paths[name], VOLUMES[name][0], args.repeat, args.compare)
+        with tempfile.TemporaryDirectory() as cache:
+            rows["dense compile"] = cli_run(paths["dense"], VOLUMES["dense"][0], 1, env={"NUMBA_CACHE_DIR": cache})
         print_runs(rows, memory_floor(args.size**3), args.size)
+        print("  (numpy: on numpy's own passes, VIEWSEL_COMPILED=0; compile: with an empty kernel cache)")
         if args.dense_size:
             path = Path(folder) / "dense-large.npy"
             np.save(path, volume("dense", args.dense_size).data)
@@ -228,8 +243,8 @@ def main() -> None:
             path.unlink()
     if args.dense_size:
         first, warm = single_view(args.dense_size)
-        print(f"one view of the dense {args.dense_size}^3 field: {warm:.0f} ms (first, with its axis layout: "
-              f"{first:.0f} ms; target < 50 ms)")  # fmt: skip
+        print(f"one view of the dense {args.dense_size}^3 field: {warm:.0f} ms (first, with its axis layout and "
+              f"the kernels' load: {first:.0f} ms; target < 50 ms)")  # fmt: skip
     if not args.no_accuracy:
         print("JS accuracy: the default plan (and twice its budget) against single-voxel atoms")
         bonsai = read_volume(ROOT / "data" / "bonsai.nrrd")

@@ -194,7 +194,7 @@ class ViewMasses(SummedMasses):
     def add(self, view: int, summary) -> None:
         # NOTE: divided by sigma here so that float32 keeps full relative precision at any scale.
         scale = 1.0 / summary.sigma if summary.sigma > 0 else 0.0
-        self.masses[view] = summary.atom_mass[self.plan.kept_blocks] * scale
+        self.masses[view] = summary.atom_mass * scale
         if self.sample_masses is not None:
             self.sample_masses[view] = summary.sample_mass * scale
 
@@ -217,7 +217,7 @@ class TimeAveragedQ(SummedMasses):
 
     def add(self, view: int, summary) -> None:
         if summary.sigma > 0:
-            self.summed[view] += summary.atom_mass[self.plan.kept_blocks] * (1.0 / summary.sigma)
+            self.summed[view] += summary.atom_mass * (1.0 / summary.sigma)
 
     def js_steps(self, js=measures.js_matrix_steps):
         probabilities = measures.atom_probabilities(self.summed[:, self.summed.any(axis=0)])

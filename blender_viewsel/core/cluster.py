@@ -416,7 +416,7 @@ def _sweep_volume(work: _Run, prepared: PreparedRun, groups, read, read_importan
     for future in work.completed(futures):
         sums = work.result(future)
         work.took(sums)
-        for view, summary in sums.summaries(prepared.plan):
+        for view, summary in sums.summaries():
             entropy[0, view] = summary.entropy
             masses.add(view, summary)
         swept += len(sums.views)
@@ -523,7 +523,7 @@ def _sweep_series(work: _Run, prepared: PreparedRun, atoms, sources: list[StepSo
         while folded in arrived:
             sums = work.result(arrived.pop(folded))
             work.took(sums)
-            for view, summary in sums.summaries(prepared.plan):
+            for view, summary in sums.summaries():
                 entropy[folded, view] = summary.entropy
                 masses.add(view, summary)
             futures[folded] = None  # its sums are in: let its worker free them

@@ -145,26 +145,23 @@ class ViewSums:
     failure: str | None
 
     @classmethod
-    def of(cls, views, summaries: list[ViewSummary], plan: AtomPlan, backend: VisibilityBackend) -> ViewSums:
+    def of(cls, views, summaries: list[ViewSummary], backend: VisibilityBackend) -> ViewSums:
         samples = None if summaries[0].sample_mass is None else np.stack([s.sample_mass for s in summaries])
         return cls(
             np.asarray(views, dtype=np.intp),
             np.array([s.sigma for s in summaries], dtype=np.float64),
             np.array([s.u_log_u for s in summaries], dtype=np.float64),
-            np.stack([s.atom_mass[plan.kept_blocks] for s in summaries]),
+            np.stack([s.atom_mass for s in summaries]),
             samples,
             backend.name,
             backend.failure,
         )
 
-    def summaries(self, plan: AtomPlan):
-        """(view, ViewSummary) as the backend gave them: the masses back on the whole block grid."""
-        blocks = int(np.prod(plan.grid))
+    def summaries(self):
+        """(view, ViewSummary) as the backend gave them (masses at the plan's kept blocks)."""
         for k, view in enumerate(self.views):
-            mass = np.zeros(blocks, dtype=self.atom_mass.dtype)
-            mass[plan.kept_blocks] = self.atom_mass[k]
             samples = None if self.sample_mass is None else self.sample_mass[k]
-            yield int(view), ViewSummary(float(self.sigma[k]), float(self.u_log_u[k]), mass, samples)
+            yield int(view), ViewSummary(float(self.sigma[k]), float(self.u_log_u[k]), self.atom_mass[k], samples)
 
 
 @dataclass(frozen=True, eq=False)
@@ -373,7 +370,7 @@ def sweep_step(job: Job, value_range, planned: Planned, previous: StepSource | N
         backend.open(volume.fields)
         order = backend.sweep_order(directions)
         summaries = list(backend.summaries(directions[order]))
-        return ViewSums.of(order, summaries, atoms, backend)
+        return ViewSums.of(order, summaries, backend)
 
 
 @plain_errors
@@ -396,7 +393,7 @@ def sweep_views(job: Job, read, read_importance, views: np.ndarray) -> ViewSums:
     prepared = CACHE.prepared_volume(job, read, read_importance)
     backend = CACHE.opened(job, prepared)
     summaries = list(backend.summaries(job.sphere.directions[views]))
-    return ViewSums.of(views, summaries, prepared.plan, backend)
+    return ViewSums.of(views, summaries, backend)
 
 
 @plain_errors

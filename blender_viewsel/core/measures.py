@@ -26,7 +26,7 @@ _FLOOR = 1e-30
 _CHUNK = 1 << 10
 # Fewest chunks: a chunk's sums are float32, whose rounding grows with the share of the mass in one chunk.
 _MIN_CHUNKS = 16
-_UNSEEN = 1e-10  # a view's mass in a chunk below which it sits out the chunk's pair loop
+UNSEEN = 1e-10  # a view's mass in a chunk below which it sits out the chunk's pair loop
 _VIEW_BLOCK = 16  # views per side of the blocks of pairs that one numpy call covers
 
 
@@ -65,7 +65,7 @@ def js_matrix_steps(probabilities: np.ndarray, threads: int | None = None):
     bits.
     """
     p = probabilities
-    size = max(64, min(_CHUNK, -(-p.shape[1] // _MIN_CHUNKS)))
+    size = chunk_size(p.shape[1])
     starts = list(range(0, p.shape[1], size))
     workers = max(1, min(threads or os.cpu_count() or 1, len(starts)))
     parts = []
@@ -77,8 +77,16 @@ def js_matrix_steps(probabilities: np.ndarray, threads: int | None = None):
             chunk = starts[first : first + workers]
             parts += pool.map(lambda start: _pair_terms(_floored(p[:, start : start + size])), chunk)
             yield min(1.0, (first + workers) / len(starts))
-    s_log_s = sum(part[0] for part in parts)
-    mass_plus_x_log_x = sum(part[1] for part in parts)
+    return js_from_sums(sum(part[0] for part in parts), sum(part[1] for part in parts))
+
+
+def chunk_size(atoms: int) -> int:
+    """Atoms per chunk of the pair loop (``_CHUNK``, fewer where there would be under ``_MIN_CHUNKS``)."""
+    return max(64, min(_CHUNK, -(-atoms // _MIN_CHUNKS)))
+
+
+def js_from_sums(s_log_s: np.ndarray, mass_plus_x_log_x: np.ndarray) -> np.ndarray:
+    """The JS matrix from sum(s log2 s) over the atoms, s = p_i + p_j (upper triangle read), and sum(p + p log2 p)."""
     js = mass_plus_x_log_x[:, None] + mass_plus_x_log_x[None, :] - s_log_s
     js = np.triu(js, 1)
     return np.clip(js + js.T, 0.0, 2.0)
@@ -92,13 +100,13 @@ def _floored(part: np.ndarray) -> np.ndarray:
 def _pair_terms(block: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Over one chunk of atoms: sum(s log2 s), s = p_i + p_j (upper triangle), and sum(p + p log2 p) per row.
 
-    Views with next to no mass in the chunk (below ``_UNSEEN``) are left out of the pair loop: for them s log2 s
-    is the other view's p log2 p (the JS error is below ``_UNSEEN`` * log2(atoms / _UNSEEN) a chunk). Where
+    Views with next to no mass in the chunk (below ``UNSEEN``) are left out of the pair loop: for them s log2 s
+    is the other view's p log2 p (the JS error is below ``UNSEEN`` * log2(atoms / UNSEEN) a chunk). Where
     atoms are stored by place (``atoms.TILE``), a chunk that few views see costs the pairs of those few.
     """
     mass = block.sum(axis=1, dtype=np.float64)
     x_log_x = np.einsum("va,va->v", block, np.log2(block)).astype(np.float64)  # float32 sums, as the pairs'
-    seen = np.flatnonzero(mass > _UNSEEN)
+    seen = np.flatnonzero(mass > UNSEEN)
     out = x_log_x[:, None] + x_log_x[None, :]
     if len(seen) > 1:
         out[np.ix_(seen, seen)] = _seen_pairs(block[seen] if len(seen) < len(block) else block)

@@ -101,8 +101,8 @@ def size_note(shape: tuple[int, int, int], settings: Settings) -> OptionError | 
     smaller = _downsampled_voxels(shape, 256)
     return OptionError(
         Settings.described_option("max_resolution"),
-        f"{'x'.join(map(str, shape))} is {int(np.prod(shape)) / 1e6:.0f}M voxels, scored whole: expect minutes on a "
-        f"CPU; {OPTION_MARK} 256 scores a copy {int(np.prod(shape)) / smaller:.0f} times smaller",
+        f"{'x'.join(map(str, shape))} is {int(np.prod(shape)) / 1e6:.0f}M voxels, scored whole: expect a minute or "
+        f"more on a CPU; {OPTION_MARK} 256 scores a copy {int(np.prod(shape)) / smaller:.0f} times smaller",
     )
 
 
@@ -293,7 +293,8 @@ class PreparedRun:
         for (opacity, inverse), original, scored in steps:
             swept = rescaled_opacity(opacity, min(original.spacing), min(scored.spacing))
             if atoms:
-                fields = VolumeFields(swept, scored.spacing, inverse, self.plan.block, self.plan.samples)
+                fields = VolumeFields(swept, scored.spacing, inverse, self.plan.block, self.plan.samples,
+                                      self.plan.kept_blocks)  # fmt: skip
             else:
                 fields = VolumeFields(swept, scored.spacing, inverse, max(scored.shape))
             yield PreparedVolume(fields, self.plan)
@@ -427,7 +428,7 @@ class Outcome:
     found: ViewMeasures
     section: SeriesSection | None
     backend: str
-    failure: str | None = None  # why the GPU backend fell back to numpy
+    failure: str | None = None  # why the backend fell back to numpy (or to numpy's passes)
 
 
 def assemble_result(prepared: PreparedRun, sphere: ViewSphere, outcome: Outcome, timings: dict) -> Result:
@@ -446,7 +447,7 @@ def assemble_result(prepared: PreparedRun, sphere: ViewSphere, outcome: Outcome,
             f"{JS_ERROR_TARGET:g}: a larger --atom-budget (now {prepared.budget}) brings them closer"
         )
     if outcome.failure:
-        notes.append(f"the GPU backend failed, numpy finished the run: {outcome.failure}")
+        notes.append(f"numpy finished the run: {outcome.failure}")
     per_step = None if outcome.section is None else scores.entropy
     return Result(
         source=first.source,

@@ -205,13 +205,13 @@ def select_backend(name: str = "auto", *, log: Callable[[str], None] = print) ->
     if name not in BACKENDS:
         raise ViewselError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}")
     if name == "numpy":
-        return NumpyBackend(), "numpy: asked for"
+        return _numpy("asked for")
     if name != "auto":
         try:
             backend = _GPU_STARTERS[name](True)
         except Exception as error:  # noqa: BLE001
             log(f"warning: the {name} backend could not start ({_one_line(error)}); continuing on numpy")
-            return NumpyBackend(), f"numpy: the {name} backend could not start ({_one_line(error)})"
+            return _numpy(f"the {name} backend could not start ({_one_line(error)})")
         reason = f"{name}: asked for, on {backend.renderer}"
         if backend.is_software:
             reason += " (a software renderer: slower than numpy)"
@@ -230,5 +230,11 @@ def select_backend(name: str = "auto", *, log: Callable[[str], None] = print) ->
         software.append(renderer)
         backend.close()
     if software:
-        return NumpyBackend(), f"numpy: the only GL here is {software[0]} (software), slower than numpy"
-    return NumpyBackend(), f"numpy: no GPU backend could start ({'; '.join(notes)})"
+        return _numpy(f"the only GL here is {software[0]} (software), slower than numpy")
+    return _numpy(f"no GPU backend could start ({'; '.join(notes)})")
+
+
+def _numpy(why: str) -> tuple[NumpyBackend, str]:
+    """The numpy backend, and the reason for it: ``why`` and what it runs on."""
+    backend = NumpyBackend()
+    return backend, f"numpy ({backend.renderer}): {why}"

@@ -39,7 +39,9 @@ class VolumeFields:
     ``opacity`` is per voxel, for a step of one voxel (the pipeline rescales a downsampled copy's);
     ``spacing`` the voxel size along x, y, z; ``inverse_weight`` 1/W on the kept voxels and 0 elsewhere
     (None when only ``visibility`` is asked for); ``block`` the atom block edge; ``samples`` flat
-    [x, y, z] indices of voxels whose u is reported one by one (only where ``supports_samples``).
+    [x, y, z] indices of voxels whose u is reported one by one (only where ``supports_samples``);
+    ``atoms`` flat indices (C order) of the blocks whose masses the caller reads (the atom plan's kept
+    blocks): each summary then reports those alone, in that order (None: every block).
     """
 
     opacity: np.ndarray
@@ -47,6 +49,7 @@ class VolumeFields:
     inverse_weight: np.ndarray | None = None
     block: int = 1
     samples: np.ndarray | None = None
+    atoms: np.ndarray | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "spacing", tuple(float(s) for s in self.spacing))
@@ -56,14 +59,19 @@ class VolumeFields:
     def shape(self) -> tuple[int, int, int]:
         return tuple(int(n) for n in self.opacity.shape)
 
+    def picked(self, masses: np.ndarray) -> np.ndarray:
+        """The masses (..., blocks) of every block at the blocks asked for (``atoms``), or all of them."""
+        return masses if self.atoms is None else masses[..., self.atoms]
+
 
 @dataclass(frozen=True)
 class ViewSummary:
     """Per-view sums over kept voxels of u_j = v_j / W_j.
 
     ``sigma`` = sum u_j, ``u_log_u`` = sum u_j log2 u_j, ``atom_mass`` the
-    sums of u_j over each atom block (flattened block grid, C order),
-    ``sample_mass`` u_j itself at chosen voxels (backends with ``supports_samples``).
+    sums of u_j over each atom block (flattened block grid, C order; at ``VolumeFields.atoms`` only where
+    the backend was opened with them), ``sample_mass`` u_j itself at chosen voxels (backends with
+    ``supports_samples``).
     The view entropy is log2(sigma) - u_log_u / sigma.
     """
 

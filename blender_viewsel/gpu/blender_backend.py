@@ -497,7 +497,7 @@ class BlenderGPUBackend(GLBackend):
             sums[:, layer] = strip.reshape(b1, views, b2, 2).transpose(1, 0, 2, 3)
         # Block grid in sweep-axis order -> the original [x, y, z] block grid, flattened in C order.
         sums = np.moveaxis(sums, 1, 1 + batch.axis).reshape(views, -1, 2)
-        return summaries_from_atoms(sums, sample_mass)
+        return summaries_from_atoms(sums, self.fields, sample_mass)
 
     # -- JS matrix ------------------------------------------------------------------------------------------------
 

@@ -75,6 +75,7 @@ class GLBackend(VisibilityBackend):
         self.block = fields.block
         self.has_weights = fields.inverse_weight is not None
         self.samples = None if fields.samples is None else np.asarray(fields.samples, dtype=np.int64).ravel()
+        self.fields = fields
         if self.samples is not None and len(self.samples):
             if self.samples.min() < 0 or self.samples.max() >= int(np.prod(self.shape)):
                 raise ValueError("samples must be flat [x, y, z] indices of voxels inside the volume")
@@ -141,14 +142,16 @@ def view_parameters(direction, spacing, shape) -> ViewParameters:
     return ViewParameters(g.axis, g.reverse, (f1, f2), w, float(np.float32(g.exponent)))
 
 
-def summaries_from_atoms(sums: np.ndarray, samples: np.ndarray | None = None) -> list[ViewSummary]:
-    """ViewSummary per row of ``sums`` (views, atoms, 2) = per-atom (u, u log2 u), added up in float64;
-    ``samples`` (views, samples), if given, is each view's u at the sampled voxels, in ``samples`` order."""
-    out = []
+def summaries_from_atoms(sums: np.ndarray, fields: VolumeFields, samples: np.ndarray | None = None) -> list:
+    """ViewSummary per row of ``sums`` (views, atoms, 2) = per-atom (u, u log2 u), added up in float64, with the
+    masses of the blocks ``fields`` asks for; ``samples`` (views, samples), if given, is each view's u at the
+    sampled voxels, in ``samples`` order."""
+    out: list[ViewSummary] = []
     for v, row in enumerate(sums):
         mass = row[:, 0].astype(np.float64)
         sample_mass = None if samples is None else samples[v].astype(np.float64)
-        out.append(ViewSummary(float(mass.sum()), float(row[:, 1].sum(dtype=np.float64)), mass, sample_mass))
+        u_log_u = float(row[:, 1].sum(dtype=np.float64))
+        out.append(ViewSummary(float(mass.sum()), u_log_u, fields.picked(mass), sample_mass))
     return out
 
 

@@ -174,7 +174,7 @@ class ModernGLBackend(GLBackend):
         for start in range(0, len(directions), batch):
             out = self._run(directions[start : start + batch], mode=0)
             sums = out[:, : 2 * atoms].reshape(len(out), atoms, 2)
-            yield from summaries_from_atoms(sums, out[:, 2 * atoms :] if samples else None)
+            yield from summaries_from_atoms(sums, self.fields, out[:, 2 * atoms :] if samples else None)
 
     # -- the sweep ------------------------------------------------------------------------------------------------
 

@@ -17,10 +17,16 @@ What makes it fast in numpy is few calls, each over long contiguous runs:
 
 The batches run one after the other; a view alone, or a batch whose views share a step length little, has
 its transmittance computed on a second thread, ahead of its sweep.
+
+Where numba is installed, orthographic views and the JS matrix run instead on the compiled kernels of
+``cpu_kernels`` (one pass a slice, on every core), over the same layouts; these numpy passes stay the
+reference they are tested against, and what runs without numba, for perspective views and for whole
+visibility volumes.
 """
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import os
@@ -50,6 +56,7 @@ BATCH_VALUES = 140_000
 AHEAD = 16  # slices per run of transmittance computed ahead of a lone view's sweep
 AHEAD_BELOW_SHARED = 3  # views per transmittance under which it is computed ahead (on the bench: 12% faster)
 ROW_CHUNK = 4  # rows per matrix of the lerp between rows (4: the fewest multiplications that BLAS still runs fast)
+COMPILED_BATCH = 16  # most views of one compiled sweep (their slices, 3 per view, stay in the cores' caches)
 # Permuted copies of the fields kept for other sweep axes while they fit in this many bytes.
 LAYOUT_CACHE_BYTES = 1 << 30
 
@@ -87,7 +94,9 @@ class _AxisLayout:
 
     SPARSE_BELOW = 0.3  # fraction of a slice kept under which gathering beats a dense pass
 
-    def __init__(self, log_transmit, inverse_weight, axis: int, block: int, samples=None):
+    def __init__(self, log_transmit, inverse_weight, axis: int, block: int, samples=None, atoms=None, whole=False):
+        """``atoms``: the flat C-order indices of the blocks summaries report (None: all); ``whole``: keep 1/W
+        padded whole, for the compiled sweep."""
         self.axis, self.block = axis, block
         count, n1, n2 = (log_transmit.shape[axis], *(log_transmit.shape[a] for a in range(3) if a != axis))
         self.layer_shape = block_shape((count, n1, n2), block)
@@ -95,11 +104,14 @@ class _AxisLayout:
         self.slice_shape = (n1, n2)
         self.log_transmit = self._padded(log_transmit)
         self.samples = self._sample_slices(samples, inverse_weight, log_transmit.shape)
+        self._place_atoms(atoms, log_transmit.shape)
         self.dense: list[np.ndarray | None] = [None] * count
         self.sparse: list[tuple[np.ndarray, np.ndarray, np.ndarray] | None] = [None] * count
         if inverse_weight is None:
+            self.inverse = None
             return
         inverse = self._padded(inverse_weight)
+        self.inverse = inverse if whole else None
         rows, cols = np.divmod(np.arange(n1 * self.width), self.width)
         local_atom = (rows // block) * self.layer_shape[2] + cols // block
         for s in range(count):
@@ -114,9 +126,10 @@ class _AxisLayout:
     @property
     def nbytes(self) -> int:
         """Bytes held: the padded fields (1/W whole while a slice of it is dense) and the sparse slices' lists."""
-        dense = self.log_transmit.nbytes if any(d is not None for d in self.dense) else 0
+        dense = self.log_transmit.nbytes if self.inverse is not None or any(d is not None for d in self.dense) else 0
         sparse = sum(sum(part.nbytes for part in kept) for kept in self.sparse if kept is not None)
-        return self.log_transmit.nbytes + dense + sparse
+        atoms = self.atom_index.nbytes + sum(a.nbytes for a in self.atom_arrays)
+        return self.log_transmit.nbytes + dense + sparse + atoms
 
     def _padded(self, field: np.ndarray) -> np.ndarray:
         n1, n2 = self.slice_shape
@@ -128,11 +141,29 @@ class _AxisLayout:
                 out[:, i, :n2] = field[i].T
         return out
 
+    def _place_atoms(self, atoms, shape) -> None:
+        """Where the blocks summaries report lie in this layout: ``atom_index``, each one's flat index in the
+        layout's blocks (layers, b1 * b2); ``atom_arrays``, for the compiled sweep, their block row and column
+        sorted by layer, each one's place among ``atoms``, and the bounds of each layer's run."""
+        grid = block_shape(shape, self.block)
+        atoms = np.arange(math.prod(grid)) if atoms is None else np.asarray(atoms, dtype=np.intp)
+        coords = np.unravel_index(atoms, grid)
+        layer = coords[self.axis]
+        row, column = (coords[a] for a in range(3) if a != self.axis)
+        layers, b1, b2 = self.layer_shape
+        self.atom_index = (layer * b1 + row) * b2 + column
+        order = np.argsort(layer, kind="stable")
+        bounds = np.searchsorted(layer[order], np.arange(layers + 1))
+        self.atom_arrays = tuple(a.astype(np.intp) for a in (row[order], column[order], order, bounds))
+
     def _sample_slices(self, samples, inverse_weight, shape) -> list[tuple[np.ndarray, slice, np.ndarray] | None]:
         """Per slice: (flat index in the padded slice, its range in ``sample_order``, 1/W) of the sampled voxels.
 
-        ``sample_order`` sorts the samples by slice, so that each slice's fill a contiguous range.
+        ``sample_order`` sorts the samples by slice, so that each slice's fill a contiguous range. The same, whole,
+        in ``sample_arrays``: (row, column, 1/W, bounds of each slice's range).
         """
+        none = np.zeros(0, np.intp)
+        self.sample_arrays = (none, none, np.zeros(0, np.float32), np.zeros(shape[self.axis] + 1, np.intp))
         if samples is None or inverse_weight is None:
             return []
         coords = np.unravel_index(samples, shape)
@@ -141,6 +172,8 @@ class _AxisLayout:
         in_slice = (first * self.width + second)[self.sample_order].astype(np.intp)
         weights = inverse_weight.ravel()[samples[self.sample_order]]
         bounds = np.searchsorted(coords[self.axis][self.sample_order], np.arange(shape[self.axis] + 1))
+        rows, columns = (c[self.sample_order].astype(np.intp) for c in (first, second))
+        self.sample_arrays = (rows, columns, weights.astype(np.float32), bounds.astype(np.intp))
         return [
             (in_slice[lo:hi], slice(lo, hi), weights[lo:hi]) if hi > lo else None
             for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)
@@ -309,13 +342,13 @@ class _Reduction:
         self.sigma = np.zeros(views)
         self.u_log_u = np.zeros(views)
         self.sample_mass = None if samples is None else np.zeros((views, samples))
+        # One atom for the whole volume (views scored without a JS matrix): no sums per block.
+        self.one_atom = layout.layer_shape == (1, 1, 1)
+        self.layer: int | None = None
         self.logs = np.empty((views, n1 * width, 1), dtype=np.float32)
         self.ones = np.ones((n1 * width, 1), dtype=np.float32)
-        # One atom for the whole volume (views scored without a JS matrix): its mass is sigma, no sums per block.
-        self.one_atom = layout.layer_shape == (1, 1, 1)
         blocks = layout.block > 1 and not self.one_atom
         self.layer_u = np.zeros((views, b1 * layout.block, width), dtype=np.float32) if blocks else None
-        self.layer: int | None = None
 
     def add(self, index: int, visibility: np.ndarray, scratch: np.ndarray) -> None:
         """Take the visibility (views, n1 * width) of slice ``index``; ``scratch`` (same shape) is free to use."""
@@ -377,36 +410,76 @@ class _Reduction:
         if self.layer is not None:
             self._flush()
             self.layer = None
-        layers, b1, b2 = self.layout.layer_shape
-        out = []
-        if self.one_atom:
-            self.mass[:, 0, 0] = self.sigma
-        for v in range(self.views):
-            atom_mass = np.moveaxis(self.mass[v].reshape(layers, b1, b2), 0, self.layout.axis).ravel()
-            samples = None
-            if self.sample_mass is not None:
-                samples = np.empty(self.sample_mass.shape[1])
-                samples[self.layout.sample_order] = self.sample_mass[v]
-            out.append(ViewSummary(float(self.sigma[v]), float(self.u_log_u[v]), atom_mass, samples))
-        return out
+        atom_mass = self.mass.reshape(self.views, -1)[:, self.layout.atom_index]
+        return view_summaries(self.layout, self.sigma, self.u_log_u, atom_mass, self.sample_mass)
+
+
+def view_summaries(layout: _AxisLayout, sigma, u_log_u, atom_mass, sample_mass) -> list[ViewSummary]:
+    """A batch's summaries from its sums: ``atom_mass`` (views, atoms asked for), ``sample_mass`` (views, samples,
+    in the layout's ``sample_order``; None: no samples)."""
+    if layout.layer_shape == (1, 1, 1):  # one atom for the whole volume: its mass is sigma
+        atom_mass[:, 0] = sigma
+    out = []
+    for v in range(len(sigma)):
+        samples = None
+        if sample_mass is not None:
+            samples = np.empty(sample_mass.shape[1])
+            samples[layout.sample_order] = sample_mass[v]
+        out.append(ViewSummary(float(sigma[v]), float(u_log_u[v]), atom_mass[v], samples))
+    return out
+
+
+@functools.cache
+def compiled_kernels():
+    """``cpu_kernels`` where numba is installed and loads, else None (then the numpy passes run). The
+    environment variable ``VIEWSEL_COMPILED=0`` turns them off."""
+    if os.environ.get("VIEWSEL_COMPILED", "1") == "0":
+        return None
+    try:
+        from . import cpu_kernels
+    except (ImportError, OSError):  # NOTE: numba raises ImportError on a numpy it does not support
+        return None
+    return cpu_kernels
 
 
 class NumpyBackend(VisibilityBackend):
-    """CPU reference; also the fallback when no GPU backend can start."""
+    """CPU reference; also the fallback when no GPU backend can start.
+
+    Orthographic batches and the JS matrix run on the compiled kernels of ``cpu_kernels`` where numba is
+    installed (``compiled``), on numpy's passes otherwise; perspective views and whole visibility volumes
+    always on numpy's.
+    """
 
     name = "numpy"
     supports_samples = True  # reports u at single voxels (``samples``) beside the block sums
     supports_perspective = True
 
-    def __init__(self, threads: int | None = None):
+    def __init__(self, threads: int | None = None, compiled: bool = True):
         self.threads = max(1, threads or os.cpu_count() or 1)  # 1: no second thread for the transmittance
+        self.compiled = compiled
         self._layouts: OrderedDict[int, _AxisLayout] = OrderedDict()
+
+    @property
+    def kernels(self):
+        """The compiled kernels this backend runs, or None."""
+        return compiled_kernels() if self.compiled else None
+
+    @property
+    def renderer(self) -> str:
+        kernels = self.kernels
+        return f"compiled kernels, {kernels.VERSION}" if kernels else "numpy's passes"
+
+    def _kernels_failed(self, error: Exception) -> None:
+        """Turn the kernels off for the rest of the run, and say so in the Result (``failure``)."""
+        self.compiled = False
+        self.failure = f"the compiled kernels failed ({' '.join(str(error).split())[:160] or type(error).__name__})"
 
     def open(self, fields: VolumeFields) -> None:
         self.shape = fields.shape
         self.spacing = fields.spacing
         self.block = fields.block
         self._samples = None if fields.samples is None else np.asarray(fields.samples, dtype=np.int64)
+        self._atoms = fields.atoms
         with np.errstate(divide="ignore"):
             self._log_transmit = np.log1p(-np.clip(fields.opacity, 0.0, 1.0, dtype=np.float32))
         inverse = fields.inverse_weight
@@ -418,6 +491,7 @@ class NumpyBackend(VisibilityBackend):
         self._log_transmit = None
         self._inverse = None
         self._samples = None
+        self._atoms = None
 
     def _layout(self, axis: int) -> _AxisLayout:
         # NOTE: built on first use (a single view should not pay for three permuted copies), and the
@@ -425,7 +499,8 @@ class NumpyBackend(VisibilityBackend):
         if axis in self._layouts:
             self._layouts.move_to_end(axis)
             return self._layouts[axis]
-        layout = _AxisLayout(self._log_transmit, self._inverse, axis, self.block, self._samples)
+        whole = self.kernels is not None
+        layout = _AxisLayout(self._log_transmit, self._inverse, axis, self.block, self._samples, self._atoms, whole)
         while self._layouts and sum(k.nbytes for k in self._layouts.values()) + layout.nbytes > LAYOUT_CACHE_BYTES:
             self._layouts.popitem(last=False)
         self._layouts[axis] = layout
@@ -472,11 +547,39 @@ class NumpyBackend(VisibilityBackend):
         (``ahead``: see ``_transmittances``)."""
         if self._inverse is None:
             raise RuntimeError("open() the backend with inverse_weight to get summaries")
+        samples = None if self._samples is None else len(self._samples)
+        if self.kernels is not None and isinstance(views[0], _View):
+            try:
+                return self._compiled_summaries(views, samples)
+            except Exception as error:  # noqa: BLE001 - numba's own errors: numpy's passes still work
+                self._kernels_failed(error)
         layout, sweep = self._sweep(views, ahead)
-        reduction = _Reduction(layout, len(views), None if self._samples is None else len(self._samples))
+        reduction = _Reduction(layout, len(views), samples)
         for index, visibility, scratch in sweep:
             reduction.add(index, visibility, scratch)
         return reduction.summaries()
+
+    def _compiled_summaries(self, views: list[_View], samples: int | None) -> list[ViewSummary]:
+        """``_summaries`` of orthographic views of one axis and side, in one call of ``cpu_kernels.sweep``."""
+        kernels, layout, count = self.kernels, self._layout(views[0].axis), len(views)
+        sums = (np.zeros((count, len(layout.atom_index)), dtype=np.float32), np.zeros(count), np.zeros(count))
+        sample_mass = np.zeros((count, samples or 0))
+        kernels.sweep(
+            layout.log_transmit, layout.inverse, layout.slice_shape[1], views[0].reverse, layout.block,
+            np.array([v.floor for v in views], dtype=np.intp), np.array([v.weight for v in views], dtype=np.float32),
+            np.array([v.exponent for v in views], dtype=np.float32), layout.sample_arrays, layout.atom_arrays,
+            *sums, sample_mass, self.threads,
+        )  # fmt: skip
+        return view_summaries(layout, sums[1], sums[2], sums[0], sample_mass if samples is not None else None)
+
+    def js_matrix_steps(self, probabilities: np.ndarray):
+        kernels = self.kernels
+        if kernels is not None:
+            try:
+                return (yield from kernels.js_matrix_steps(probabilities, self.threads))
+            except Exception as error:  # noqa: BLE001 - as in ``_summaries``
+                self._kernels_failed(error)
+        return (yield from super().js_matrix_steps(probabilities))
 
     def summaries(self, directions: Iterable) -> Iterator[ViewSummary]:
         # NOTE: one batch after another. Two at once, on two threads, ran 10-25% slower on the 2-core machine
@@ -487,6 +590,12 @@ class NumpyBackend(VisibilityBackend):
             if perspective:  # each alone: no two share their look-backs
                 for view in run:
                     yield from self._summaries([view])
+                continue
+            if self.kernels is not None:
+                for _, side in itertools.groupby(run, key=lambda v: (v.axis, v.reverse)):
+                    side = list(side)
+                    for start in range(0, len(side), COMPILED_BATCH):
+                        yield from self._summaries(side[start : start + COMPILED_BATCH])
                 continue
             for batch in _batches(list(run), self._slice_values):
                 shared = len(batch) / len({v.exponent for v in batch})

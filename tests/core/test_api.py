@@ -13,6 +13,7 @@ import pytest
 
 from blender_viewsel import api, cli
 from blender_viewsel.core.volume import VolumeData
+from blender_viewsel.gpu.numpy_backend import NumpyBackend
 
 ROOT = Path(__file__).resolve().parents[2]
 FAST = dict(views="octahedron:1", settings=api.Settings(partitions=3), backend="numpy")
@@ -73,7 +74,7 @@ def test_views_settings_and_progress_are_taken_as_given(volume_file):
     assert len(result.views) == 32  # the tessellation nearest 30 views
     assert len(result.representatives) == 2 and result.settings["bins"] == 64
     assert told and all(0.0 <= f <= 1.0 for f in told) and told == sorted(told)
-    assert said == ["backend: numpy: asked for"]
+    assert said == [f"backend: numpy ({NumpyBackend().renderer}): asked for"]
 
 
 @pytest.mark.parametrize(

@@ -392,10 +392,10 @@ def test_nan_voxels_read_with_nan_as_zero_get_zero_opacity(tmp_path):
 def _js(data, plan, directions, tf):
     opacity, inverse = pipeline.prepare_fields(VolumeData(data), tf, Settings())
     with NumpyBackend(threads=2) as backend:
-        backend.open(VolumeFields(opacity, (1.0, 1.0, 1.0), inverse, plan.block, plan.samples))
+        backend.open(VolumeFields(opacity, (1.0, 1.0, 1.0), inverse, plan.block, plan.samples, plan.kept_blocks))
         summaries = list(backend.summaries(directions))
     scale = np.array([1.0 / s.sigma for s in summaries])[:, None]
-    masses = np.stack([s.atom_mass[plan.kept_blocks] for s in summaries]) * scale
+    masses = np.stack([s.atom_mass for s in summaries]) * scale
     samples = None if plan.samples is None else np.stack([s.sample_mass for s in summaries]) * scale
     return run(atoms.js_for_plan(masses, samples, plan))
 

@@ -11,6 +11,7 @@ import pytest
 
 from blender_viewsel.core.errors import ViewselError
 from blender_viewsel.core.progress import run
+from blender_viewsel.core.visibility import block_shape
 from blender_viewsel.gpu import BACKENDS, FallbackBackend, NumpyBackend, VolumeTooLargeForGPU, select_backend
 from blender_viewsel.gpu.base import VisibilityBackend, VolumeFields
 
@@ -68,6 +69,20 @@ def test_summaries_match_numpy(gl_backend, shape, block):
         assert abs(g.entropy - w.entropy) <= 1e-4, direction
         assert g.atom_mass.shape == w.atom_mass.shape
         np.testing.assert_allclose(g.atom_mass, w.atom_mass, rtol=1e-4, atol=1e-6 * w.atom_mass.max())
+
+
+def test_summaries_report_the_atoms_asked_for(gl_backend):
+    """Opened with ``atoms``, a backend reports those blocks' masses alone, in that order; sigma stays whole."""
+    shape, block = (17, 23, 30), 4
+    opacity, inverse = make_volume(shape, seed=6)
+    blocks = int(np.prod(block_shape(shape, block)))
+    atoms = np.random.default_rng(6).permutation(blocks)[: blocks // 3]
+    gl_backend.open(VolumeFields(opacity, SPACING, inverse, block=block, atoms=atoms))
+    reference = NumpyBackend(threads=1)
+    reference.open(VolumeFields(opacity, SPACING, inverse, block=block))
+    for g, w in zip(gl_backend.summaries(DIRECTIONS), reference.summaries(DIRECTIONS), strict=True):
+        assert g.sigma == pytest.approx(w.sigma, rel=1e-5)
+        np.testing.assert_allclose(g.atom_mass, w.atom_mass[atoms], rtol=1e-4, atol=1e-6 * w.atom_mass.max())
 
 
 def test_single_summary_and_visibility_only(gl_backend):

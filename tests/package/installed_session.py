@@ -17,8 +17,10 @@ import sys
 from pathlib import Path
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
-DEVELOPER_PACKAGES = ("scipy", "moderngl", "glcontext", "nrrd", "nibabel", "PIL", "dask", "blender_viewsel")
-BUNDLED = {"scipy": "scipy", "moderngl": "moderngl", "nrrd": "pynrrd", "nibabel": "nibabel", "PIL": "pillow"}
+DEVELOPER_PACKAGES = ("scipy", "moderngl", "glcontext", "nrrd", "nibabel", "PIL", "numba", "llvmlite", "dask",
+                      "blender_viewsel")  # fmt: skip
+BUNDLED = {"scipy": "scipy", "moderngl": "moderngl", "nrrd": "pynrrd", "nibabel": "nibabel", "PIL": "pillow",
+           "numba": "numba", "llvmlite": "llvmlite"}  # fmt: skip
 
 
 def _origins(site_packages: Path) -> dict[str, str]:
@@ -56,11 +58,19 @@ def _evaluate(module_name: str, tooth: str, nifti: str, workdir: Path) -> dict:
         "representatives": result["representatives"],
         "scored_shape": result["scored_shape"],
         "cameras": cameras,
-        "ran_from": str(Path(sys.modules[module_name].__file__).resolve().parent),
+        "ran_from": str(_package_folder(module_name)),
         "nifti_object": bpy.context.active_object.name if bpy.context.active_object else None,
         "example": example,
+        "cpu": sys.modules[f"{module_name}.gpu.numpy_backend"].NumpyBackend().renderer,
+        "kernel_cache": sorted(
+            {p.suffix for p in (_package_folder(module_name) / "gpu" / "__pycache__").glob("cpu_kernels.*")}
+        ),
         "addon_utils": sorted(m.__name__ for m in addon_utils.modules() if m.__name__.endswith(".blender_viewsel")),
     }
+
+
+def _package_folder(module_name: str) -> Path:
+    return Path(sys.modules[module_name].__file__).resolve().parent
 
 
 def _run_example(script: Path) -> dict:

@@ -25,6 +25,8 @@ def test_compiled_wheels_follow_each_python_lines_requirements(build_addon):
     # Blender 5.0 and later have no Intel macOS build: that zip carries the 3.11 line only, with older GL wheels.
     assert build_addon.PLATFORM_PYTHONS["macos-x64"] == ("3.11",)
     assert "moderngl==5.12.0" in build_addon.compiled_requirements("macos-x64", "3.11")
+    # The last numba for Intel macOS; the compiled kernels' tests pass on it too.
+    assert {"numba==0.62.1", "llvmlite==0.45.1"} <= set(build_addon.compiled_requirements("macos-x64", "3.11"))
 
 
 def test_pure_wheels_are_one_version_for_both_lines(build_addon):
@@ -41,7 +43,7 @@ def test_pure_wheels_are_one_version_for_both_lines(build_addon):
 
 def test_numpy_and_dask_are_never_bundled(build_addon):
     bundled = set(build_addon.COMPILED) | {_name(r) for r in build_addon.PURE_WHEELS}
-    assert {"scipy", "moderngl", "glcontext", "pillow", "pynrrd", "nibabel"} <= bundled
+    assert {"scipy", "moderngl", "glcontext", "pillow", "pynrrd", "nibabel", "numba", "llvmlite"} <= bundled
     assert not bundled & {"numpy", "dask", "distributed", "bpy"}
 
 

@@ -178,6 +178,9 @@ def test_installed_zip_works_with_its_own_wheels_and_uninstalls_cleanly(
     assert session["example"]["exit"] == 0, session["example"]
     assert re.search(r"^rank 1 of 33: ", session["example"]["said"], re.MULTILINE), session["example"]
     assert session["addon_utils"] == [module]
+    # The CPU backend runs the compiled kernels from the zip's own numba, compiled and cached in the extension.
+    assert session["cpu"].startswith("compiled kernels, numba "), session["cpu"]
+    assert {".nbi", ".nbc"} <= set(session["kernel_cache"]), session["kernel_cache"]
 
     assert report["uninstall"] == ["FINISHED"]
     assert report["after"] == {"types": [], "scene_property": False, "addons": [], "package_folder": False}
