@@ -429,17 +429,21 @@ def view_summaries(layout: _AxisLayout, sigma, u_log_u, atom_mass, sample_mass) 
     return out
 
 
-@functools.cache
 def compiled_kernels():
-    """``cpu_kernels`` where numba is installed and loads, else None (then the numpy passes run). The
-    environment variable ``VIEWSEL_COMPILED=0`` turns them off."""
+    """``cpu_kernels`` where numba is installed and loads, else None (then the numpy passes run)."""
+    return _kernels_and_why()[0]
+
+
+@functools.cache
+def _kernels_and_why():
+    """(``cpu_kernels`` or None, why not). The environment variable ``VIEWSEL_COMPILED=0`` turns them off."""
     if os.environ.get("VIEWSEL_COMPILED", "1") == "0":
-        return None
+        return None, "VIEWSEL_COMPILED=0"
     try:
         from . import cpu_kernels
-    except (ImportError, OSError):  # NOTE: numba raises ImportError on a numpy it does not support
-        return None
-    return cpu_kernels
+    except (ImportError, OSError) as error:  # NOTE: numba raises ImportError on a numpy it does not support
+        return None, f"no numba: {' '.join(str(error).split())[:120]}"
+    return cpu_kernels, None
 
 
 class NumpyBackend(VisibilityBackend):
@@ -466,8 +470,10 @@ class NumpyBackend(VisibilityBackend):
 
     @property
     def renderer(self) -> str:
-        kernels = self.kernels
-        return f"compiled kernels, {kernels.VERSION}" if kernels else "numpy's passes"
+        kernels, why = _kernels_and_why()
+        if not self.compiled:
+            return "numpy's passes" + (f" ({self.failure})" if self.failure else "")
+        return f"compiled kernels, {kernels.VERSION}" if kernels else f"numpy's passes ({why})"
 
     def _kernels_failed(self, error: Exception) -> None:
         """Turn the kernels off for the rest of the run, and say so in the Result (``failure``)."""

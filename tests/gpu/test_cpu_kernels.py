@@ -166,6 +166,7 @@ def test_a_kernel_that_fails_hands_over_to_numpy_passes(monkeypatch):
     compiled, passes = both(VolumeFields(opacity, SPACING, inverse, 2))
     assert_same(summaries(compiled, VIEWS[:6]), summaries(passes, VIEWS[:6]))
     assert compiled.kernels is None and "no kernel today" in compiled.failure
+    assert compiled.renderer == f"numpy's passes ({compiled.failure})"
 
 
 def test_a_run_whose_kernels_fail_says_so(monkeypatch):
@@ -220,7 +221,8 @@ def test_without_numba_the_numpy_passes_run():
     blocked = _in_a_process(_RUN.format(before="sys.modules['numba'] = None  # as if not installed"))
     off = _in_a_process(_RUN.format(before=""), VIEWSEL_COMPILED="0")
     on = _in_a_process(_RUN.format(before=""))
-    assert blocked["renderer"] == off["renderer"] == "numpy's passes" and not off["numba"]
+    assert blocked["renderer"].startswith("numpy's passes (no numba: ") and not off["numba"]
+    assert off["renderer"] == "numpy's passes (VIEWSEL_COMPILED=0)"
     assert on["renderer"].startswith("compiled kernels")
     assert blocked["entropy"] == off["entropy"] == pytest.approx(on["entropy"], abs=1e-5)
 
