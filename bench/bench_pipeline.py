@@ -15,7 +15,7 @@
    the bonsai at 256^3 (1.9 M kept voxels), the dense field at 128^3 and the tooth: on every ``every``-th
    view, all pairs of them.
 
-    .venv/bin/python bench/bench_pipeline.py [--repeat 3] [--no-accuracy] [--dense-size 256]
+    .venv/bin/python bench/bench_pipeline.py [--repeat 5] [--no-accuracy] [--dense-size 256]
 
 The machine's load (``os.getloadavg``) is printed beside the figures: on a shared machine, judge by the
 ratios to the floor, which is measured in the same run.
@@ -202,7 +202,7 @@ def print_accuracy(name: str, data: VolumeData, tf: str, every: int, budgets) ->
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--repeat", type=int, default=3, help="runs of each volume; the fastest counts")
+    parser.add_argument("--repeat", type=int, default=5, help="runs of each volume; the fastest counts")
     parser.add_argument("--size", type=int, default=128)
     parser.add_argument("--dense-size", type=int, default=256, help="the large dense run (0: none)")
     parser.add_argument("--no-accuracy", action="store_true")

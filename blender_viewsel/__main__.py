@@ -1,8 +1,22 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """``python -m blender_viewsel``."""
 
+import contextlib
+import logging
+import os
 import sys
 
 from .cli import main
 
-sys.exit(main())
+status = main()
+# NOTE: by now every output is written and closed, clusters and threads shut down: what the interpreter would
+# do next is tear down the modules it imported (numba's LLVM among them), 0.1 s of a 1.3 s run on the bench.
+# An error raised by main() still takes the ordinary way out, with its traceback.
+logging.shutdown()
+try:
+    sys.stdout.flush()
+except (OSError, ValueError):
+    status = status or 120  # what Python's own exit gives when its last flush of stdout fails
+with contextlib.suppress(OSError, ValueError):
+    sys.stderr.flush()
+os._exit(status or 0)
