@@ -280,8 +280,9 @@ def _pair_sums_of(p, starts, size, threads, sums, thread):
 
 def _on_cores(work, parts: list) -> None:
     """``work(part)`` for each part, side by side on threads (the kernels release the GIL), the first here."""
-    if len(parts) == 1:
-        work(parts[0])
+    if len(parts) <= 1:
+        for part in parts:
+            work(part)
         return
     with ThreadPoolExecutor(len(parts) - 1) as pool:
         pending = [pool.submit(work, part) for part in parts[1:]]
@@ -300,7 +301,7 @@ def sweep(log_transmit, inverse, n2, reverse, block, floors, weights, exponents,
 
 
 def js_matrix_steps(probabilities: np.ndarray, threads: int, parts: int = 16):
-    """``core.measures.js_matrix_steps`` on ``pair_sums``: in at most ``parts`` runs of chunks (at least 4 per
+    """``core.measures.js_matrix_steps`` on ``_pair_sums``: in at most ``parts`` runs of chunks (at least 4 per
     core), each copied to float32."""
     views, atoms = probabilities.shape
     size = measures.chunk_size(atoms)
