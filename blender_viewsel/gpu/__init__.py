@@ -1,8 +1,9 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Every visibility backend, the numpy reference included, behind one contract (``base.VisibilityBackend``).
 
-``numpy_backend`` is the portable CPU reference; ``moderngl_backend`` and ``blender_backend`` are the GL
-ones (their shared host side in ``common``, their GLSL in ``shaders/``). ``select_backend(name)`` gives a
+``numpy_backend`` is the portable CPU reference (on the compiled kernels of ``cpu_kernels`` where numba
+loads); ``moderngl_backend`` and ``blender_backend`` are the GL ones (their shared host side in ``common``,
+their GLSL in ``shaders/``). ``select_backend(name)`` gives a
 backend and a one-line reason for it. A GPU backend comes wrapped in ``FallbackBackend``: if it fails to
 start or fails mid-run, the run goes on on numpy after a one-line warning, and ``backend.name`` says which
 backend actually ran. Nothing here imports bpy or moderngl until a backend is asked for.
@@ -27,7 +28,7 @@ from .numpy_backend import NumpyBackend
 # (name, label, what it is) of every choice, for the command line and the panel.
 BACKEND_CHOICES = (
     ("auto", "Auto", "A GPU when there is a real one, else numpy"),
-    ("numpy", "CPU (numpy)", "The portable reference"),
+    ("numpy", "CPU (numpy)", "On the CPU: compiled kernels (numba) where they load, else numpy, the reference"),
     ("blender", "Blender GPU", "Blender's gpu module"),
     ("moderngl", "ModernGL", "A standalone OpenGL context"),
 )
