@@ -131,6 +131,11 @@ class _AxisLayout:
         atoms = self.atom_index.nbytes + sum(a.nbytes for a in self.atom_arrays)
         return self.log_transmit.nbytes + dense + sparse + atoms
 
+    @property
+    def one_atom(self) -> bool:
+        """One atom for the whole volume (views scored without a JS matrix): no sums per block."""
+        return self.layer_shape == (1, 1, 1)
+
     def _padded(self, field: np.ndarray) -> np.ndarray:
         n1, n2 = self.slice_shape
         out = np.zeros((field.shape[self.axis], n1, self.width), dtype=np.float32)
@@ -342,12 +347,10 @@ class _Reduction:
         self.sigma = np.zeros(views)
         self.u_log_u = np.zeros(views)
         self.sample_mass = None if samples is None else np.zeros((views, samples))
-        # One atom for the whole volume (views scored without a JS matrix): no sums per block.
-        self.one_atom = layout.layer_shape == (1, 1, 1)
         self.layer: int | None = None
         self.logs = np.empty((views, n1 * width, 1), dtype=np.float32)
         self.ones = np.ones((n1 * width, 1), dtype=np.float32)
-        blocks = layout.block > 1 and not self.one_atom
+        blocks = layout.block > 1 and not layout.one_atom
         self.layer_u = np.zeros((views, b1 * layout.block, width), dtype=np.float32) if blocks else None
 
     def add(self, index: int, visibility: np.ndarray, scratch: np.ndarray) -> None:
@@ -359,7 +362,7 @@ class _Reduction:
         dense, sparse = layout.dense[index], layout.sparse[index]
         if dense is not None:
             u = np.multiply(visibility, dense, out=scratch)
-            if not self.one_atom:
+            if not layout.one_atom:
                 self._add_layer(index, u)
             logs = np.log2(np.maximum(u, _TINY, out=self.logs[:, :, 0]), out=self.logs[:, :, 0])
             u, logs = u[:, None, :], self.logs
@@ -367,7 +370,7 @@ class _Reduction:
             kept, inverse, atom = sparse
             u = visibility[:, kept]
             u *= inverse
-            if not self.one_atom:
+            if not layout.one_atom:
                 cells = self.mass.shape[2]
                 where = (atom + cells * np.arange(views)[:, None]).ravel()
                 masses = np.bincount(where, u.ravel(), views * cells).reshape(views, cells)
@@ -417,7 +420,7 @@ class _Reduction:
 def view_summaries(layout: _AxisLayout, sigma, u_log_u, atom_mass, sample_mass) -> list[ViewSummary]:
     """A batch's summaries from its sums: ``atom_mass`` (views, atoms asked for), ``sample_mass`` (views, samples,
     in the layout's ``sample_order``; None: no samples)."""
-    if layout.layer_shape == (1, 1, 1):  # one atom for the whole volume: its mass is sigma
+    if layout.one_atom:  # its mass is sigma
         atom_mass[:, 0] = sigma
     out = []
     for v in range(len(sigma)):
