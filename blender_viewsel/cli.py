@@ -113,11 +113,23 @@ def add_options(group, *options) -> None:
         closed = bool(option.choices) and not option.open_choices
         group.add_argument(
             option.flag,
-            type=option.parse_choice if closed else option.kind,
+            type=option.parse_choice if closed else _value_or_word(option),
             choices=option.values if closed else None,
             default=option.default,
             help=option_help(option),
         )
+
+
+def _value_or_word(option):
+    """argparse's type for an option: its kind, or one of its words (``Option.words``) as it is."""
+    if not option.words:
+        return option.kind
+
+    def parse(text: str):
+        return text if text in option.words else option.kind(text)
+
+    parse.__name__ = option.kind.__name__  # argparse names the type in its error: "invalid int value"
+    return parse
 
 
 def option_help(option) -> str:
@@ -406,16 +418,20 @@ def format_table(result) -> str:
     lines = [
         f"{result.source}  {'x'.join(map(str, result.shape))}  {len(result.views)} views  backend {result.backend}",
         f"{'rank':>4} {'view':>5}  {'direction (x, y, z)':<26} {'entropy':>8} {'likely':>7} "
-        f"{'unstable':>8} {'size':>5}",
+        f"{'unstable':>8} {'size':>5}" + (f" {'adds':>5}" if result.coverage else ""),
     ]
     for rank, index in enumerate(result.representatives, 1):
         view = result.views[index]
         direction = "(" + ", ".join(f"{c:+.3f}" for c in view.direction) + ")"
         unstable = "-" if view.instability is None else f"{view.instability:.4f}"
+        adds = f" {result.coverage.adds(rank - 1):>5.0%}" if result.coverage else ""
         lines.append(
             f"{rank:>4} {index:>5}  {direction:<26} {view.entropy:>8.4f} {view.likelihood:>7.3f} "
-            f"{unstable:>8} {sizes[view.partition]:>5}"
+            f"{unstable:>8} {sizes[view.partition]:>5}{adds}"
         )
+    if result.coverage:
+        covered = result.coverage
+        lines.append(f"{covered.sentence(len(result.views))} ({covered.cameras:.0%} of the noteworthiness)")
     lines.append(f"best view: {result.best} (entropy {result.views[result.best].entropy:.4f} bits)")
     return "\n".join(lines)
 

@@ -184,16 +184,19 @@ class SummedMasses(ABC):
 
 
 class ViewMasses(SummedMasses):
-    """A single volume's: each view's q per kept block (and per sampled voxel), normalised per view, float32."""
+    """A single volume's: each view's q per kept block (and per sampled voxel), normalised per view, float32,
+    and each view's sigma."""
 
     def __init__(self, plan: AtomPlan, views: int):
         super().__init__(plan, views)
         self.masses = np.empty((views, len(plan.kept_blocks)), dtype=np.float32)
         self.sample_masses = None if plan.samples is None else np.empty((views, len(plan.samples)), np.float32)
+        self.sigma = np.zeros(views)  # each view's sum of u: with the masses it gives back v (``core.coverage``)
 
     def add(self, view: int, summary) -> None:
         # NOTE: divided by sigma here so that float32 keeps full relative precision at any scale.
         scale = 1.0 / summary.sigma if summary.sigma > 0 else 0.0
+        self.sigma[view] = summary.sigma
         self.masses[view] = summary.atom_mass * scale
         if self.sample_masses is not None:
             self.sample_masses[view] = summary.sample_mass * scale

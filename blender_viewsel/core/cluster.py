@@ -378,7 +378,7 @@ def evaluate_volume(
         provider = SingleVolume(
             original, tf, settings, None, importance, scored=scored, value_range=facts.value_range
         )  # fmt: skip
-        prepared = PreparedRun(provider, facts.budget, facts.plan, facts.kept_counts)
+        prepared = PreparedRun(provider, facts.budget, facts.plan, facts.kept_counts, facts.coverage)
         timings = {"prepare": time.perf_counter() - started}
         clock = time.perf_counter()
         groups = view_groups(facts.order, sphere.directions, scored.spacing, GROUPS_PER_THREAD * cluster.task_threads)

@@ -25,6 +25,7 @@ import numpy as np
 
 from ..gpu.base import ViewSummary, VisibilityBackend
 from .atoms import AtomPlan, plan_atoms
+from .coverage import CoverageVoxels
 from .errors import ViewselError
 from .pipeline import PreparedRun, SingleVolume, check_memory, prepare, scored_copy, step_opacity
 from .progress import run
@@ -175,6 +176,7 @@ class PreparedFacts:
     plan: AtomPlan
     kept_counts: list[int]
     order: np.ndarray
+    coverage: CoverageVoxels | None = None
 
 
 # ----------------------------------------------------------------------------- a worker's caches
@@ -383,7 +385,8 @@ def prepare_volume(job: Job, read, read_importance) -> PreparedFacts:
     facts = StepFacts(VolumeFacts.of(original), None if scored is original else VolumeFacts.of(scored))
     importance = None if provider.importance is None else VolumeFacts.of(provider.importance)
     return PreparedFacts(
-        facts, importance, provider.value_range, prepared.budget, prepared.plan, prepared.kept_counts, order
+        facts, importance, provider.value_range, prepared.budget, prepared.plan, prepared.kept_counts, order,
+        prepared.coverage,
     )
 
 

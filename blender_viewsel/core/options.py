@@ -58,6 +58,7 @@ class Option:
     open_choices: bool = False  # the choices are the panel's list; the command line takes any value
     automatic: object = None  # how a Blender property spells None (0, 0.0, "")
     automatic_means: str = ""  # what None resolves to, for the help
+    words: tuple[str, ...] = ()  # words the command line takes besides values (``--partitions auto``)
     cli: bool = True  # a command-line flag
     panel: bool = True  # a Blender property
     ui: Mapping = field(default_factory=dict, hash=False)  # extra Blender property arguments: precision, subtype

@@ -33,13 +33,14 @@ from ..gpu.base import VisibilityBackend, VolumeFields
 from ..gpu.numpy_backend import LAYOUT_CACHE_BYTES
 from . import measures
 from .atoms import AtomPlan, SummedMasses, ViewMasses, plan_atoms
+from .coverage import Coverage, CoverageVoxels, coverage_voxels
 from .errors import ViewselError
 from .formats.common import available_memory as _available_memory
 from .noteworthiness import inverse_noteworthiness, noteworthiness, value_information
 from .options import OPTION_MARK, OptionError
-from .partition import Partition, partition_views
+from .partition import MAX_COVER_REGIONS, Partition, partition_covering, partition_views
 from .progress import Progress, relay, run  # noqa: F401 - run drains evaluate(): part of this API
-from .result import Result, SeriesSection, ViewRecord
+from .result import CoverageSummary, Result, SeriesSection, ViewRecord
 from .settings import ExploreOptions, Settings, default_atom_budget
 from .transfer_function import TransferFunction
 from .view_sphere import ViewSphere
@@ -277,12 +278,14 @@ class PreparedVolume:
 
 @dataclass(frozen=True, eq=False)
 class PreparedRun:
-    """Everything resolved before the first view: the steps, the atom budget and plan, the voxels kept per step."""
+    """Everything resolved before the first view: the steps, the atom budget and plan, the voxels kept per step,
+    and (a single volume's) the voxels coverage is measured on."""
 
     provider: FieldProvider
     budget: int
     plan: AtomPlan
     kept_counts: list[int]
+    coverage: CoverageVoxels | None = None
 
     def volumes(self, atoms: bool = True) -> Iterator[PreparedVolume]:
         """Each step as the backend takes it; opacity swept per scored voxel (a downsampled voxel is longer).
@@ -318,7 +321,8 @@ def prepare(
         raise provider.nothing_to_score()
     plan = plan_atoms(ever_kept, budget, provider.samples and backend.supports_samples)
     check_js_time(sphere.count, plan.atoms)
-    return PreparedRun(provider, budget, plan, kept_counts)
+    voxels = coverage_voxels(plan, inverse) if len(kept_counts) == 1 else None  # the one step's 1/W
+    return PreparedRun(provider, budget, plan, kept_counts, voxels)
 
 
 @dataclass(frozen=True, eq=False)
@@ -370,18 +374,35 @@ class ViewMeasures:
     likelihood: np.ndarray
     instability: np.ndarray
     partition: Partition
+    coverage: CoverageSummary | None = None
+    notes: tuple[str, ...] = ()
 
 
-def view_measures(js: np.ndarray, sphere: ViewSphere, score: np.ndarray, settings: Settings) -> ViewMeasures:
-    """Likelihood, instability and regions from the JS matrix; ``score`` ranks views (their entropy)."""
+def view_measures(
+    js: np.ndarray, sphere: ViewSphere, score: np.ndarray, settings: Settings, seen: Coverage | None = None
+) -> ViewMeasures:
+    """Likelihood, instability and regions from the JS matrix; ``score`` ranks views (their entropy); ``seen``:
+    what each view sees of the noteworthy voxels (``core.coverage``; None for a series)."""
     threshold = measures.auto_threshold(js) if settings.likelihood_threshold is None else settings.likelihood_threshold
     separation = threshold if settings.separation is None else settings.separation
     likely = measures.likelihood(js, threshold)
-    partition = partition_views(
-        js, sphere.directions, score, likely, settings.regions(sphere.count),
-        settings.representative, separation, settings.angular_weight,
-    )  # fmt: skip
-    return ViewMeasures(threshold, separation, likely, measures.instability(js, sphere.neighbours()), partition)
+    options = dict(mode=settings.representative, separation=separation, angular_weight=settings.angular_weight)
+    notes = ()
+    if settings.cover is None:
+        partition = partition_views(js, sphere.directions, score, likely, settings.regions(sphere.count), seen=seen,
+                                    **options)  # fmt: skip
+    elif seen is None:
+        raise OptionError(Settings.described_option("cover"), f"{OPTION_MARK} needs the coverage of a single volume")
+    else:
+        partition, reached = partition_covering(js, sphere.directions, score, settings.cover, seen,
+                                                angular_weight=settings.angular_weight)  # fmt: skip
+        if not reached:
+            notes = (f"--cover {settings.cover:g}: {seen.summary(partition.representatives).sentence(sphere.count)}, "
+                     f"as many as good views (entropy at or above the median) apart from each other reach, "
+                     f"up to {MAX_COVER_REGIONS}",)  # fmt: skip
+    instability = measures.instability(js, sphere.neighbours())
+    summary = None if seen is None else seen.summary(partition.representatives)
+    return ViewMeasures(threshold, separation, likely, instability, partition, summary, notes)
 
 
 def resolved_settings(
@@ -396,7 +417,7 @@ def resolved_settings(
         "tf_range": list(value_range),
         "likelihood_threshold": found.likelihood_threshold,
         "separation": found.separation,
-        "partitions": settings.regions(sphere.count),
+        "partitions": len(found.partition.representatives),
         "atom_block": block,
         "atoms": atoms,
     }
@@ -448,6 +469,7 @@ def assemble_result(prepared: PreparedRun, sphere: ViewSphere, outcome: Outcome,
         )
     if outcome.failure:
         notes.append(f"numpy finished the run: {outcome.failure}")
+    notes.extend(outcome.found.notes)
     per_step = None if outcome.section is None else scores.entropy
     return Result(
         source=first.source,
@@ -464,6 +486,7 @@ def assemble_result(prepared: PreparedRun, sphere: ViewSphere, outcome: Outcome,
         center=[float(c) for c in first.center],
         extent=[float(e) for e in first.extent],
         series=outcome.section,
+        coverage=outcome.found.coverage,
     )
 
 
@@ -472,7 +495,8 @@ def measured_views(prepared: PreparedRun, sphere: ViewSphere, scores: ViewScores
     provider = prepared.provider
     clock = time.perf_counter()
     yield Progress(0.97, provider.measures_message)
-    found = view_measures(js, sphere, scores.total, provider.settings)
+    seen = None if prepared.coverage is None else Coverage.of(scores.masses, prepared.coverage)
+    found = view_measures(js, sphere, scores.total, provider.settings, seen)
     section = provider.section(scores.entropy, sphere, prepared.kept_counts)
     timings["regions"] = time.perf_counter() - clock
     return found, section

@@ -1,5 +1,9 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""The outcome of a view evaluation, its JSON form (schema ``blender_viewsel.result/1``), and readers of it."""
+"""The outcome of a view evaluation, its JSON form (schema ``blender_viewsel.result/2``), and readers of it.
+
+``result/2`` (issue 20) added ``coverage``; under ``result/1`` a series' ``steps`` and ``best_fixed`` had
+already changed type (a list of records, not a count and a view). Files of either schema are read.
+"""
 
 from __future__ import annotations
 
@@ -12,7 +16,8 @@ import numpy as np
 from .errors import ViewselError
 from .paths import write_atomically
 
-SCHEMA = "blender_viewsel.result/1"
+SCHEMA = "blender_viewsel.result/2"
+READABLE_SCHEMAS = (SCHEMA, "blender_viewsel.result/1")
 _DIGITS = 6  # decimals kept in the JSON: stable across runs, far below any threshold used
 
 
@@ -135,6 +140,36 @@ class StartingPoint:
 
 
 @dataclass
+class CoverageSummary:
+    """What the representatives see together (``core.coverage``): shares of the kept voxels' noteworthiness.
+
+    ``cameras``: sum_j W_j max_r v_j(r) / sum_j W_j over the representatives r; ``all_views``: the same over every
+    sampled view; ``added``: what each representative adds to those ranked before it (they sum to ``cameras``);
+    ``voxels`` of the ``kept`` voxels it was measured on (all of them, or an even spread of the sampled ones).
+    """
+
+    cameras: float
+    all_views: float
+    added: list[float]
+    voxels: int
+    kept: int
+
+    @property
+    def relative(self) -> float:
+        """The share of what all views see that the representatives see."""
+        return self.cameras / self.all_views if self.all_views > 0 else 1.0
+
+    def adds(self, rank: int) -> float:
+        """The share of what all views see that the representative of ``rank`` (0: best) adds to those before it."""
+        return self.added[rank] / self.all_views if self.all_views > 0 else 0.0
+
+    def sentence(self, views: int) -> str:
+        """"5 cameras see 81% of what all 128 views see", for the CLI, the panel and the contact sheet."""
+        cameras = f"{len(self.added)} cameras see" if len(self.added) != 1 else "1 camera sees"
+        return f"{cameras} {self.relative:.0%} of what all {views} views see"
+
+
+@dataclass
 class Result:
     """Everything the scene needs to make cameras, maps and reports."""
 
@@ -154,6 +189,7 @@ class Result:
     series: SeriesSection | None = None  # set by a time-series evaluation
     refined: list[RefinedView] | None = None  # set by --refine: one per representative
     starting_points: list[StartingPoint] | None = None  # set by --starting-points N
+    coverage: CoverageSummary | None = None  # a single volume's (None: a series, or blocks without samples)
 
     def region_sizes(self) -> list[int]:
         sizes = [0] * len(self.representatives)
@@ -176,6 +212,7 @@ class Result:
             "views": [_view_dict(v) for v in self.views],
             "representatives": list(self.representatives),
             "best": self.best,
+            "coverage": None if self.coverage is None else _clean(asdict(self.coverage)),
         }
         if self.series is not None:
             data.update(self.series.to_dict())
@@ -196,7 +233,7 @@ class Result:
 
     @classmethod
     def from_dict(cls, data: dict) -> Result:
-        if data.get("schema") != SCHEMA:
+        if data.get("schema") not in READABLE_SCHEMAS:
             raise ViewselError(f"not a {SCHEMA} document (schema {data.get('schema')!r})")
         return cls(
             source=data["source"],
@@ -215,6 +252,7 @@ class Result:
             series=SeriesSection.from_dict(data) if "path" in data else None,
             refined=[RefinedView.from_dict(r) for r in data["refined"]] if "refined" in data else None,
             starting_points=_starting_points(data.get("starting_points")),
+            coverage=CoverageSummary(**data["coverage"]) if data.get("coverage") else None,
         )
 
     @classmethod

@@ -21,17 +21,19 @@ from .framing import field_of_view, fit_distance
 from .looks import DEFAULT_LOOK, LOOKS
 from .noteworthiness import DEFAULT_BINS, DEFAULT_OPACITY_THRESHOLD, IMPORTANCE_MODES
 from .options import OPTION_MARK, Choice, OptionError, Options, choices_of, option
-from .partition import REPRESENTATIVES
+from .partition import MAX_COVER_REGIONS, REPRESENTATIVES
 from .transfer_function import PRESETS
 from .view_sphere import BASE_FACES, BASES, DEFAULT_SPHERE
 from .visibility import Eye
 
 DEFAULT_PARTITIONS = 5
+DEFAULT_COVER = 0.9  # --partitions auto: the fewest cameras that see 90% of what all views see
 MIN_ATOM_BUDGET = 64
 
 REPRESENTATIVE_CHOICES = choices_of(
     REPRESENTATIVES,
     {
+        "coverage": ("Covering", "The region's good view that, beside the others, sees most of what matters"),
         "entropy": ("Best", "The region's highest-entropy view"),
         "likely": ("Typical", "The region's most likely view"),
         "unlikely": ("Rare", "The region's least likely view"),
@@ -59,11 +61,18 @@ class Settings(Options):
         "multiply", "Importance Mode", "how an importance volume weighs noteworthiness", choices=IMPORTANCE_CHOICES
     )
     partitions: int | None = option(
-        None, "Regions", "number of view regions K", minimum=1, automatic=0,
-        automatic_means=f"{DEFAULT_PARTITIONS}, or one per view when there are fewer", ui={"soft_max": 64},
+        None, "Regions", "number of view regions K; auto: the fewest whose cameras reach --cover", minimum=1,
+        automatic=0, automatic_means=f"{DEFAULT_PARTITIONS}, or one per view when there are fewer",
+        words=("auto",), ui={"soft_max": 64},
+    )  # fmt: skip
+    cover: float | None = option(
+        None, "Cover", "pick the fewest regions whose cameras together see this share of what all views see",
+        greater_than=0.0, maximum=1.0, automatic=0.0,
+        automatic_means=f"off (with --partitions auto: {DEFAULT_COVER:g}; at most {MAX_COVER_REGIONS} cameras)",
+        ui={"precision": 2},
     )  # fmt: skip
     representative: str = option(
-        "entropy", "Representative", "which view of each region stands for it", choices=REPRESENTATIVE_CHOICES
+        "coverage", "Representative", "which view of each region stands for it", choices=REPRESENTATIVE_CHOICES
     )
     likelihood_threshold: float | None = option(
         None, "Likelihood Threshold", "JS distance under which two views look alike", minimum=0.0, unit="bits",
@@ -85,6 +94,11 @@ class Settings(Options):
         minimum=MIN_ATOM_BUDGET, automatic_means="2^18, 2^19 past 2^24 voxels", panel=False,
     )  # fmt: skip
 
+    def __post_init__(self):
+        if self.partitions == "auto":  # as many regions as --cover asks for
+            object.__setattr__(self, "partitions", None)
+            object.__setattr__(self, "cover", DEFAULT_COVER if self.cover is None else self.cover)
+
     def regions(self, views: int) -> int:
         """How many regions to split ``views`` views into."""
         return self.partitions if self.partitions is not None else min(DEFAULT_PARTITIONS, views)
@@ -92,6 +106,16 @@ class Settings(Options):
     def check(self, views: int) -> None:
         """Refuse impossible settings before any work is done."""
         self.check_values()
+        if self.cover is not None and self.partitions is not None:
+            raise OptionError(
+                self.described_option("cover"), f"{OPTION_MARK} picks the number of regions: leave out --partitions"
+            )
+        if self.cover is not None and self.representative != "coverage":
+            raise OptionError(
+                self.described_option("cover"),
+                f"{OPTION_MARK} picks the cameras by what they see: it takes --representative coverage, "
+                f"not {self.representative}",
+            )
         if self.partitions is not None and self.partitions > views:
             raise OptionError(
                 self.described_option("partitions"), f"{OPTION_MARK} {self.partitions} is more than the {views} views"

@@ -70,7 +70,7 @@ def test_evaluate_writes_table_and_json(capsys, volume, tmp_path):
     for key in ("schema", "source", "shape", "spacing", "settings", "backend", "views", "representatives", "best",
                 "timings"):  # fmt: skip
         assert key in data, key
-    assert data["schema"] == "blender_viewsel.result/1"
+    assert data["schema"] == "blender_viewsel.result/2"
     assert data["shape"] == [16, 16, 16]
     assert data["backend"] == "numpy"
     assert len(data["views"]) == 32
@@ -176,7 +176,7 @@ def test_progress_bar_goes_to_stderr(capsys, volume):
     code, out, err = evaluate(capsys, volume, "--sphere", "octahedron:0", "--partitions", "2", "--backend", "numpy")
     assert code == 0, err
     assert "100.0%" in err and "[" in err
-    assert "%" not in out
+    assert "100.0%" not in out and "[" not in out  # the bar, not the coverage line
 
 
 # ----------------------------------------------------------------------------- bad input: exit 2, one line
@@ -295,7 +295,7 @@ def test_importance_with_a_series_is_refused(capsys, tmp_path):
 def test_json_into_a_new_folder(capsys, volume, tmp_path):
     out = tmp_path / "new" / "folder" / "result.json"
     code, _, _ = evaluate(capsys, volume, "--sphere", "octahedron:0", "--partitions", "2", "--json", str(out), *FAST)
-    assert code == 0 and json.loads(out.read_text())["schema"] == "blender_viewsel.result/1"
+    assert code == 0 and json.loads(out.read_text())["schema"] == "blender_viewsel.result/2"
 
 
 def test_a_missing_package_is_one_line(capsys, tmp_path, hide_module):

@@ -80,8 +80,8 @@ def test_the_steps_called_one_by_one_give_the_result_of_evaluate(lopsided_result
     with backend:
         scores = run(pipeline.sweep_views(backend, prepared, sphere))
         js = run(pipeline.view_distances(backend, scores))
-    found = pipeline.view_measures(js, sphere, scores.total, settings)
-    result = pipeline.assemble_result(prepared, sphere, pipeline.Outcome(scores, found, None, backend.name), {})
+    found, section = run(pipeline.measured_views(prepared, sphere, scores, js, {}))
+    result = pipeline.assemble_result(prepared, sphere, pipeline.Outcome(scores, found, section, backend.name), {})
     assert result.to_json(timings=False) == lopsided_result.to_json(timings=False)
     (step,) = prepared.volumes()
     with backend:
@@ -111,7 +111,7 @@ def test_deterministic_json(lopsided_result):
     assert again.to_json(timings=False) == lopsided_result.to_json(timings=False)
     data = json.loads(again.to_json(timings=False))
     assert data["timings"] is None
-    assert data["schema"] == "blender_viewsel.result/1"
+    assert data["schema"] == "blender_viewsel.result/2"
 
 
 def test_constant_volume():

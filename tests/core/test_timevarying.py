@@ -153,7 +153,7 @@ def test_segments(moving):
 def test_json_sections(moving):
     _, result, _ = moving
     data = json.loads(result.to_json())
-    assert data["schema"] == "blender_viewsel.result/1"
+    assert data["schema"] == "blender_viewsel.result/2"
     assert [s["step"] for s in data["steps"]] == list(range(6))
     view = data["views"][0]
     assert len(view["conditional_entropy"]) == 6
