@@ -385,7 +385,13 @@ def prepare_volume(job: Job, read, read_importance) -> PreparedFacts:
     facts = StepFacts(VolumeFacts.of(original), None if scored is original else VolumeFacts.of(scored))
     importance = None if provider.importance is None else VolumeFacts.of(provider.importance)
     return PreparedFacts(
-        facts, importance, provider.value_range, prepared.budget, prepared.plan, prepared.kept_counts, order,
+        facts,
+        importance,
+        provider.value_range,
+        prepared.budget,
+        prepared.plan,
+        prepared.kept_counts,
+        order,
         prepared.coverage,
     )
 

@@ -164,7 +164,7 @@ class CoverageSummary:
         return self.added[rank] / self.all_views if self.all_views > 0 else 0.0
 
     def sentence(self, views: int) -> str:
-        """"5 cameras see 81% of what all 128 views see", for the CLI, the panel and the contact sheet."""
+        """ "5 cameras see 81% of what all 128 views see", for the CLI, the panel and the contact sheet."""
         cameras = f"{len(self.added)} cameras see" if len(self.added) != 1 else "1 camera sees"
         return f"{cameras} {self.relative:.0%} of what all {views} views see"
 

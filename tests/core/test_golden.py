@@ -1,5 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Results on the bundled volumes, recorded before the refactoring of issue 9, stay as they were.
+"""Results on the bundled volumes stay as they were recorded: before the refactoring of issue 9, and again
+when issue 20 changed how regions and representatives are chosen (k-medoids around good views, cameras chosen
+for coverage) and added ``coverage`` (schema ``result/2``).
 
 Each case in ``tests/golden/cases.json`` is a command line (run with ``--backend numpy --no-timings``
 from the repository root, as it was recorded); its JSON must match ``tests/golden/<case>.json``: the
@@ -44,8 +46,8 @@ def differences(got, want, path: str, approximate: bool, views: int) -> list[str
             out += differences(got[key], want[key], f"{path}{key}.", approximate, views)
         return out
     if isinstance(want, list):
-        if path == "notes." and approximate:
-            got = [note for note in got if not note.startswith(JS_NOTE)]
+        if path == "notes." and approximate:  # the JS note's estimate may move with the approximate JS
+            got, want = ([note for note in notes if not note.startswith(JS_NOTE)] for notes in (got, want))
         if not isinstance(got, list) or len(got) != len(want):
             return [f"{path}: {got!r} and {want!r} differ in length"]
         return [d for i, (g, w) in enumerate(zip(got, want, strict=True)) for d in

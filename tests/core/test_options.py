@@ -122,7 +122,10 @@ def test_an_error_names_its_option_as_each_front_end_shows_it():
         (Settings(angular_weight=2.0), "--angular-weight must be in [0, 1], got 2.0"),
         (Settings(atom_budget=10), "--atom-budget must be at least 64, got 10"),
         (Settings(max_resolution=1), "--max-resolution must be at least 2, got 1"),
-        (Settings(representative="best"), "--representative must be one of coverage, entropy, likely, unlikely, got 'best'"),
+        (
+            Settings(representative="best"),
+            "--representative must be one of coverage, entropy, likely, unlikely, got 'best'",
+        ),
         (Settings(importance_mode="add"), "--importance-mode must be one of multiply, replace, got 'add'"),
         (SeriesOptions(k=1.0), "--k must be in (0, 1), got 1.0"),
         (SeriesOptions(segments=0), "--segments must be at least 1, got 0"),

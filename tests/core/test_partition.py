@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from blender_viewsel.core.errors import ViewselError
 from blender_viewsel.core.coverage import Coverage
+from blender_viewsel.core.errors import ViewselError
 from blender_viewsel.core.partition import cluster_views, good_views, partition_covering, partition_views, view_distance
 from blender_viewsel.core.view_sphere import tessellate
 
