@@ -295,10 +295,10 @@ def _tile(still, width: int) -> Image.Image:
 
 
 def contact_sheet(stills, labels: list[str], columns: int | None = None, inset: Image.Image | None = None,
-                  tile_width: int = TILE_WIDTH) -> Image.Image:  # fmt: skip
+                  tile_width: int = TILE_WIDTH, title: str | None = None) -> Image.Image:  # fmt: skip
     """Stills side by side in rows of ``columns``, each with its label (lines split at ``\\n``) below it.
 
-    ``inset`` (the view-sphere map, say) takes the next cell, shrunk to fit it.
+    ``inset`` (the view-sphere map, say) takes the next cell, shrunk to fit it; ``title`` a line above them all.
     """
     if not len(stills):
         raise ViewselError("no stills to put on a contact sheet")
@@ -311,16 +311,19 @@ def contact_sheet(stills, labels: list[str], columns: int | None = None, inset: 
     strip = lines * round(1.25 * size) + 6
     pad = max(4, w // 60)
     rows = -(-cells // columns)
-    sheet = Image.new("RGB", (columns * (w + pad) + pad, rows * (h + strip + pad) + pad), _SHEET_BACKGROUND)
+    top = 0 if title is None else round(1.6 * size) + pad
+    sheet = Image.new("RGB", (columns * (w + pad) + pad, top + rows * (h + strip + pad) + pad), _SHEET_BACKGROUND)
     draw = ImageDraw.Draw(sheet)
+    if title is not None:
+        draw.text((pad + 2, pad), title, fill=(255, 255, 255), font=font(size))
     for k, (tile, label) in enumerate(zip(tiles, labels, strict=True)):
-        r0, c0 = pad + (k // columns) * (h + strip + pad), pad + (k % columns) * (w + pad)
+        r0, c0 = top + pad + (k // columns) * (h + strip + pad), pad + (k % columns) * (w + pad)
         sheet.paste(tile, (c0, r0))
         draw.multiline_text((c0 + 2, r0 + h + 3), label, fill=(255, 255, 255), font=font(size),
                             spacing=round(0.25 * size))  # fmt: skip
     if inset is not None:
         k = len(tiles)
-        r0, c0 = pad + (k // columns) * (h + strip + pad), pad + (k % columns) * (w + pad)
+        r0, c0 = top + pad + (k // columns) * (h + strip + pad), pad + (k % columns) * (w + pad)
         fit = min(w / inset.width, (h + strip) / inset.height)
         shrunk = inset.convert("RGB").resize((round(inset.width * fit), round(inset.height * fit)),
                                              Image.Resampling.LANCZOS)  # fmt: skip

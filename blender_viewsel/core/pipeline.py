@@ -117,6 +117,15 @@ def _needed_memory(voxels: int, views: int, budget: int) -> int:
     return voxels * per_voxel + views * min(budget, voxels) * _BYTES_PER_ATOM_AND_VIEW
 
 
+def _atoms_that_fit(shape: tuple[int, int, int], views: int) -> int:
+    """The most atoms whose masses fit in the memory left beside the fields (unbounded where it is not known)."""
+    available = _available_memory()
+    if available is None or views < 1:
+        return 1 << 62
+    voxels = int(np.prod(shape))
+    return max(0, (available - _needed_memory(voxels, views, 0)) // (views * _BYTES_PER_ATOM_AND_VIEW))
+
+
 def check_js_time(views: int, atoms: int) -> None:
     """Refuse a JS matrix that would take over ten minutes: views^2 grows fast (20,480 views are 2e8 pairs)."""
     seconds = views * (views - 1) / 2 * atoms * _JS_SECONDS_PER_ATOM_PAIR
@@ -189,8 +198,8 @@ class FieldProvider(ABC):
         """(opacity, 1/W) of each scored step in turn, opacity for the original's voxel length."""
 
     @abstractmethod
-    def budget(self) -> int:
-        """Most atoms in the JS matrix."""
+    def budget(self, kept: int = 0, views: int = 0) -> int:
+        """Most atoms in the JS matrix; ``kept`` voxels and ``views`` where known (0: not yet)."""
 
     @abstractmethod
     def nothing_to_score(self) -> ViewselError:
@@ -236,8 +245,14 @@ class SingleVolume(FieldProvider):
             self._fields = prepare_fields(self.scored[0], self.tf, self.settings, weights, self.value_range)
         yield self._fields
 
-    def budget(self) -> int:
-        return self.settings.atom_budget or default_atom_budget(int(np.prod(self.scored[0].shape)))
+    def budget(self, kept: int = 0, views: int = 0) -> int:
+        """The user's budget, else the default from what the JS matrix may cost beside the sweep, no larger than
+        the masses that fit beside the fields."""
+        if self.settings.atom_budget:
+            return self.settings.atom_budget
+        shape = self.scored[0].shape
+        least = default_atom_budget(int(np.prod(shape)))
+        return max(least, min(default_atom_budget(int(np.prod(shape)), views, kept), _atoms_that_fit(shape, views)))
 
     def nothing_to_score(self) -> ViewselError:
         opacity, _ = next(self.fields())
@@ -319,6 +334,7 @@ def prepare(
         kept_counts.append(int(np.count_nonzero(inverse)))
     if not ever_kept.any():
         raise provider.nothing_to_score()
+    budget = provider.budget(int(np.count_nonzero(ever_kept)), sphere.count)  # now that the kept voxels are known
     plan = plan_atoms(ever_kept, budget, provider.samples and backend.supports_samples)
     check_js_time(sphere.count, plan.atoms)
     voxels = coverage_voxels(plan, inverse) if len(kept_counts) == 1 else None  # the one step's 1/W

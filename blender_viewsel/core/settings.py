@@ -108,7 +108,8 @@ class Settings(Options):
         self.check_values()
         if self.cover is not None and self.partitions is not None:
             raise OptionError(
-                self.described_option("cover"), f"{OPTION_MARK} picks the number of regions: leave out --partitions"
+                self.described_option("cover"),
+                f"{OPTION_MARK} picks the number of regions: leave the number of regions automatic",
             )
         if self.cover is not None and self.representative != "coverage":
             raise OptionError(
@@ -122,17 +123,27 @@ class Settings(Options):
             )
 
 
-def default_atom_budget(voxels: int) -> int:
-    """Atoms for the JS matrix when the user names no budget: 2^18, up to 2^19 for volumes past 2^24 voxels.
+def default_atom_budget(voxels: int, views: int = 0, kept: int = 0) -> int:
+    """Atoms for the JS matrix when the user names no budget, from the time the JS matrix may take beside the
+    sweep: exact (every kept voxel an atom) where that costs at most about twice the sweep, else as many atoms
+    as cost one sweep; never fewer than 2^18 (2^19 past 2^24 voxels), which keeps blocks about as small, next
+    to the volume's features, as at 128^3. ``views`` and ``kept`` unknown (0): that least budget alone.
 
-    Blocks stay about as small, next to the volume's features, as they are at 128^3, which keeps JS within
-    1e-3 bits of exact on the bench's CT volume at 128^3 and 256^3, in a few seconds and a few hundred MiB.
+    The sweep costs voxels x views x ``SWEEP_PER_JS`` units of one atom of one pair of views of the JS matrix,
+    which has views (views - 1) / 2 pairs (measured in ``bench/bench_atom_plan.py``).
     """
-    return min(MAX_DEFAULT_ATOMS, max(MIN_DEFAULT_ATOMS, voxels // 32))
+    least = min(MAX_DEFAULT_ATOMS, max(MIN_DEFAULT_ATOMS, voxels // 32))
+    if views < 2 or kept <= 0:
+        return least
+    one_sweep = int(voxels * views * SWEEP_PER_JS / (views * (views - 1) / 2))
+    return max(least, kept if kept <= 2 * one_sweep else one_sweep)
 
 
 MIN_DEFAULT_ATOMS = 1 << 18
 MAX_DEFAULT_ATOMS = 1 << 19
+# One voxel of one view's sweep against one atom of one pair of views of the JS matrix, on the compiled
+# kernels: 0.75 ns against 0.15 ns (issue 11's figures, bench/bench_atom_plan.py measures both).
+SWEEP_PER_JS = 5.0
 
 
 @dataclass(frozen=True)

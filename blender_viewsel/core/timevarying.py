@@ -114,7 +114,7 @@ class VolumeSeries(FieldProvider):
             yield opacity, inverse
             previous = opacity
 
-    def budget(self) -> int:
+    def budget(self, kept: int = 0, views: int = 0) -> int:
         cap = self.options.atom_budget
         return min(self.settings.atom_budget or cap, cap)
 

@@ -140,6 +140,8 @@ def store_result(scene, obj, result) -> None:
         item.instability = -1.0 if view.instability is None else view.instability
         item.region = view.partition
         item.direction = view.direction
+        item.adds = result.coverage.adds(item.rank - 1) if item.rank and result.coverage else -1.0
+    props.coverage_text = result.coverage.sentence(len(result.views)) if result.coverage else ""
     # Set without looking through: storing a result must not move the user's view.
     props["active_index"] = result.representatives[0] if result.representatives else -1
 

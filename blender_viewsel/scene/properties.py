@@ -128,6 +128,10 @@ class ViewselViewItem(bpy.types.PropertyGroup):
     )
     region: IntProperty(name="Region", description="The view's region (partition) of the view sphere")
     direction: FloatVectorProperty(name="Direction", size=3, description="Object-space direction toward the camera")
+    adds: FloatProperty(
+        name="Adds", description="A representative's share of what all views see that those ranked before it miss "
+        "(-1: not a representative, or no coverage)", precision=3,
+    )  # fmt: skip
 
 
 class OnEveryScene:
@@ -162,6 +166,8 @@ class ViewselSettings(OnEveryScene, bpy.types.PropertyGroup):
     stills_dir: StringProperty(name="Folder", subtype="DIR_PATH", default="//viewsel_stills/")
     # -- the last result
     result_json: StringProperty(name="Result", description="The last result (JSON)", options={"HIDDEN"})
+    coverage_text: StringProperty(name="Coverage", description="What the last result's cameras see together",
+                                  options={"HIDDEN"})  # fmt: skip
     result_object: PointerProperty(type=bpy.types.Object, name="Volume", description="The volume that was scored")
     views: CollectionProperty(type=ViewselViewItem)
     active_index: IntProperty(name="Active View", default=-1, update=_on_active_view)

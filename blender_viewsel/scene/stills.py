@@ -184,7 +184,10 @@ def still_label(cam, result=None) -> str:
     if result is None or view is None or not 0 <= view < len(result.views):
         return label
     region = result.views[view].partition
-    return f"{label}\nregion {region} ({result.region_sizes()[region]} views)"
+    label = f"{label}\nregion {region} ({result.region_sizes()[region]} views)"
+    if result.coverage is not None and view in result.representatives:
+        label += f", adds {result.coverage.adds(result.representatives.index(view)):.0%}"
+    return label
 
 
 def write_contact_sheet(stills, path, result=None, sheet_map: bool = False) -> Path:
@@ -193,4 +196,5 @@ def write_contact_sheet(stills, path, result=None, sheet_map: bool = False) -> P
     images = [drawing.read_png(p) for p, _ in stills]
     labels = [still_label(cam, result) for _, cam in stills]
     inset = drawing.sphere_map_image(result, 720) if sheet_map and result is not None else None
-    return drawing.write_png(path, drawing.contact_sheet(images, labels, inset=inset))
+    title = None if result is None or result.coverage is None else result.coverage.sentence(len(result.views))
+    return drawing.write_png(path, drawing.contact_sheet(images, labels, inset=inset, title=title))

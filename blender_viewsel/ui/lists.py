@@ -21,7 +21,7 @@ _KEYS = {
 
 
 class VIEWSEL_UL_views(bpy.types.UIList):
-    """Rank, entropy, likelihood, instability and region of each view"""
+    """Rank, entropy, likelihood, instability and region of each view, and what each camera adds"""
 
     sort_key: EnumProperty(name="Sort By", items=_SORT_ITEMS, default="RANK")
     only_representatives: BoolProperty(name="Representatives Only", default=False)
@@ -33,6 +33,7 @@ class VIEWSEL_UL_views(bpy.types.UIList):
         row.label(text=f"{item.likelihood:.2f}")
         row.label(text="-" if item.instability < 0 else f"{item.instability:.3f}")
         row.label(text=f"R{item.region}")
+        row.label(text=f"+{item.adds:.0%}" if item.adds >= 0 else "")
 
     def draw_filter(self, context, layout):
         row = layout.row(align=True)

@@ -77,6 +77,7 @@ class VIEWSEL_PT_evaluate(_ViewselPanel, bpy.types.Panel):
         col = layout.column()
         col.prop(props, "sphere")
         col.prop(props, "partitions")
+        col.prop(props, "cover")
         col.prop(props, "representative")
         col.prop(props, "bins")
         col.prop(props, "opacity_threshold")
@@ -104,9 +105,11 @@ class VIEWSEL_PT_results(_ViewselPanel, bpy.types.Panel):
             layout.label(text="No views scored yet")
             return
         header = layout.row(align=True)
-        for text in ("Rank", "Entropy", "Likely", "Unstable", "Region"):
+        for text in ("Rank", "Entropy", "Likely", "Unstable", "Region", "Adds"):
             header.label(text=text)
         layout.template_list("VIEWSEL_UL_views", "", props, "views", props, "active_index", rows=6)
+        if props.coverage_text:
+            layout.label(text=props.coverage_text, icon="OUTLINER_OB_CAMERA")
         row = layout.row(align=True)
         row.prop(props, "look_through_on_click", text="Look Through on Click")
         row.operator("viewsel.look_through_view", text="", icon="HIDE_OFF")

@@ -134,7 +134,7 @@ def test_cover_picks_more_cameras_for_a_larger_share_and_says_how_many(tmp_path)
 @pytest.mark.parametrize(
     "settings, message",
     [
-        (Settings(cover=0.9, partitions=3), "leave out --partitions"),
+        (Settings(cover=0.9, partitions=3), "leave the number of regions automatic"),
         (Settings(cover=0.9, representative="likely"), "takes --representative coverage"),
         (Settings(cover=1.5), "--cover must be"),
     ],

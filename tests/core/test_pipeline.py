@@ -464,6 +464,25 @@ def test_default_atom_budget_grows_with_the_volume_within_bounds():
     assert result.settings["atom_budget"] == settings.MIN_DEFAULT_ATOMS  # recorded as resolved
 
 
+def test_default_atom_budget_follows_what_the_js_matrix_costs_beside_the_sweep():
+    voxels, views = 256**3, 128
+    one_sweep = int(voxels * settings.SWEEP_PER_JS * 2 / (views - 1))  # atoms whose JS costs one sweep
+    # Exact where every kept voxel an atom costs at most twice the sweep, even past the least budget.
+    assert settings.default_atom_budget(voxels, views, 2 * one_sweep) == 2 * one_sweep
+    # Beyond: as many atoms as cost one sweep.
+    assert settings.default_atom_budget(voxels, views, 2 * one_sweep + 1) == one_sweep
+    # Never below the least budget, and that alone while the kept voxels are not known.
+    assert settings.default_atom_budget(128**3, views, 10**7) == settings.MIN_DEFAULT_ATOMS
+    assert settings.default_atom_budget(voxels, views) == settings.MAX_DEFAULT_ATOMS
+    # A run resolves it from its kept voxels; the user's budget is kept as given.
+    volume = VolumeData(lopsided(24), source="synthetic.npy")
+    provider = pipeline.SingleVolume(volume, RAMP, Settings(), NumpyBackend(threads=1))
+    kept = 24**3
+    assert provider.budget(kept, views) == settings.default_atom_budget(kept, views, kept)
+    given = pipeline.SingleVolume(volume, RAMP, Settings(atom_budget=1000), NumpyBackend(threads=1))
+    assert given.budget(kept, views) == 1000
+
+
 def test_downsampled_scoring_sweeps_opacity_per_coarse_voxel():
     class Spy(NumpyBackend):
         def open(self, fields):
