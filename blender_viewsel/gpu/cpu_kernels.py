@@ -12,21 +12,26 @@ once (a Dask worker's tasks, a second script thread) are then safe.
 log2 and exp2 are computed here from the float's bits, so that the loops stay SIMD (LLVM has no vector libm
 to call): within 2e-7 relative, against float32 rounding of 6e-8.
 
-The kernels compile on first use (about 2 s here) and are cached beside this file (numba's ``cache=True``;
-or in ``NUMBA_CACHE_DIR``, or the user's cache folder where this folder is read-only). A later process loads
-them, with numba itself, in about 0.4 s.
+The kernels compile on first use (about 2 s here) and are cached (numba's ``cache=True``) in ``CACHE_FOLDER``,
+never beside this file: inside Blender the extension's user folder (``bpy.utils.extension_path_user``, which
+an uninstall removes; the extension's own folder may be read-only and is emptied by an upgrade), elsewhere
+``NUMBA_CACHE_DIR`` or the user's cache folder. A later process loads them, with numba itself, in about 0.4 s.
+Where no cache folder can be written, importing this module raises OSError (``numpy_backend`` then runs
+numpy's passes and the Result says why).
 """
 
 from __future__ import annotations
 
 import functools
 import math
+import os
+import tempfile
 from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
 from llvmlite import ir
-from numba.core import types
+from numba.core import caching, types
 from numba.extending import intrinsic
 
 from ..core import measures
@@ -37,6 +42,62 @@ _FASTMATH = {"reassoc", "contract", "nsz", "arcp"}
 # subnormals, on which arithmetic is some 50 times slower (as numpy's FLUSH).
 _FLUSH_BELOW = np.float32(1e-30)
 VERSION = f"numba {numba.__version__}"
+
+
+def _cache_folder() -> str:
+    """Where numba caches the kernels (see the module's docstring); OSError where it cannot be written."""
+    package = __package__.rpartition(".")[0]  # the add-on: bl_ext.REPOSITORY.blender_viewsel inside Blender
+    folder = ""
+    if package.startswith("bl_ext."):
+        import bpy
+
+        # NOTE: create=False: where it cannot create the folder Blender prints a traceback and returns "";
+        # makedirs says why in one line instead.
+        folder = bpy.utils.extension_path_user(package, path="numba")
+    if not folder:
+        from numba.misc.appdirs import AppDirs
+
+        user_cache = os.path.join(AppDirs("blender_viewsel", appauthor=False).user_cache_dir, "numba")
+        folder = os.environ.get("NUMBA_CACHE_DIR") or user_cache
+    try:
+        os.makedirs(folder, exist_ok=True)
+        tempfile.TemporaryFile(dir=folder).close()
+    except OSError as error:
+        raise OSError(f"no writable cache folder for them ({folder}: {error.strerror or error})") from error
+    return folder
+
+
+CACHE_FOLDER = _cache_folder()
+
+
+class _UserFolderLocator(caching._SourceFileBackedLocatorMixin, caching._CacheLocator):
+    """numba's cache locator for the kernels of this file: in ``CACHE_FOLDER``, never beside the file; where
+    that fails the kernels do not load (numba's own locators would fall back to this folder)."""
+
+    source = os.path.abspath(__file__)
+
+    def __init__(self, py_func, py_file):
+        self._py_file = py_file
+        self._lineno = py_func.__code__.co_firstlineno
+        self._cache_path = os.path.join(CACHE_FOLDER, self.get_suitable_cache_subpath(py_file))
+
+    def get_cache_path(self):
+        return self._cache_path
+
+    @classmethod
+    def from_function(cls, py_func, py_file):
+        if os.path.abspath(py_file) != cls.source:
+            return None  # another module's function: numba's own locators
+        locator = cls(py_func, py_file)
+        locator.ensure_cache_path()
+        return locator
+
+
+# Ahead of numba's own locators, before any kernel below is decorated; a locator this file put there before
+# (the add-on reloaded) is replaced.
+caching.CacheImpl._locator_classes[:] = [_UserFolderLocator] + [
+    c for c in caching.CacheImpl._locator_classes if getattr(c, "source", None) != _UserFolderLocator.source
+]
 
 
 @intrinsic

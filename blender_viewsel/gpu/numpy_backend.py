@@ -444,9 +444,22 @@ def _kernels_and_why():
         return None, "VIEWSEL_COMPILED=0"
     try:
         from . import cpu_kernels
-    except (ImportError, OSError) as error:  # NOTE: numba raises ImportError on a numpy it does not support
-        return None, f"no numba: {' '.join(str(error).split())[:120]}"
+    except Exception as error:  # noqa: BLE001 - whatever numba raises (a numpy it refuses, no cache folder)
+        said = " ".join(str(error).split())[:160] or type(error).__name__
+        if isinstance(error, ModuleNotFoundError) and error.name in ("numba", "llvmlite"):
+            return None, f"no numba: {said}"
+        return None, f"{KERNELS_DID_NOT_LOAD}: {said}"
     return cpu_kernels, None
+
+
+KERNELS_DID_NOT_LOAD = "the compiled kernels did not load"
+
+
+def _load_failure() -> str | None:
+    """Why numba is here but its kernels did not load, for the Result's notes; None where they did, or where
+    there is no numba (nothing failed) or VIEWSEL_COMPILED=0."""
+    why = _kernels_and_why()[1]
+    return why if why is not None and why.startswith(KERNELS_DID_NOT_LOAD) else None
 
 
 class NumpyBackend(VisibilityBackend):
@@ -464,6 +477,7 @@ class NumpyBackend(VisibilityBackend):
     def __init__(self, threads: int | None = None, compiled: bool = True):
         self.threads = max(1, threads or os.cpu_count() or 1)  # 1: no second thread for the transmittance
         self.compiled = compiled
+        self.failure = _load_failure() if compiled else None  # the Result notes it
         self._layouts: OrderedDict[int, _AxisLayout] = OrderedDict()
 
     @property
