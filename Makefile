@@ -87,7 +87,8 @@ bench: venv
 	$(SANDBOX) $(PY) bench/bench_scoring.py
 	$(SANDBOX) $(PY) bench/bench_cluster.py
 
-# One zip per platform in dist/, each carrying the wheels for both Python lines (downloads cached in build/wheels).
+# One zip per platform and Python line in dist/: ...-<platform>-py311.zip for Blender 4.5 LTS and 5.0,
+# ...-py313.zip for 5.1 and later (downloads cached in build/wheels).
 addon: venv
 	$(PY) build_addon.py
 
