@@ -445,7 +445,7 @@ def _kernels_and_why():
     try:
         from . import cpu_kernels
     except Exception as error:  # noqa: BLE001 - whatever numba raises (a numpy it refuses, no cache folder)
-        said = " ".join(str(error).split())[:160] or type(error).__name__
+        said = " ".join(str(error).split())[:400] or type(error).__name__
         if isinstance(error, ModuleNotFoundError) and error.name in ("numba", "llvmlite"):
             return None, f"no numba: {said}"
         return None, f"{KERNELS_DID_NOT_LOAD}: {said}"

@@ -1,10 +1,12 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """The built extension end to end, where only Blender is installed: its own wheels, not the venv, make it work.
 
-Builds the real zip for this platform (wheels for both Python lines, cached in build/wheels), makes an
+Builds the real zips for this platform, one per Python line (wheels cached in build/wheels), makes an
 environment that holds bpy and what bpy itself needs (numpy among them) and nothing else, and runs
-installed_session.py there, in a fresh Blender user folder, beside another extension that bundles a wheel.
-Runs on whichever Blender this suite runs on: bpy 5.3.1 on the 3.13 line, bpy 4.5.17 on the 3.11 line.
+installed_session.py there, in a fresh Blender user folder, beside another extension that bundles a wheel:
+Blender must refuse the other line's zip and run this line's. readonly_session.py runs the zip installed
+read-only, by a user who cannot write to it nor to $HOME. Runs on whichever Blender this suite runs on:
+bpy 5.3.1 on the 3.13 line, bpy 4.5.17 on the 3.11 line.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import json
 import os
 import platform
 import re
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -80,9 +83,13 @@ def bare_python(tmp_path_factory) -> Path:
     return python
 
 
+LINE = f"{sys.version_info[0]}.{sys.version_info[1]}"
+
+
 @pytest.fixture(scope="module")
-def extension_zip(build_addon, tmp_path_factory) -> Path:
-    """The real zip for this platform, built by build_addon.py with every wheel it bundles."""
+def zips(build_addon, tmp_path_factory) -> dict[str, Path]:
+    """The real zips for this platform, one per Python line, built by build_addon.py with every wheel they
+    bundle: ``{"3.11": path, "3.13": path}``."""
     if _this_platform() not in build_addon.PLATFORMS:
         pytest.skip(f"build_addon.py builds no zip for {_this_platform()}")
     out = tmp_path_factory.mktemp("dist")
@@ -91,8 +98,10 @@ def extension_zip(build_addon, tmp_path_factory) -> Path:
         capture_output=True, text=True, timeout=900,
     )  # fmt: skip
     assert built.returncode == 0, built.stdout[-2000:] + built.stderr[-4000:]
-    (zip_path,) = out.glob("blender_viewsel-*.zip")
-    return zip_path
+    found = {line: out / f"{stem}-{build_addon.line_tag(line)}.zip" for line in build_addon.PYTHON_LINES
+             for stem in [f"blender_viewsel-0.1.0-{_this_platform().replace('-', '_')}"]}  # fmt: skip
+    assert sorted(out.glob("*.zip")) == sorted(found.values()), built.stdout
+    return found
 
 
 def _other_extension(folder: Path) -> Path:
@@ -127,39 +136,50 @@ def _small_nifti(folder: Path) -> Path:
     return path
 
 
-def _run_session(bare_python: Path, extension_zip: Path, tmp_path: Path) -> tuple[dict, Path]:
-    user_folder = tmp_path / "blender_user"
-    workdir = tmp_path / "work"
-    user_folder.mkdir()
-    workdir.mkdir()
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("BLENDER_USER_", "PYTHON"))}
-    env["BLENDER_USER_RESOURCES"] = str(user_folder)
+def _session_environment(tmp_path: Path) -> dict[str, str]:
+    """The environment of a session: a fresh Blender user folder and $HOME (the cache must not land there),
+    numba's cache variable unset."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("BLENDER_USER_", "PYTHON", "NUMBA_", "XDG_"))}
+    for name in ("blender_user", "home", "work"):
+        (tmp_path / name).mkdir()
+    return env | {"BLENDER_USER_RESOURCES": str(tmp_path / "blender_user"), "HOME": str(tmp_path / "home")}
+
+
+def _run_session(bare_python: Path, zips: dict[str, Path], tmp_path: Path) -> tuple[dict, Path, str]:
+    """installed_session.py: (its report, the Blender user folder, what Blender said of the other line's zip)."""
+    env = _session_environment(tmp_path)
     report = tmp_path / "report.json"
-    arguments = [report, extension_zip, _other_extension(tmp_path), ROOT / "data" / "tooth.nrrd",
-                 _small_nifti(tmp_path), workdir]  # fmt: skip
+    (wrong,) = (path for line, path in zips.items() if line != LINE)
+    arguments = [report, zips[LINE], _other_extension(tmp_path), ROOT / "data" / "tooth.nrrd",
+                 _small_nifti(tmp_path), tmp_path / "work", wrong]  # fmt: skip
     run = subprocess.run(
         [str(bare_python), "-I", str(SESSION), *map(str, arguments)],
-        cwd=workdir, env=env, capture_output=True, text=True, timeout=SESSION_TIMEOUT,
+        cwd=tmp_path / "work", env=env, capture_output=True, text=True, timeout=SESSION_TIMEOUT,
     )  # fmt: skip
     assert run.returncode == 0 and report.is_file(), run.stdout[-3000:] + run.stderr[-5000:]
-    return json.loads(report.read_text()), user_folder
+    refusal = run.stdout.partition("viewsel-session: the other line's zip\n")[2].partition("viewsel-session: done")[0]
+    return json.loads(report.read_text()), tmp_path / "blender_user", refusal
 
 
 def _expected_wheels(build_addon) -> set[str]:
     """The dist-info folders Blender should extract here: this Python line's compiled wheels and the pure ones."""
-    line = f"{sys.version_info[0]}.{sys.version_info[1]}"
-    requirements = build_addon.compiled_requirements(_this_platform(), line) + list(build_addon.PURE_WHEELS)
+    requirements = build_addon.compiled_requirements(_this_platform(), LINE) + build_addon.pure_requirements(LINE)
     names = {r.partition("==")[0].lower().replace("-", "_") + "-" + r.partition("==")[2] for r in requirements}
     return {f"{name}.dist-info" for name in names} | {"viewsel_probe_dependency-1.0.dist-info"}
 
 
-def test_installed_zip_works_with_its_own_wheels_and_uninstalls_cleanly(
-    bare_python, extension_zip, build_addon, tmp_path
-):
-    report, user_folder = _run_session(bare_python, extension_zip, tmp_path)
+def test_installed_zip_works_with_its_own_wheels_and_uninstalls_cleanly(bare_python, zips, build_addon, tmp_path):
+    report, user_folder, refusal = _run_session(bare_python, zips, tmp_path)
 
     assert not any(report["before_bpy"].values()), report["before_bpy"]  # only bpy and its own needs are there
     assert Path(report["user_folder"]).resolve() == user_folder.resolve()
+    # The other line's zip: Blender says why it will not install it, and installs nothing of it.
+    version = ".".join(map(str, report["blender_version"]))
+    why = {"3.13": "must be less than the maximum version (5.1.0)",
+           "3.11": "doesn't meet the minimum supported version (5.1.0)"}[LINE]  # fmt: skip
+    assert f"ERROR blender_viewsel: This Blender version ({version}) {why}" in refusal.splitlines(), refusal
+    assert report["after_wrong"] == {"types": [], "scene_property": False, "addons": [], "package_folder": False}
+    assert report["wheels_after_wrong"] == ["viewsel_probe_dependency-1.0.dist-info"]
     assert report["install_other"] == ["FINISHED"] and report["install"] == ["FINISHED"]
     # Only this Python line's wheels are extracted, one version of each, numpy not among them (Blender's own).
     assert {name.lower() for name in report["wheels_installed"]} == _expected_wheels(build_addon)
@@ -178,12 +198,68 @@ def test_installed_zip_works_with_its_own_wheels_and_uninstalls_cleanly(
     assert session["example"]["exit"] == 0, session["example"]
     assert re.search(r"^rank 1 of 33: ", session["example"]["said"], re.MULTILINE), session["example"]
     assert session["addon_utils"] == [module]
-    # The CPU backend runs the compiled kernels from the zip's own numba, compiled and cached in the extension.
+    # The CPU backend runs the compiled kernels from the zip's own numba, cached in the extension's user folder
+    # (bpy.utils.extension_path_user), never in the extension itself nor in $HOME.
     assert session["cpu"].startswith("compiled kernels, numba "), session["cpu"]
-    assert {".nbi", ".nbc"} <= set(session["kernel_cache"]), session["kernel_cache"]
+    assert not [note for note in session["notes"] if "compiled kernels" in note]
+    assert {Path(p).suffix for p in session["kernel_cache"]} == {".nbi", ".nbc"}, session["kernel_cache"]
+    assert all(p.startswith("numba/") for p in session["kernel_cache"]), session["kernel_cache"]
+    assert session["kernel_cache_in_package"] == []
+    assert not list((tmp_path / "home").rglob("*.nb[ic]")), list((tmp_path / "home").rglob("*"))
 
     assert report["uninstall"] == ["FINISHED"]
-    assert report["after"] == {"types": [], "scene_property": False, "addons": [], "package_folder": False}
+    # The uninstall took the cache with the user folder: no compiled kernel is left anywhere.
+    after = {"types": [], "scene_property": False, "addons": [], "package_folder": False, "user_folder": False}
+    assert report["after"] == after
+    assert not [p for p in tmp_path.rglob("cpu_kernels.*") if p.suffix in (".nbi", ".nbc")]
     # The user's other extension keeps its wheel, and it still imports.
     assert report["wheels_after"] == ["viewsel_probe_dependency-1.0.dist-info"]
     assert report["other_wheel_value"] == 42
+
+
+def _as_a_user_who_cannot_write_there() -> list[str]:
+    """The command prefix that runs a process without the rights to write where write bits say no: root
+    without the capabilities that pass over them (setpriv); any other user as it is."""
+    if os.geteuid() != 0:
+        return []
+    setpriv = shutil.which("setpriv")
+    if setpriv is None:
+        pytest.skip("running as root, and no setpriv to run the session without CAP_DAC_OVERRIDE")
+    return [setpriv, "--inh-caps=-all", "--bounding-set=-dac_override,-dac_read_search", "--"]
+
+
+@pytest.mark.parametrize("writable", ["user-folder", "nothing"])
+def test_read_only_install_with_an_unwritable_home(bare_python, zips, tmp_path, writable):
+    """Installed read-only, as a system repository is, with $HOME not writable: the kernels are cached in the
+    extension's user folder while it can be written, else numpy's passes run, with one note, and no traceback."""
+    env = _session_environment(tmp_path)
+    (tmp_path / "home").chmod(0o555)
+    report = tmp_path / "report.json"
+    arguments = [report, zips[LINE], ROOT / "data" / "tooth.nrrd", tmp_path / "work", writable]
+    try:
+        run = subprocess.run(
+            [*_as_a_user_who_cannot_write_there(), str(bare_python), "-I", str(SESSION), "--read-only",
+             *map(str, arguments)],
+            cwd=tmp_path / "work", env=env, capture_output=True, text=True, timeout=SESSION_TIMEOUT,
+        )  # fmt: skip
+    finally:  # so that pytest can remove it all
+        for path in [tmp_path, *tmp_path.rglob("*")]:
+            if path.is_dir() and not path.is_symlink():
+                path.chmod(0o755)
+    assert run.returncode == 0 and report.is_file(), run.stdout[-3000:] + run.stderr[-5000:]
+    said = json.loads(report.read_text())
+    assert said["install"] == ["FINISHED"]
+    assert not any(said["writable"].values()), said["writable"]  # the test itself: nothing there can be written
+    assert said["steps"] == {"import": ["FINISHED"], "evaluate": ["FINISHED"]}
+    assert len(said["representatives"]) == 3
+    kernel_notes = [note for note in said["notes"] if "compiled kernels" in note]
+    if writable == "user-folder":
+        assert said["cpu"].startswith("compiled kernels, numba ") and not kernel_notes, said
+        assert {Path(p).suffix for p in said["kernel_cache"]} == {".nbi", ".nbc"}, said["kernel_cache"]
+    else:
+        assert said["cpu"].startswith("numpy's passes (the compiled kernels did not load: no writable cache folder")
+        (note,) = kernel_notes
+        assert f"no writable cache folder for them ({said['user_folder']}/numba: Permission denied)" in note, note
+        assert said["kernel_cache"] == []
+    assert said["kernel_cache_in_package"] == []
+    assert "Traceback" not in run.stdout + run.stderr, run.stdout[-3000:] + run.stderr[-3000:]
