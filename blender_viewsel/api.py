@@ -266,7 +266,38 @@ def _connected(cluster, backend: str, log: Log):
     if not cluster:
         return contextlib.nullcontext()
     options = cluster if isinstance(cluster, ClusterOptions) else ClusterOptions(scheduler=cluster)
+    _check_online_access(options.scheduler)
     return connected(options, backend, log)
+
+
+def _check_online_access(scheduler: str) -> None:
+    """Inside Blender (bpy loaded), reach a scheduler on another machine only where Blender's online access is
+    on (``bpy.app.online_access``), as the extension rules ask; ``ViewselError`` otherwise, before any
+    connection. ``local:N`` and the loopback are this machine; plain Python has no such switch."""
+    import sys
+
+    bpy = sys.modules.get("bpy")
+    if bpy is None or _on_this_machine(scheduler) or bpy.app.online_access:
+        return
+    raise ViewselError(
+        f"not connecting to the Dask scheduler at {scheduler}: Blender's online access is off. Turn on Allow "
+        "Online Access in Preferences > System > Network (a script: bpy.context.preferences.system."
+        "use_online_access = True; or start Blender with --online-mode), or run the workers here: local:N"
+    )
+
+
+def _on_this_machine(scheduler: str) -> bool:
+    """``local:N``, or an address on the loopback (127.0.0.0/8, ::1, localhost): no network is used."""
+    import ipaddress
+    from urllib.parse import urlsplit
+
+    if scheduler == "local" or scheduler.startswith(("local:", "inproc://")):
+        return True
+    try:
+        host = urlsplit(scheduler if "://" in scheduler else f"tcp://{scheduler}").hostname or ""
+        return host == "localhost" or ipaddress.ip_address(host).is_loopback
+    except ValueError:  # a host name, or no address at all: Dask says what is wrong with it once allowed
+        return False
 
 
 def evaluate_series(
