@@ -98,10 +98,11 @@ def zips(build_addon, tmp_path_factory) -> dict[str, Path]:
         capture_output=True, text=True, timeout=900,
     )  # fmt: skip
     assert built.returncode == 0, built.stdout[-2000:] + built.stderr[-4000:]
-    found = {line: out / f"{stem}-{build_addon.line_tag(line)}.zip" for line in build_addon.PYTHON_LINES
-             for stem in [f"blender_viewsel-0.1.0-{_this_platform().replace('-', '_')}"]}  # fmt: skip
-    assert sorted(out.glob("*.zip")) == sorted(found.values()), built.stdout
-    return found
+    platform = _this_platform().replace("-", "_")  # as Blender's builder names it
+    found = {line: sorted(out.glob(f"blender_viewsel-*-{platform}-{build_addon.line_tag(line)}.zip"))
+             for line in build_addon.PYTHON_LINES}  # fmt: skip
+    assert all(len(paths) == 1 for paths in found.values()) and len(list(out.glob("*.zip"))) == 2, built.stdout
+    return {line: paths[0] for line, paths in found.items()}
 
 
 def _other_extension(folder: Path) -> Path:
@@ -166,6 +167,16 @@ def _expected_wheels(build_addon) -> set[str]:
     requirements = build_addon.compiled_requirements(_this_platform(), LINE) + build_addon.pure_requirements(LINE)
     names = {r.partition("==")[0].lower().replace("-", "_") + "-" + r.partition("==")[2] for r in requirements}
     return {f"{name}.dist-info" for name in names} | {"viewsel_probe_dependency-1.0.dist-info"}
+
+
+def test_each_zip_carries_its_lines_wheels_only(zips, build_addon):
+    for line, path in zips.items():
+        with zipfile.ZipFile(path) as archive:
+            wheels = [Path(name).name for name in archive.namelist() if name.startswith("wheels/")]
+        wanted = build_addon.compiled_requirements(_this_platform(), line) + build_addon.pure_requirements(line)
+        assert sorted(w.split("-")[0] + "==" + w.split("-")[1] for w in wheels) == sorted(wanted), path.name
+        tag = "cp" + line.replace(".", "")
+        assert all(f"-{tag}-" in w or w.endswith("-py3-none-any.whl") for w in wheels), wheels
 
 
 def test_installed_zip_works_with_its_own_wheels_and_uninstalls_cleanly(bare_python, zips, build_addon, tmp_path):
