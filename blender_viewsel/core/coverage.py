@@ -50,37 +50,53 @@ def coverage_voxels(plan: AtomPlan, inverse_weight: np.ndarray) -> CoverageVoxel
 
 
 class Coverage:
-    """What each view sees of the coverage voxels: ``visibility`` (views, voxels), and the voxels' ``weight``."""
+    """What each view sees of the coverage voxels, from their ``visibility`` (views, voxels) and ``weight`` (W).
 
-    def __init__(self, visibility: np.ndarray, weight: np.ndarray, kept: int):
-        self.visibility, self.weight, self.kept = visibility, weight, kept
-        self._total = float(weight.sum())
+    Held as W_j v_j(r) (``weighted``, float32; W > 0, so the max over views commutes with it), summed in float64.
+    """
+
+    def __init__(self, weighted: np.ndarray, total: float, kept: int):
+        self.weighted, self.kept, self._total = weighted, kept, total
+
+    @classmethod
+    def from_visibility(cls, visibility: np.ndarray, weight: np.ndarray, kept: int) -> Coverage:
+        return cls((np.minimum(visibility, 1.0) * weight).astype(np.float32), float(weight.sum()), kept)
 
     @classmethod
     def of(cls, masses: ViewMasses, voxels: CoverageVoxels) -> Coverage:
-        """From the views' masses (q per view, normalised by each view's sigma) at ``voxels``."""
-        q = (masses.sample_masses if voxels.sampled else masses.masses)[:, voxels.columns]
-        visibility = q * (masses.sigma[:, None] * voxels.weight[None, :]).astype(np.float32)
-        return cls(np.minimum(visibility, 1.0, out=visibility), voxels.weight, voxels.kept)
+        """From the views' masses (q per view, normalised by each view's sigma) at ``voxels``, in one array."""
+        weighted = (masses.sample_masses if voxels.sampled else masses.masses)[:, voxels.columns]
+        weight = voxels.weight.astype(np.float32)
+        weighted *= masses.sigma.astype(np.float32)[:, None]  # u_j = v_j / W_j
+        weighted *= weight  # v_j
+        np.minimum(weighted, 1.0, out=weighted)
+        weighted *= weight
+        return cls(weighted, float(voxels.weight.sum()), voxels.kept)
+
+    @property
+    def views(self) -> int:
+        return len(self.weighted)
 
     def share(self, views) -> float:
         """coverage(views): the share of the noteworthiness at least one of ``views`` sees."""
         views = list(views)
         if not views or self._total <= 0:
             return 0.0
-        return float(self.weight @ self.visibility[views].max(axis=0)) / self._total
+        return float(self.weighted[views].max(axis=0).sum(dtype=np.float64)) / self._total
 
     def relative(self, views) -> float:
         """coverage(views) over the coverage of every view: the share of what all views see together."""
-        everything = self.share(range(len(self.visibility)))
+        everything = self.share(range(self.views))
         return self.share(views) / everything if everything > 0 else 1.0
 
     def with_each(self, views, candidates: np.ndarray) -> np.ndarray:
         """coverage(views + [c]) for each view c of ``candidates``."""
         if self._total <= 0:
             return np.zeros(len(candidates))
-        seen = self.visibility[list(views)].max(axis=0) if len(views) else np.zeros(self.visibility.shape[1])
-        return (np.maximum(self.visibility[candidates], seen[None, :]) @ self.weight) / self._total
+        each = self.weighted[candidates]
+        if len(views):
+            np.maximum(each, self.weighted[list(views)].max(axis=0), out=each)
+        return each.sum(axis=1, dtype=np.float64) / self._total
 
     def summary(self, representatives) -> CoverageSummary:
         """The Result's record of what ``representatives`` (in rank order) see, and what each adds."""
@@ -89,8 +105,8 @@ class Coverage:
         added = np.diff([0.0, *shares])
         return CoverageSummary(
             cameras=shares[-1] if shares else 0.0,
-            all_views=self.share(range(len(self.visibility))),
+            all_views=self.share(range(self.views)),
             added=[float(a) for a in added],
-            voxels=int(self.visibility.shape[1]),
+            voxels=int(self.weighted.shape[1]),
             kept=self.kept,
         )

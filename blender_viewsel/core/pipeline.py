@@ -33,7 +33,7 @@ from ..gpu.base import VisibilityBackend, VolumeFields
 from ..gpu.numpy_backend import LAYOUT_CACHE_BYTES
 from . import measures
 from .atoms import AtomPlan, SummedMasses, ViewMasses, plan_atoms
-from .coverage import Coverage, CoverageVoxels, coverage_voxels
+from .coverage import MAX_COVERAGE_VOXELS, Coverage, CoverageVoxels, coverage_voxels
 from .errors import ViewselError
 from .formats.common import available_memory as _available_memory
 from .noteworthiness import inverse_noteworthiness, noteworthiness, value_information
@@ -114,7 +114,8 @@ def _downsampled_voxels(shape, edge: int) -> int:
 def _needed_memory(voxels: int, views: int, budget: int) -> int:
     axes = 3 if 3 * _BYTES_PER_VOXEL_AND_AXIS * voxels <= LAYOUT_CACHE_BYTES else 2
     per_voxel = _BYTES_PER_VOXEL + axes * _BYTES_PER_VOXEL_AND_AXIS
-    return voxels * per_voxel + views * min(budget, voxels) * _BYTES_PER_ATOM_AND_VIEW
+    coverage = views * min(budget, voxels, MAX_COVERAGE_VOXELS) * 4  # the views' W v at the coverage voxels
+    return voxels * per_voxel + views * min(budget, voxels) * _BYTES_PER_ATOM_AND_VIEW + coverage
 
 
 def _atoms_that_fit(shape: tuple[int, int, int], views: int) -> int:
@@ -392,6 +393,7 @@ class ViewMeasures:
     partition: Partition
     coverage: CoverageSummary | None = None
     notes: tuple[str, ...] = ()
+    seen: Coverage | None = None  # what each view sees of the noteworthy voxels (a single volume's)
 
 
 def view_measures(
@@ -418,7 +420,7 @@ def view_measures(
                      f"up to {MAX_COVER_REGIONS}",)  # fmt: skip
     instability = measures.instability(js, sphere.neighbours())
     summary = None if seen is None else seen.summary(partition.representatives)
-    return ViewMeasures(threshold, separation, likely, instability, partition, summary, notes)
+    return ViewMeasures(threshold, separation, likely, instability, partition, summary, notes, seen)
 
 
 def resolved_settings(
@@ -516,6 +518,17 @@ def measured_views(prepared: PreparedRun, sphere: ViewSphere, scores: ViewScores
     section = provider.section(scores.entropy, sphere, prepared.kept_counts)
     timings["regions"] = time.perf_counter() - clock
     return found, section
+
+
+def measured_run(provider: FieldProvider, sphere: ViewSphere, backend: VisibilityBackend):
+    """The skeleton's steps one by one, without exploring: the Result, its ``ViewMeasures`` (with what each view
+    sees, ``seen``) and the JS matrix, for measuring other sets of cameras against the run's (tests, benches)."""
+    prepared = run(prepare(provider, sphere, backend))
+    with backend:
+        scores = run(sweep_views(backend, prepared, sphere))
+        js = run(view_distances(backend, scores))
+    found, section = run(measured_views(prepared, sphere, scores, js, {}))
+    return assemble_result(prepared, sphere, Outcome(scores, found, section, backend.name), {}), found, js
 
 
 def score_views(

@@ -124,25 +124,29 @@ class Settings(Options):
 
 
 def default_atom_budget(voxels: int, views: int = 0, kept: int = 0) -> int:
-    """Atoms for the JS matrix when the user names no budget, from the time the JS matrix may take beside the
-    sweep: exact (every kept voxel an atom) where that costs at most about twice the sweep, else as many atoms
-    as cost one sweep; never fewer than 2^18 (2^19 past 2^24 voxels), which keeps blocks about as small, next
-    to the volume's features, as at 128^3. ``views`` and ``kept`` unknown (0): that least budget alone.
+    """Atoms for the JS matrix when the user names no budget, from the time they take beside the sweep.
 
-    The sweep costs voxels x views x ``SWEEP_PER_JS`` units of one atom of one pair of views of the JS matrix,
-    which has views (views - 1) / 2 pairs (measured in ``bench/bench_atom_plan.py``).
+    An atom costs its share of the JS matrix and about as much again in the sweep, which reports its mass
+    for every view. The budget is as many atoms as cost one sweep (a run then takes about twice its sweep):
+    every kept voxel where they fit in that (exact), else blocks that fine; never fewer than 2^18 (2^19 past
+    2^24 voxels), which keeps blocks about as small, next to the volume's features, as at 128^3, and never
+    more than 1 GiB of masses. ``views`` and ``kept`` unknown (0): the least budget alone.
     """
     least = min(MAX_DEFAULT_ATOMS, max(MIN_DEFAULT_ATOMS, voxels // 32))
     if views < 2 or kept <= 0:
         return least
-    one_sweep = int(voxels * views * SWEEP_PER_JS / (views * (views - 1) / 2))
-    return max(least, kept if kept <= 2 * one_sweep else one_sweep)
+    # The sweep: voxels x views x SWEEP_PER_JS units; an atom: twice its views (views - 1) / 2 pairs of them.
+    one_sweep = int(voxels * SWEEP_PER_JS / (views - 1))
+    most = MAX_DEFAULT_MASS_BYTES // (views * 8)
+    return max(least, min(most, kept if kept <= one_sweep else one_sweep))
 
 
 MIN_DEFAULT_ATOMS = 1 << 18
 MAX_DEFAULT_ATOMS = 1 << 19
+MAX_DEFAULT_MASS_BYTES = 1 << 30  # the default's masses (float32, views x atoms, and the views in flight)
 # One voxel of one view's sweep against one atom of one pair of views of the JS matrix, on the compiled
-# kernels: 0.75 ns against 0.15 ns (issue 11's figures, bench/bench_atom_plan.py measures both).
+# kernels: 0.75 ns against 0.15 ns on a quiet machine (issue 11's figures; bench/bench_atom_plan.py measures
+# both in one run).
 SWEEP_PER_JS = 5.0
 
 

@@ -15,12 +15,12 @@ from blender_viewsel.cli import main
 from blender_viewsel.core import pipeline
 from blender_viewsel.core.coverage import Coverage
 from blender_viewsel.core.errors import ViewselError
-from blender_viewsel.core.progress import run
 from blender_viewsel.core.result import Result
 from blender_viewsel.core.settings import Settings
 from blender_viewsel.core.transfer_function import parse_transfer_function
 from blender_viewsel.core.view_sphere import parse_sphere
 from blender_viewsel.core.volume import VolumeData
+from blender_viewsel.gpu.base import VolumeFields
 from blender_viewsel.gpu.numpy_backend import NumpyBackend
 
 FACES = ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1))
@@ -56,16 +56,11 @@ def test_one_camera_faces_each_blob(faces):
 
 
 def measured(volume: VolumeData, tf: str, settings: Settings = Settings(), sphere="octahedron:2"):
-    """The Result of a run made step by step, and what each of its views sees (``Coverage``)."""
+    """The Result of a run, what each of its views sees (``Coverage``), its field provider and its backend."""
     sphere, backend = parse_sphere(sphere), NumpyBackend(threads=2)
     provider = pipeline.SingleVolume(volume, parse_transfer_function(tf), settings, backend)
-    prepared = run(pipeline.prepare(provider, sphere, backend))
-    with backend:
-        scores = run(pipeline.sweep_views(backend, prepared, sphere))
-        js = run(pipeline.view_distances(backend, scores))
-    found, section = run(pipeline.measured_views(prepared, sphere, scores, js, {}))
-    result = pipeline.assemble_result(prepared, sphere, pipeline.Outcome(scores, found, section, backend.name), {})
-    return result, Coverage.of(scores.masses, prepared.coverage), prepared, backend
+    result, found, _ = pipeline.measured_run(provider, sphere, backend)
+    return result, found.seen, provider, backend
 
 
 def smooth_field(n=24, seed=0):
@@ -73,40 +68,39 @@ def smooth_field(n=24, seed=0):
     return VolumeData(field, source="field.npy")
 
 
-def brute_force(volume, prepared, backend, views, directions) -> float:
+def brute_force(volume, provider, backend, views, directions) -> float:
     """sum_j W_j max_r v_j(r) / sum_j W_j over every kept voxel, from whole visibility volumes."""
-    _, inverse = next(prepared.provider.fields())
+    opacity, inverse = next(provider.fields())
     kept = inverse > 0
     weight = 1.0 / inverse[kept].astype(np.float64)
-    (step,) = prepared.volumes()
     with backend:
-        backend.open(step.fields)
+        backend.open(VolumeFields(opacity, provider.scored[0].spacing))
         seen = np.max([backend.visibility(directions[v])[kept] for v in views], axis=0)
     return float(weight @ seen / weight.sum())
 
 
 def test_coverage_matches_a_brute_force_computation():
     volume = smooth_field()
-    result, _, prepared, backend = measured(volume, "0.4:0,0.7:0.5,1:0.8", Settings(partitions=4), "octahedron:1")
+    result, _, provider, backend = measured(volume, "0.4:0,0.7:0.5,1:0.8", Settings(partitions=4), "octahedron:1")
     assert result.settings["js_method"] == "exact" and result.coverage.voxels == result.coverage.kept
     directions = np.array([v.direction for v in result.views])
-    cameras = brute_force(volume, prepared, backend, result.representatives, directions)
-    everything = brute_force(volume, prepared, backend, range(len(directions)), directions)
+    cameras = brute_force(volume, provider, backend, result.representatives, directions)
+    everything = brute_force(volume, provider, backend, range(len(directions)), directions)
     assert result.coverage.cameras == pytest.approx(cameras, abs=1e-5)
     assert result.coverage.all_views == pytest.approx(everything, abs=1e-5)
     assert sum(result.coverage.added) == pytest.approx(result.coverage.cameras, abs=1e-9)
     assert all(a >= -1e-12 for a in result.coverage.added)
-    first = brute_force(volume, prepared, backend, result.representatives[:1], directions)
+    first = brute_force(volume, provider, backend, result.representatives[:1], directions)
     assert result.coverage.added[0] == pytest.approx(first, abs=1e-5)
 
 
 def test_coverage_on_sampled_voxels_estimates_the_whole():
     volume = smooth_field(64)
     settings = Settings(partitions=4, atom_budget=20000)
-    result, _, prepared, backend = measured(volume, "0.4:0,0.7:0.5,1:0.8", settings, "octahedron:1")
+    result, _, provider, backend = measured(volume, "0.4:0,0.7:0.5,1:0.8", settings, "octahedron:1")
     assert result.settings["js_method"] != "exact" and 0 < result.coverage.voxels < result.coverage.kept
     directions = np.array([v.direction for v in result.views])
-    cameras = brute_force(volume, prepared, backend, result.representatives, directions)
+    cameras = brute_force(volume, provider, backend, result.representatives, directions)
     assert result.coverage.cameras == pytest.approx(cameras, abs=0.02)
 
 

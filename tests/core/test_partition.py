@@ -189,7 +189,7 @@ def _covering_case(views=32, voxels=400, seed=3):
     where = rng.normal(size=(voxels, 3))
     where /= np.linalg.norm(where, axis=1, keepdims=True)
     visibility = np.clip(DIRECTIONS[:views] @ where.T, 0.0, 1.0).astype(np.float32) ** 4
-    seen = Coverage(visibility, rng.random(voxels) + 0.5, voxels)
+    seen = Coverage.from_visibility(visibility, rng.random(voxels) + 0.5, voxels)
     return random_js(views, seed), rng.random(views) + 10.0, seen
 
 

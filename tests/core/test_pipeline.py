@@ -466,11 +466,13 @@ def test_default_atom_budget_grows_with_the_volume_within_bounds():
 
 def test_default_atom_budget_follows_what_the_js_matrix_costs_beside_the_sweep():
     voxels, views = 256**3, 128
-    one_sweep = int(voxels * settings.SWEEP_PER_JS * 2 / (views - 1))  # atoms whose JS costs one sweep
-    # Exact where every kept voxel an atom costs at most twice the sweep, even past the least budget.
-    assert settings.default_atom_budget(voxels, views, 2 * one_sweep) == 2 * one_sweep
-    # Beyond: as many atoms as cost one sweep.
-    assert settings.default_atom_budget(voxels, views, 2 * one_sweep + 1) == one_sweep
+    one_sweep = int(voxels * settings.SWEEP_PER_JS / (views - 1))  # atoms that cost one sweep, JS and all
+    assert one_sweep > settings.MAX_DEFAULT_ATOMS
+    # Exact where every kept voxel an atom costs at most one sweep, even past the least budget.
+    assert settings.default_atom_budget(voxels, views, one_sweep) == one_sweep
+    # Beyond: as many atoms as cost one sweep; no more than 1 GiB of masses.
+    assert settings.default_atom_budget(voxels, views, one_sweep + 1) == one_sweep
+    assert settings.default_atom_budget(512**3, views, 512**3) == settings.MAX_DEFAULT_MASS_BYTES // (views * 8)
     # Never below the least budget, and that alone while the kept voxels are not known.
     assert settings.default_atom_budget(128**3, views, 10**7) == settings.MIN_DEFAULT_ATOMS
     assert settings.default_atom_budget(voxels, views) == settings.MAX_DEFAULT_ATOMS
