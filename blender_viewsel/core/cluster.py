@@ -441,7 +441,7 @@ def evaluate_series(
     from .timevarying import VolumeSeries
 
     started = time.perf_counter()
-    settings.check(sphere.count)
+    settings.check(sphere.count, series=True)
     job = cluster.job(tf, sphere, settings, options, backend)
     with _Run(cluster, job) as work:
         yield Progress(0.0, "reading the steps")

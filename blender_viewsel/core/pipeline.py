@@ -409,8 +409,8 @@ def view_measures(
     if settings.cover is None:
         partition = partition_views(js, sphere.directions, score, likely, settings.regions(sphere.count), seen=seen,
                                     **options)  # fmt: skip
-    elif seen is None:
-        raise OptionError(Settings.described_option("cover"), f"{OPTION_MARK} needs the coverage of a single volume")
+    elif seen is None:  # blocks without sampled voxels (a backend that reports no samples)
+        raise OptionError(Settings.described_option("cover"), f"{OPTION_MARK} needs voxels reported one by one")
     else:
         partition, reached = partition_covering(js, sphere.directions, score, settings.cover, seen,
                                                 angular_weight=settings.angular_weight)  # fmt: skip

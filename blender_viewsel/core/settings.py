@@ -103,9 +103,13 @@ class Settings(Options):
         """How many regions to split ``views`` views into."""
         return self.partitions if self.partitions is not None else min(DEFAULT_PARTITIONS, views)
 
-    def check(self, views: int) -> None:
-        """Refuse impossible settings before any work is done."""
+    def check(self, views: int, series: bool = False) -> None:
+        """Refuse impossible settings before any work is done (``series``: for a time series)."""
         self.check_values()
+        if self.cover is not None and series:
+            raise OptionError(
+                self.described_option("cover"), f"{OPTION_MARK} needs a single volume: a time series has no coverage"
+            )
         if self.cover is not None and self.partitions is not None:
             raise OptionError(
                 self.described_option("cover"),

@@ -192,6 +192,6 @@ def evaluate_series(
     started = time.perf_counter()
     steps = check_steps(steps)
     options.check(len(steps))
-    settings.check(sphere.count)
+    settings.check(sphere.count, series=True)
     provider = VolumeSeries(steps, tf, settings, options, backend)
     return (yield from score_views(provider, sphere, backend, started))

@@ -138,6 +138,12 @@ def test_cover_refuses_what_cannot_go_with_it(settings, message):
         api.evaluate(smooth_field(12), "ramp", settings=settings, backend="numpy")
 
 
+def test_cover_is_refused_for_a_time_series_before_the_work():
+    steps = [smooth_field(12, seed) for seed in range(2)]
+    with pytest.raises(ViewselError, match="--cover needs a single volume"):
+        api.evaluate_series(steps, "ramp", settings=Settings(cover=0.9), backend="numpy")
+
+
 def test_the_table_says_what_the_cameras_see(capsys, tmp_path):
     np.save(tmp_path / "field.npy", smooth_field(16).data)
     assert main(["evaluate", str(tmp_path / "field.npy"), "--sphere", "octahedron:1", "--partitions", "3",
