@@ -144,3 +144,24 @@ def test_views_list_sorts_by_each_measure(scored, key):
     stand_in.only_representatives = True
     flags, _ = VIEWSEL_UL_views.filter_items(stand_in, bpy.context, props, "views")
     assert sum(1 for f in flags if f) == 3
+
+
+def test_cover_in_the_panel_picks_the_cameras_and_the_list_says_what_they_add(ball_npy, fast_settings):
+    from blender_viewsel.scene import evaluation
+
+    bpy.ops.viewsel.import_volume(filepath=str(ball_npy))
+    props = bpy.context.scene.viewsel
+    props.partitions = 0  # automatic: Cover picks the number
+    props.cover = 0.6
+    assert bpy.ops.viewsel.evaluate_views() == {"FINISHED"}
+    result = evaluation.stored_result(bpy.context.scene)
+    assert result.settings["cover"] == pytest.approx(0.6)
+    assert result.coverage.relative >= 0.6 or any("--cover" in note for note in result.notes)
+    cameras = [v for v in props.views if v.rank]
+    assert len(cameras) == len(result.representatives)
+    assert sum(v.adds for v in cameras) == pytest.approx(result.coverage.relative, abs=1e-4)
+    assert all(v.adds == -1.0 for v in props.views if not v.rank)
+    assert props.coverage_text == result.coverage.sentence(len(result.views))
+    props.partitions = 3  # both: refused, naming the panel's option
+    with pytest.raises(RuntimeError, match="Cover picks the number of regions"):
+        bpy.ops.viewsel.evaluate_views()
