@@ -11,6 +11,7 @@ Their mass q_j = (v_j / W_j) / sigma gives back v_j = q_j sigma W_j.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -73,10 +74,6 @@ class Coverage:
         weighted *= weight
         return cls(weighted, float(voxels.weight.sum()), voxels.kept)
 
-    @property
-    def views(self) -> int:
-        return len(self.weighted)
-
     def share(self, views) -> float:
         """coverage(views): the share of the noteworthiness at least one of ``views`` sees."""
         views = list(views)
@@ -84,10 +81,16 @@ class Coverage:
             return 0.0
         return float(self.weighted[views].max(axis=0).sum(dtype=np.float64)) / self._total
 
+    @functools.cached_property
+    def everything(self) -> float:
+        """The coverage of every view together."""
+        if self._total <= 0:
+            return 0.0
+        return float(self.weighted.max(axis=0).sum(dtype=np.float64)) / self._total
+
     def relative(self, views) -> float:
         """coverage(views) over the coverage of every view: the share of what all views see together."""
-        everything = self.share(range(self.views))
-        return self.share(views) / everything if everything > 0 else 1.0
+        return self.share(views) / self.everything if self.everything > 0 else 1.0
 
     def with_each(self, views, candidates: np.ndarray) -> np.ndarray:
         """coverage(views + [c]) for each view c of ``candidates``."""
@@ -105,7 +108,7 @@ class Coverage:
         added = np.diff([0.0, *shares])
         return CoverageSummary(
             cameras=shares[-1] if shares else 0.0,
-            all_views=self.share(range(self.views)),
+            all_views=self.everything,
             added=[float(a) for a in added],
             voxels=int(self.weighted.shape[1]),
             kept=self.kept,

@@ -236,7 +236,7 @@ def partition_covering(
     """
     spacing = Spacing(js, _angles(directions), separation, min_angle)
     good = good_views(entropy, 1)
-    target = cover * seen.share(range(len(entropy)))
+    target = cover * seen.everything
     cameras: list[int] = []
     share = 0.0
     while len(cameras) < min(most, len(entropy)) and (share < target or not cameras):
