@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import bpy
-import numpy as np
 
 from ..core import framing
 
@@ -17,8 +16,12 @@ _LENS = ("lens", "sensor_width", "sensor_height", "sensor_fit")
 
 
 def placed_volume(obj, result) -> framing.PlacedVolume:
-    """The scored volume's box as ``obj`` places it in the world; None puts its object space at the origin."""
-    matrix = None if obj is None else np.array(obj.matrix_world)
+    """The scored volume's box as ``obj`` places it in the world; None puts its object space at the origin.
+
+    Scored in the object's axes with world lengths (``volume.in_world_lengths``): placed without its scale."""
+    from .volume import scoring_matrix
+
+    matrix = None if obj is None else scoring_matrix(obj)
     return framing.PlacedVolume.of(result.center, result.extent, matrix)
 
 

@@ -9,7 +9,7 @@ import bpy
 
 from ..core.errors import ViewselError
 from ..core.settings import ExploreOptions, Settings, ViewOptions
-from . import material, volume
+from . import shader_tree, volume
 from .properties import options_named_as_shown
 
 
@@ -104,8 +104,8 @@ class EvaluationJob(Job):
 
         props = context.scene.viewsel
         obj = obj or volume.active_volume(context)
-        tf = material.transfer_function(obj)
         data = volume.read_object_volume(obj)
+        tf = shader_tree.scene_transfer_function(obj, context.scene, [data])
         changed = volume.changed_range_warning(obj, [data])
         large = size_note(data.shape, Settings.from_options(props, properties=True))
         warnings = [w for w in (changed, large and str(large.named(lambda option: option.label))) if w]

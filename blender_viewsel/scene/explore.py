@@ -30,7 +30,7 @@ from ..core import framing, refine, scoring
 from ..core.errors import USER_ERRORS, ViewselError, user_error
 from ..core.result import ViewRecord
 from ..core.settings import ExploreOptions
-from . import cameras, evaluation, material, volume
+from . import cameras, evaluation, shader_tree, volume
 from .evaluation import Job
 from .properties import OnEveryScene, panel_options, with_options
 
@@ -129,7 +129,7 @@ def scorer_for(scene, obj, explore: ExploreOptions = ExploreOptions()) -> scorin
     from ..gpu import select_backend
 
     props = scene.viewsel
-    tf = material.transfer_function(obj)
+    tf = shader_tree.scene_transfer_function(obj, scene)
     settings, _, backend_name = evaluation.run_inputs(props)
     path = volume.vdb_path(obj)
     key = (obj.name, path, _stamp(path), tf.points, tf.value_range, settings, props.importance_path,
@@ -187,7 +187,7 @@ def looking(context) -> Looking:
 
 def seen_view(scene, obj, where: Looking):
     """(what the scorer takes for the view, a name for it): a ``scoring.Camera``, or a direction (orthographic)."""
-    matrix = np.array(obj.matrix_world)
+    matrix = volume.scoring_matrix(obj)
     if where.through_camera:
         camera = where.camera or scene.camera
         if camera is None or camera.type != "CAMERA":

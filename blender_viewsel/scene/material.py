@@ -176,16 +176,41 @@ def apply_colours(obj, look) -> None:
     volume.inputs["Anisotropy"].default_value = look.anisotropy
 
 
+def own_material(obj):
+    """The add-on's transfer-function material of ``obj`` (the first slot's, made by ``build_material``), or None."""
+    from .shader_tree import volume_material
+
+    found = volume_material(obj)
+    tree = None if found is None else found.node_tree
+    if tree is None or tree.nodes.get(RAMP) is None or tree.nodes.get(MAP_RANGE) is None:
+        return None
+    return found
+
+
+def is_own(obj) -> bool:
+    return own_material(obj) is not None
+
+
 def find_nodes(obj):
-    """(ramp node, map range node) of a volume object's transfer-function material, or a clear error."""
-    for slot in getattr(obj.data, "materials", ()):
-        if slot is None or slot.node_tree is None:
-            continue
-        nodes = slot.node_tree.nodes
-        ramp = nodes.get(RAMP) or next((n for n in nodes if n.bl_idname == "ShaderNodeValToRGB"), None)
-        if ramp is not None:
-            return ramp, nodes.get(MAP_RANGE) or next((n for n in nodes if n.bl_idname == "ShaderNodeMapRange"), None)
-    raise ViewselError(f"volume {obj.name!r} has no transfer-function material (a Color Ramp feeding the density)")
+    """(ramp node, map range node) of a volume object's transfer-function material, or a clear error.
+
+    Only the add-on's own material: a material made elsewhere is read for scoring (``shader_tree``) but never
+    changed.
+    """
+    found = own_material(obj)
+    if found is not None:
+        return found.node_tree.nodes[RAMP], found.node_tree.nodes[MAP_RANGE]
+    from .shader_tree import volume_material
+
+    other = volume_material(obj)
+    if other is None:
+        raise ViewselError(f"volume {obj.name!r} has no material (it is scored as Blender renders it: with its default "
+                           "volume material); the add-on changes only its own transfer-function material")  # fmt: skip
+    raise ViewselError(
+        f"material {other.name!r} of volume {obj.name!r} was not made by this add-on: it is scored as its nodes say, "
+        "and left as it is (presets and looks change only the add-on's own transfer-function material; the "
+        "Transfer Function override scores it with another)"
+    )
 
 
 def transfer_function(obj):

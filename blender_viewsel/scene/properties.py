@@ -154,6 +154,15 @@ class ViewselSettings(OnEveryScene, bpy.types.PropertyGroup):
     importance_path: StringProperty(
         name="Importance", subtype="FILE_PATH", description="Optional importance volume on the same grid"
     )
+    tf_override: StringProperty(
+        name="Override",
+        description="Score with this transfer function instead of the material's: V:A,V:A,... over [0, 1] or a "
+        "preset (ramp, tent:0.6, step:0.5, high:0.5); empty: read it from the material",
+    )
+    tf_override_range: StringProperty(
+        name="Override Range",
+        description="LO,HI: the data values the override maps to 0 and 1 (empty: the grid's min and max)",
+    )
     map_colour: EnumProperty(
         name="Colour By",
         items=(("entropy", "Entropy", "Colour faces by view entropy"), ("region", "Region", "Colour by region")),

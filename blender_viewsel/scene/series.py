@@ -61,7 +61,7 @@ class SeriesJob(Job):
     def __init__(self, context, log=print):
         from ..core import timevarying
         from ..gpu import select_backend
-        from . import material, volume
+        from . import shader_tree, volume
         from .evaluation import run_inputs
 
         props = context.scene.viewsel_series
@@ -75,7 +75,7 @@ class SeriesJob(Job):
             changed = volume.changed_range_warning(obj, steps) if undo is None else None
             warnings = [changed] if changed else []
             backend, reason = select_backend(backend_name, log=warnings.append)
-            tf = material.transfer_function(obj)
+            tf = shader_tree.scene_transfer_function(obj, context.scene, steps)
             generator = timevarying.evaluate_series(steps, tf, sphere, backend, settings, options)
         except BaseException:
             if undo is not None:

@@ -12,6 +12,7 @@ import stat
 from pathlib import Path
 
 import bpy
+import numpy as np
 
 from ..core.errors import ViewselError
 from ..core.paths import file_status, not_a_file, user_path
@@ -335,14 +336,142 @@ def _check_on_disk(path: Path, what: str) -> None:
 
 
 def read_object_volume(obj):
-    """The VolumeData of a volume object, read from its .vdb (the grid the material shows)."""
+    """The VolumeData scored for a volume object: the grid its material renders, read from its .vdb, in world
+    lengths (``in_world_lengths``); refused when a modifier changes the grid (``check_modifiers``)."""
     from ..core.formats import read_volume
 
+    path = _object_file(obj)
+    check_modifiers(obj)
+    grid = scored_grid(obj, path)
+    key = (str(path), _stamp(path), grid)
+    if _LAST_READ.get("key") != key:
+        _LAST_READ.clear()  # one volume held: the transfer function and the scoring read the same file in turn
+        _LAST_READ.update(key=key, volume=read_volume(path, grid=grid))
+    return in_world_lengths(_LAST_READ["volume"], obj)
+
+
+_LAST_READ: dict = {}
+
+
+def _stamp(path: Path):
+    status = file_status(path)
+    return None if status is None else (status.st_mtime_ns, status.st_size)
+
+
+def _object_file(obj) -> Path:
     if not obj.data.filepath:
         raise ViewselError(f"volume {obj.name!r} has no .vdb file set")
     path = Path(vdb_path(obj))
     _check_on_disk(path, f"the .vdb file of volume {obj.name!r}")
-    return read_volume(path, grid=obj.get(PROP_GRID) or None)
+    return path
+
+
+def scored_grid(obj, path: Path) -> str:
+    """The grid scored: the one the add-on's import chose for its own material, else the one the material reads.
+
+    A material that cannot be read (scored with the Transfer Function override) leaves the file's own choice:
+    its "density" grid, or its only float grid; without the override, reading its transfer function says why.
+    """
+    from ..core.formats import vdb
+    from . import material, shader_tree
+
+    own = obj.get(PROP_GRID)
+    if own and material.is_own(obj):
+        return own
+    try:
+        return shader_tree.grid_read(obj, vdb.list_grids(path))
+    except ViewselError:
+        return vdb.chosen_grid(path, None)
+
+
+# ----------------------------------------------------------------------------- the object as it sits in the scene
+
+
+def world_scale(obj) -> np.ndarray:
+    """How long one object unit along each of the object's axes is in the world (the matrix' column lengths)."""
+    return np.linalg.norm(np.array(obj.matrix_world)[:3, :3], axis=0)
+
+
+def _unit_scale(scale) -> bool:
+    return bool(np.allclose(scale, 1.0, rtol=0.0, atol=1e-6))
+
+
+def has_unit_scale(obj) -> bool:
+    return _unit_scale(world_scale(obj))
+
+
+def in_world_lengths(volume, obj):
+    """``volume`` (in ``obj``'s object space) with its spacing and origin scaled to world lengths.
+
+    Scoring happens in this frame: the object's axes, world lengths. So a non-uniformly scaled object is
+    swept with the path lengths the renderer integrates, and ``scoring_matrix`` places the result.
+    """
+    scale = world_scale(obj)
+    if _unit_scale(scale):
+        return volume
+    if not np.all(scale > 0):
+        raise ViewselError(f"volume {obj.name!r} is scaled to nothing along an axis: no view sees it")
+    notes = volume.notes
+    linear = np.array(obj.matrix_world)[:3, :3] / scale
+    if not np.allclose(linear.T @ linear, np.eye(3), atol=1e-4):
+        notes += (f"the transform of {obj.name!r} shears its grid (a rotated child of a non-uniformly scaled parent): "
+                  "scored with the lengths of its axes only",)  # fmt: skip
+    return volume.with_data(
+        volume.data,
+        spacing=tuple(float(s) for s in np.asarray(volume.spacing) * scale),
+        origin=tuple(float(o) for o in np.asarray(volume.origin) * scale),
+        notes=notes,
+    )
+
+
+def scoring_matrix(obj) -> np.ndarray:
+    """World from the scoring frame (``in_world_lengths``): the object's matrix without its scale."""
+    matrix = np.array(obj.matrix_world)
+    scale = world_scale(obj)
+    if _unit_scale(scale) or not np.all(scale > 0):
+        return matrix
+    matrix[:3, :3] = matrix[:3, :3] / scale
+    return matrix
+
+
+def density_scale(obj) -> float:
+    """What Blender multiplies a volume's shader density by: in its Object render space (the default), one over
+    the length the object's matrix gives (1, 1, 1) / sqrt(3) (``BKE_volume_density_scale``); 1 in World space."""
+    if obj.data.render.space != "OBJECT":
+        return 1.0
+    return float(1.0 / np.linalg.norm(np.array(obj.matrix_world)[:3, :3] @ (np.ones(3) / math.sqrt(3.0))))
+
+
+# Geometry-node trees made only of these pass the grid through as the file has it.
+_PASSING_NODES = ("NodeGroupInput", "NodeGroupOutput", "NodeReroute", "NodeFrame")
+
+
+def check_modifiers(obj) -> None:
+    """Refuse a volume whose render modifiers change its grid: what renders is then not what the files hold."""
+    for modifier in obj.modifiers:
+        if not modifier.show_render:
+            continue
+        if modifier.type == "NODES" and _passes_grid(modifier.node_group):
+            continue
+        raise ViewselError(
+            f"volume {obj.name!r}: its modifier {modifier.name!r} ({modifier.type.replace('_', ' ').title()}) changes "
+            "the grid it renders, so its .vdb files are not what is seen. Turn the modifier off for renders (its "
+            "camera icon) to score the files, or bake the result to .vdb files and score a volume of those"
+        )
+
+
+def _passes_grid(tree) -> bool:
+    """Whether a geometry-nodes tree hands its input geometry to its output untouched."""
+    if tree is None or any(node.bl_idname not in _PASSING_NODES for node in tree.nodes):
+        return False
+    output = next((n for n in tree.nodes if n.bl_idname == "NodeGroupOutput" and n.is_active_output), None)
+    socket = None if output is None or not len(output.inputs) else output.inputs[0]
+    while socket is not None and socket.is_linked:
+        node = socket.links[0].from_node
+        if node.bl_idname == "NodeGroupInput":
+            return True
+        socket = node.inputs[0] if node.bl_idname == "NodeReroute" else None
+    return False
 
 
 def is_sequence(obj) -> bool:
@@ -362,6 +491,7 @@ def sequence_steps(obj):
     first = Path(vdb_path(obj))
     if volume.frame_duration < 1:
         raise ViewselError(f"the volume sequence {obj.name!r} shows no frame: set its Frames", first)
+    check_modifiers(obj)
     files = []
     for i in range(volume.frame_duration):
         path = sequence_file(first, 1 + volume.frame_offset + i)
@@ -369,4 +499,5 @@ def sequence_steps(obj):
             raise ViewselError(f"volume {obj.name!r} is a sequence, but its file name has no frame number", first)
         _check_on_disk(path, f"the file that volume {obj.name!r} shows at frame {volume.frame_start + i}")
         files.append(path)
-    return series.read_series(files, grid=obj.get(PROP_GRID) or None)
+    steps = series.read_series(files, grid=scored_grid(obj, files[0]))
+    return [in_world_lengths(step, obj) for step in steps]

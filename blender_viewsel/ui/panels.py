@@ -49,6 +49,17 @@ class VIEWSEL_PT_transfer_function(_ViewselPanel, bpy.types.Panel):
         op = row.operator("viewsel.apply_preset", text="", icon="CHECKMARK")
         op.preset, op.parameter, op.look = props.preset, props.preset_parameter, props.look
         obj = _active_volume(context)
+        col = layout.column(align=True)
+        col.prop(props, "tf_override", text="Override")
+        if props.tf_override.strip():
+            col.prop(props, "tf_override_range", text="Range")
+        if not material.is_own(obj):
+            from ..scene.shader_tree import DEFAULT_MATERIAL, volume_material
+
+            shown = volume_material(obj)
+            name = DEFAULT_MATERIAL if shown is None else f"material {shown.name!r}"
+            layout.label(text=f"Scored as {name} renders it (left unchanged)", icon="INFO")
+            return
         try:
             ramp, map_range = material.find_nodes(obj)
         except ViewselError as error:
