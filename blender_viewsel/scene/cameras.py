@@ -21,7 +21,7 @@ def placed_volume(obj, result) -> framing.PlacedVolume:
     Scored in the object's axes with world lengths (``volume.in_world_lengths``): placed without its scale."""
     from .volume import scoring_matrix
 
-    matrix = None if obj is None else scoring_matrix(obj)
+    matrix = None if obj is None else scoring_matrix(obj, result)
     return framing.PlacedVolume.of(result.center, result.extent, matrix)
 
 

@@ -424,14 +424,28 @@ def in_world_lengths(volume, obj):
     )
 
 
-def scoring_matrix(obj) -> np.ndarray:
-    """World from the scoring frame (``in_world_lengths``): the object's matrix without its scale."""
+SCALE_SETTING = "object_scale"  # in a Result's settings: the object's world scale it was scored at (absent: 1)
+
+
+def scoring_matrix(obj, result=None) -> np.ndarray:
+    """World from the scoring frame (``in_world_lengths``): the object's matrix without the scale ``result`` was
+    scored at (None: its scale now), so a result is placed as it was scored even when the object was scaled since.
+    """
     matrix = np.array(obj.matrix_world)
-    scale = world_scale(obj)
+    scale = world_scale(obj) if result is None else np.asarray(result.settings.get(SCALE_SETTING, (1.0, 1.0, 1.0)))
     if _unit_scale(scale) or not np.all(scale > 0):
         return matrix
     matrix[:3, :3] = matrix[:3, :3] / scale
     return matrix
+
+
+def noting_scale(generator, obj):
+    """``generator`` (a pipeline run on ``obj``), its Result noting the object's scale when it is not 1."""
+    scale = world_scale(obj)
+    result = yield from generator
+    if not _unit_scale(scale):
+        result.settings[SCALE_SETTING] = [float(s) for s in scale]
+    return result
 
 
 def density_scale(obj) -> float:
