@@ -49,8 +49,16 @@ def _input_arguments(ev, one: bool = False) -> None:
     from .core.settings import ReadingOptions, Settings
     from .core.transfer_function import PRESET_HELP
 
-    ev.add_argument("volume", nargs=1 if one else "+", help=volume_help())
+    ev.add_argument("volume", nargs=1 if one else "*", help=volume_help())
     read = ev.add_argument_group("reading")
+    if not one:
+        read.add_argument(
+            "--object",
+            metavar="NAME",
+            help="(in Blender: blender -b FILE.blend --command viewsel evaluate --object NAME) score this volume "
+            "object of the open .blend as its material renders it, in the scene as it sits (--tf: with that "
+            "transfer function instead); --blend, --render, --map and --tour then add to that scene",
+        )
     add_options(read, *ReadingOptions.described(), Settings.described_option("max_resolution"))
     if not one:
         read.add_argument(
@@ -60,7 +68,7 @@ def _input_arguments(ev, one: bool = False) -> None:
         )
 
     tf = ev.add_argument_group("transfer function and noteworthiness")
-    tf.add_argument("--tf", default="ramp", help=f"V:A,V:A,... over [0,1], or a preset: {PRESET_HELP}")
+    tf.add_argument("--tf", help=f"V:A,V:A,... over [0,1], or a preset: {PRESET_HELP} (default: ramp)")
     tf.add_argument("--tf-range", help="LO,HI: data values mapped to 0 and 1 (default: min,max)")
     add_options(tf, Settings.described_option("bins"), Settings.described_option("opacity_threshold"))
     tf.add_argument("--importance", help="importance volume on the same grid")
@@ -198,6 +206,12 @@ def evaluate_command(args, log=print) -> int:
     from . import api
     from .core.settings import ReadingOptions, Settings
 
+    if args.object is not None:
+        return evaluate_object_command(args, log)
+    if not args.volume:
+        raise ViewselError(
+            "give the volume file(s) to score, or --object NAME in Blender (a volume of the open .blend)"
+        )
     check_outputs(args, (*args.volume, args.importance, args.directions))
     check_scene_options(args)  # before the work, not after it, when the scene is built
     explore = explore_options(args)
@@ -285,8 +299,10 @@ def _evaluate_series(args, sphere, settings, log) -> int:
     return _finish(args, result, log, told)
 
 
-def _finish(args, result, log, told=()) -> int:
-    """Tell the notes, print the table, write the files; ``told`` are notes said already, kept in the result."""
+def _finish(args, result, log, told=(), scene=None) -> int:
+    """Tell the notes, print the table, write the files; ``told`` are notes said already, kept in the result.
+
+    ``scene``: what builds the scene half (None: a fresh scene from the files, ``build_scene``)."""
     if args.starting_points and result.starting_points is None:  # runs that do not add them themselves
         from .core.refine import starting_points
 
@@ -299,7 +315,7 @@ def _finish(args, result, log, told=()) -> int:
         result.write(args.json, timings=not args.no_timings)
         log(f"wrote {args.json}", file=sys.stderr)
     if wants_scene(args):
-        build_scene(args, result, log)
+        (scene or (lambda: build_scene(args, result, log)))()
     if table_failed is not None:
         raise table_failed
     return 0
@@ -327,6 +343,91 @@ def _stdout_failed(error: OSError) -> ViewselError:
         os.dup2(devnull, sys.stdout.fileno())
         os.close(devnull)
     return ViewselError(f"cannot write to standard output ({error.strerror or error})")
+
+
+def evaluate_object_command(args, log=print) -> int:
+    """``evaluate --object NAME``: a volume object of the open .blend, scored as its material renders it."""
+    from . import api
+    from .core.settings import SeriesOptions, Settings
+
+    if args.volume:
+        raise ViewselError("--object scores a volume of the open .blend: give no volume files with it")
+    if args.tf_range and not args.tf_given:
+        raise ViewselError("--tf-range maps --tf's values: with --object and no --tf, the material says the mapping")
+    check_outputs(args, (args.importance, args.directions))
+    check_scene_options(args)
+    explore, sphere, settings = explore_options(args), load_sphere(args), Settings.from_options(args)
+    obj, steps, tf = _object_inputs(args)
+    if len(steps) > 1:
+        if explore.perspective or explore.refine or args.importance:
+            raise ViewselError(f"{args.object!r} is a volume sequence: --projection perspective, --refine and "
+                               "--importance are for one volume")  # fmt: skip
+        result = _progress(args, lambda progress: api.evaluate_series(
+            steps, tf, views=sphere, settings=settings, series=SeriesOptions.from_options(args),
+            backend=args.backend, progress=progress, log=_stderr(log),
+        ))  # fmt: skip
+    else:
+        if args.plot:
+            raise ViewselError(f"--plot draws a time series' entropy over time, and {args.object!r} is one volume")
+        result = _progress(args, lambda progress: api.evaluate(
+            steps[0], tf, views=sphere, settings=settings, explore=explore, importance=args.importance,
+            backend=args.backend, progress=progress, log=_stderr(log),
+        ))  # fmt: skip
+    from .scene import volume
+
+    volume.note_scale(result, obj)
+    if args.plot:
+        from .core import drawing
+
+        drawing.write_entropy_plot(result, args.plot)
+    return _finish(args, result, log, scene=lambda: _object_scene(args, obj, result, log))
+
+
+def _object_inputs(args):
+    """(the volume object ``--object`` names, its steps as scored, the transfer function), or a clear error."""
+    import bpy
+
+    from .scene import shader_tree, volume
+
+    obj = bpy.data.objects.get(args.object)
+    if obj is None or obj.type != "VOLUME":
+        opened = bpy.data.filepath or "no .blend (run it as blender -b FILE.blend --command viewsel ...)"
+        what = "no object" if obj is None else f"a {obj.type.lower()}, not a volume:"
+        raise ViewselError(f"--object {args.object!r}: {what} {args.object!r} in {opened}")
+    steps = volume.sequence_steps(obj) if volume.is_sequence(obj) else [volume.read_object_volume(obj)]
+    tf = shader_tree.object_transfer_function(obj, steps, args.tf if args.tf_given else "", args.tf_range or "")
+    return obj, steps, tf
+
+
+def _object_scene(args, obj, result, log) -> None:
+    """``--object``'s scene half, in the open file: the result stored, cameras, and what the options ask for."""
+    from .core.settings import StillsOptions, TourOptions
+    from .scene import cameras, evaluation, sphere_map, stills, tour
+
+    with addon_registered():
+        import bpy
+
+        scene = bpy.context.scene
+        evaluation.store_result(scene, obj, result)
+        made = cameras.create_cameras(scene, obj, result)
+        log(f"made {len(made)} cameras in '{cameras.COLLECTION}'", file=sys.stderr)
+        if args.map:
+            sphere_map.create_map(scene, obj, result, "entropy")
+            sphere_map.write_png(result, args.map)
+            log(f"wrote {args.map}", file=sys.stderr)
+        if args.tour or args.render_tour:
+            _, camera, _ = tour.create_tour(result, obj, scene, TourOptions.from_options(args))
+            log(f"keyed {camera.name} through {tour.summary(camera)}", file=sys.stderr)
+        if args.render:
+            stills.render_stills_with_sheet(scene, os.path.abspath(args.render), StillsOptions.from_options(args),
+                                            log=_stderr(log))  # fmt: skip
+        if args.render_tour:
+            tour.render_tour(scene, args.render_tour, StillsOptions.from_options(args), log=_stderr(log))
+        if args.blend:
+            saved = bpy.ops.wm.save_as_mainfile(filepath=os.path.abspath(args.blend), check_existing=False)
+            if "FINISHED" not in saved:
+                raise ViewselError("cannot save the .blend", args.blend)
+            log(f"wrote {args.blend}", file=sys.stderr)
 
 
 def _scene_arguments(ev) -> None:
@@ -674,9 +775,14 @@ def main(argv: list[str] | None = None, log=print) -> int:
 
 def _parse(parser, argv):
     try:
-        return parser.parse_args(_joined_vectors(sys.argv[1:] if argv is None else argv))
+        args = parser.parse_args(_joined_vectors(sys.argv[1:] if argv is None else argv))
     except OSError as error:  # --help into a closed or full stdout
         raise _stdout_failed(error) from None
+    # Whether --tf was given: with --object, it replaces the transfer function the material renders.
+    args.tf_given = getattr(args, "tf", None) is not None
+    if hasattr(args, "tf") and args.tf is None:
+        args.tf = "ramp"
+    return args
 
 
 def _keep_standard_streams() -> None:

@@ -57,7 +57,7 @@ def _wrap(a, b, c):
     return np.where(span != 0, a - span * np.floor(_safe_divide(a - c, span)), c)
 
 
-def _ping_pong(a, b):
+def _ping_pong(a, b, c=None):
     with np.errstate(invalid="ignore"):
         folded = np.abs(np.mod(a - b, 2 * np.where(b != 0, b, 1.0)) - b)
     return np.where(b != 0, folded, 0.0)

@@ -439,12 +439,18 @@ def scoring_matrix(obj, result=None) -> np.ndarray:
     return matrix
 
 
-def noting_scale(generator, obj):
-    """``generator`` (a pipeline run on ``obj``), its Result noting the object's scale when it is not 1."""
-    scale = world_scale(obj)
-    result = yield from generator
+def note_scale(result, obj, scale=None) -> None:
+    """Note in ``result`` (of ``obj``) the object's world scale it was scored at (``scale``; None: now), unless 1."""
+    scale = world_scale(obj) if scale is None else scale
     if not _unit_scale(scale):
         result.settings[SCALE_SETTING] = [float(s) for s in scale]
+
+
+def noting_scale(generator, obj):
+    """``generator`` (a pipeline run on ``obj``), its Result noting the object's scale (``note_scale``)."""
+    scale = world_scale(obj)
+    result = yield from generator
+    note_scale(result, obj, scale)
     return result
 
 

@@ -368,3 +368,50 @@ def test_undo_of_an_evaluation_of_a_foreign_volume(tmp_path, fast_settings):
     assert "FINISHED" in bpy.ops.viewsel.create_cameras("EXEC_DEFAULT", True)
     assert len(cameras.viewpoint_cameras(bpy.context.scene)) == 3
     assert evaluation.stored_result(bpy.context.scene).views
+
+
+# ----------------------------------------------------------------------------- headless: --object NAME on a .blend
+
+
+def test_headless_object_scores_what_the_material_renders_and_tf_overrides_it(tmp_path, blender_file):
+    import json
+
+    from blender_viewsel import cli
+
+    path = _write(tmp_path / "ball.vdb")
+    obj = _imported(path)
+    tree, output = _material(obj)
+    volume = _principled(tree, output)
+    times = _math(tree, "MULTIPLY", 8.0, volume.inputs["Density"])
+    tree.links.new(_attribute(tree).outputs["Fac"], times.inputs[0])
+    name = obj.name
+    bpy.ops.wm.save_mainfile()
+    bpy.ops.wm.open_mainfile(filepath=str(blender_file))  # as blender -b FILE.blend would have it
+    common = ["evaluate", "--object", name, "--sphere", SPHERE, "--partitions", "3", "--backend", "numpy", "--quiet"]
+    out, saved = tmp_path / "shader.json", tmp_path / "scored.blend"
+    assert cli.main([*common, "--json", str(out), "--blend", str(saved)], log=lambda *a, **k: None) == 0
+    lo, hi = _range(path)
+    spec = _tf_spec(lambda x: 8.0 * x, lo, hi)
+    tf_out = tmp_path / "tf.json"
+    assert (
+        cli.main([*common, "--tf", spec, "--tf-range", f"{lo},{hi}", "--json", str(tf_out)], log=lambda *a, **k: None)
+        == 0
+    )
+    shader, by_tf = (json.loads(p.read_text()) for p in (out, tf_out))
+    got, want = [v["entropy"] for v in shader["views"]], [v["entropy"] for v in by_tf["views"]]
+    assert spearmanr(got, want).statistic >= 0.99 and shader["best"] == by_tf["best"]
+    assert shader["settings"]["transfer_function"] == "material 'Hand Made'"
+    # The saved file keeps the result and the cameras, around the object as it sits.
+    bpy.ops.wm.open_mainfile(filepath=str(saved))
+    assert json.loads(bpy.context.scene.viewsel.result_json)["best"] == shader["best"]
+    assert len(cameras.viewpoint_cameras(bpy.context.scene)) == 3
+
+
+def test_headless_object_refusals_are_one_line(tmp_path, capsys):
+    from blender_viewsel import cli
+
+    messages = []
+    assert cli.main(["evaluate", "--object", "Nowhere", "--quiet"], log=lambda m, **k: messages.append(m)) == 2
+    assert messages == [f"error: --object 'Nowhere': no object 'Nowhere' in {bpy.data.filepath}"]
+    assert cli.main(["evaluate", "--quiet"], log=lambda m, **k: messages.append(m)) == 2
+    assert "or --object NAME" in messages[-1]
