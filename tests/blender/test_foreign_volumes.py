@@ -415,3 +415,37 @@ def test_headless_object_refusals_are_one_line(tmp_path, capsys):
     assert messages == [f"error: --object 'Nowhere': no object 'Nowhere' in {bpy.data.filepath}"]
     assert cli.main(["evaluate", "--quiet"], log=lambda m, **k: messages.append(m)) == 2
     assert "or --object NAME" in messages[-1]
+
+
+# ----------------------------------------------------------------------------- the panel's operators on a foreign volume
+
+
+def test_every_view_operator_works_on_a_foreign_volume(tmp_path, fast_settings):
+    obj = _imported(_write(tmp_path / "ball.vdb"))
+    obj.location, obj.rotation_euler, obj.scale = (1.0, 2.0, 0.0), (0.0, 0.4, 0.9), (1.5, 1.5, 0.75)
+    tree, output = _material(obj)
+    volume = _principled(tree, output)
+    times = _math(tree, "MULTIPLY", 8.0, volume.inputs["Density"])
+    tree.links.new(_attribute(tree).outputs["Fac"], times.inputs[0])
+    before = _tree_state(tree)
+    scene = bpy.context.scene
+    assert "FINISHED" in bpy.ops.viewsel.evaluate_views()
+    result = evaluation.stored_result(scene)
+    assert "FINISHED" in bpy.ops.viewsel.create_cameras()
+    best = cameras.viewpoint_cameras(scene)[0]
+    scene.camera = best
+    bpy.context.view_layer.update()
+    assert "FINISHED" in bpy.ops.viewsel.score_view()
+    # Through the best camera, the nearest sample is the view it was made for, where it was made.
+    assert f"nearest sample #{best['viewsel_view']} (0.0 deg away" in scene.viewsel_explore.score_text
+    assert "stale" not in scene.viewsel_explore.score_text
+    assert "FINISHED" in bpy.ops.viewsel.refine_views()
+    refined = evaluation.stored_result(scene).refined
+    assert refined and all(r.entropy >= r.start_entropy - 1e-9 for r in refined)
+    assert "FINISHED" in bpy.ops.viewsel.create_tour()
+    props = scene.viewsel
+    props.resolution, props.samples, props.sheet_map = 32, 2, False
+    folder = tmp_path / "stills"
+    assert "FINISHED" in bpy.ops.viewsel.render_stills(directory=str(folder))
+    assert len(sorted(folder.glob("view_*.png"))) == len(result.representatives)
+    assert _tree_state(tree) == before and [m.name for m in obj.data.materials] == ["Hand Made"]
