@@ -149,7 +149,7 @@ def _converted(value, from_type: str, to_type: str) -> np.ndarray:
 def _why_not(kind: str) -> str:
     if "Tex" in kind:
         return " (a texture varies over space, not with the grid value)"
-    if kind in ("ShaderNodeTexCoord", "ShaderNodeNewGeometry", "ShaderNodeObjectInfo", "ShaderNodeVectorMath"):
+    if kind in ("ShaderNodeTexCoord", "ShaderNodeNewGeometry", "ShaderNodeObjectInfo", "ShaderNodeMapping"):
         return " (it depends on the position, not on the grid value)"
     return ""
 
@@ -222,6 +222,29 @@ def _mix(reader, node, socket, frames):
     reader.fail(node, f"mixes {node.data_type.lower()} with {node.blend_type.lower()}: only Mix of numbers is read")
 
 
+_VECTOR_MATH = {
+    "ADD": lambda a, b, s: a + b,
+    "SUBTRACT": lambda a, b, s: a - b,
+    "MULTIPLY": lambda a, b, s: a * b,
+    "DIVIDE": lambda a, b, s: curve.math("DIVIDE", a, b, 0.0),
+    "SCALE": lambda a, b, s: a * np.asarray(s)[..., None],
+    "MINIMUM": lambda a, b, s: np.minimum(a, b),
+    "MAXIMUM": lambda a, b, s: np.maximum(a, b),
+    "ABSOLUTE": lambda a, b, s: np.abs(a),
+    "LENGTH": lambda a, b, s: np.linalg.norm(a, axis=-1),
+}
+
+
+def _vector_math(reader, node, socket, frames):
+    """Vector Math on colours and vectors that follow the grid value (a ramp's colour scaled, as Microscopy Nodes
+    does); a position would come from a node the reader refuses."""
+    if node.operation not in _VECTOR_MATH:
+        reader.fail(node, f"does {node.operation.lower()}: only {', '.join(o.lower() for o in _VECTOR_MATH)} are read")
+    a, b = (_converted(reader.socket(s, frames), s.type, "VECTOR") for s in node.inputs[:2])
+    scale = reader.number(node.inputs["Scale"], frames)
+    return _VECTOR_MATH[node.operation](a, b, scale)
+
+
 def _value(reader, node, socket, frames):
     return np.asarray(node.outputs[0].default_value, dtype=np.float64)
 
@@ -239,6 +262,7 @@ _NUMBER_NODES = {
     "ShaderNodeValToRGB": _colour_ramp,
     "ShaderNodeFloatCurve": _float_curve,
     "ShaderNodeMix": _mix,
+    "ShaderNodeVectorMath": _vector_math,
     "ShaderNodeValue": _value,
     "ShaderNodeRGB": _rgb,
 }

@@ -340,8 +340,8 @@ def read_object_volume(obj):
     lengths (``in_world_lengths``); refused when a modifier changes the grid (``check_modifiers``)."""
     from ..core.formats import read_volume
 
+    check_modifiers(obj)  # first: a volume made by geometry nodes may have no file at all
     path = _object_file(obj)
-    check_modifiers(obj)
     grid = scored_grid(obj, path)
     key = (str(path), _stamp(path), grid)
     if _LAST_READ.get("key") != key:
@@ -509,9 +509,9 @@ def sequence_steps(obj):
 
     volume = obj.data
     first = Path(vdb_path(obj))
+    check_modifiers(obj)
     if volume.frame_duration < 1:
         raise ViewselError(f"the volume sequence {obj.name!r} shows no frame: set its Frames", first)
-    check_modifiers(obj)
     files = []
     for i in range(volume.frame_duration):
         path = sequence_file(first, 1 + volume.frame_offset + i)

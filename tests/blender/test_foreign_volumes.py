@@ -417,7 +417,7 @@ def test_headless_object_refusals_are_one_line(tmp_path, capsys):
     assert "or --object NAME" in messages[-1]
 
 
-# ----------------------------------------------------------------------------- the panel's operators on a foreign volume
+# ----------------------------------------------------------------------------- the panel's operators on it
 
 
 def test_every_view_operator_works_on_a_foreign_volume(tmp_path, fast_settings):
@@ -449,3 +449,85 @@ def test_every_view_operator_works_on_a_foreign_volume(tmp_path, fast_settings):
     assert "FINISHED" in bpy.ops.viewsel.render_stills(directory=str(folder))
     assert len(sorted(folder.glob("view_*.png"))) == len(result.representatives)
     assert _tree_state(tree) == before and [m.name for m in obj.data.materials] == ["Hand Made"]
+
+
+# ----------------------------------------------------------------------------- setups other add-ons make
+
+
+def test_a_microscopy_nodes_style_shader(tmp_path):
+    """Microscopy Nodes' channel shader: Attribute -> Map Range -> Color Ramp -> Vector Math Scale into the
+    Density and Color of a Volume Absorption and a Volume Scatter, added (its grids are "data_channel_N")."""
+    path = _write(tmp_path / "x0y0z0c0t0000.vdb", grid="data_channel_0")
+    lo, hi = _range(path, "data_channel_0")
+    obj = _imported(path)
+    tree, output = _material(obj, "channel 0 volume")
+    attribute = _attribute(tree, "data_channel_0")
+    normalise = tree.nodes.new("ShaderNodeMapRange")
+    normalise.inputs["From Min"].default_value, normalise.inputs["From Max"].default_value = lo, hi
+    ramp = tree.nodes.new("ShaderNodeValToRGB")
+    ramp.color_ramp.elements[0].position = 0.3  # the channel's threshold
+    ramp.color_ramp.elements[1].color = (0.2, 0.9, 0.4, 1.0)  # the channel's colour
+    shader_in = tree.nodes.new("NodeReroute")
+    scale = tree.nodes.new("ShaderNodeVectorMath")
+    scale.operation = "SCALE"
+    scale.inputs["Scale"].default_value = 40.0
+    absorb, scatter = tree.nodes.new("ShaderNodeVolumeAbsorption"), tree.nodes.new("ShaderNodeVolumeScatter")
+    add = tree.nodes.new("ShaderNodeAddShader")
+    links = tree.links
+    links.new(attribute.outputs["Fac"], normalise.inputs["Value"])
+    links.new(normalise.outputs["Result"], ramp.inputs["Fac"])
+    links.new(ramp.outputs["Color"], shader_in.inputs[0])
+    links.new(shader_in.outputs[0], scale.inputs[0])
+    for shader in (absorb, scatter):
+        links.new(shader_in.outputs[0], shader.inputs["Color"])
+        links.new(scale.outputs["Vector"], shader.inputs["Density"])
+    links.new(absorb.outputs[0], add.inputs[0])
+    links.new(scatter.outputs[0], add.inputs[1])
+    links.new(add.outputs[0], output.inputs["Volume"])
+    result = _scored(obj)
+
+    def by_hand(x):
+        # The ramp's colour is the channel colour times the ramp's rise; a vector plugged into a number is its mean.
+        # Absorption takes (1 - colour) of the density and scatter the colour: together the density itself.
+        rise = np.clip(((x - lo) / (hi - lo) - 0.3) / 0.7, 0.0, 1.0)
+        return 40.0 * np.mean([0.2, 0.9, 0.4]) * rise
+
+    got, want = _matches(result, _reference(path, by_hand, lo, hi))
+    np.testing.assert_allclose(got, want, atol=5e-3)
+
+
+def _geometry_nodes(obj, name, *kinds):
+    """A geometry-nodes modifier: Group Input -> ``kinds`` -> Group Output (none: straight through)."""
+    tree = bpy.data.node_groups.new(name, "GeometryNodeTree")
+    tree.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
+    tree.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+    socket = tree.nodes.new("NodeGroupInput").outputs[0]
+    for kind in kinds:
+        node = tree.nodes.new(kind)
+        tree.links.new(socket, node.inputs[0])
+        socket = node.outputs[0]
+    tree.links.new(socket, tree.nodes.new("NodeGroupOutput").inputs[0])
+    modifier = obj.modifiers.new(name, "NODES")
+    modifier.node_group = tree
+    return modifier
+
+
+def test_geometry_nodes_that_pass_the_grid_through_are_fine_and_others_are_refused(tmp_path):
+    obj = _imported(_write(tmp_path / "ball.vdb"))
+    _geometry_nodes(obj, "Pass", "NodeReroute")
+    assert _scored(obj).views
+    # As Molecular Nodes' density styles do (Volume to Mesh), and Bioxel Nodes' layer node groups.
+    surface = _geometry_nodes(obj, "MolecularNodes", "GeometryNodeVolumeToMesh")
+    with pytest.raises(ViewselError, match=r"modifier 'MolecularNodes' \(Nodes\) changes the grid.*camera icon"):
+        _scored(obj)
+    surface.show_render = False
+    assert _scored(obj).views
+
+
+def test_a_geometry_nodes_volume_with_no_file_names_its_modifier():
+    """Microscopy Nodes' holder: an empty volume object whose geometry nodes bring in other objects' grids."""
+    assert "FINISHED" in bpy.ops.object.volume_add(align="WORLD", location=(0, 0, 0))
+    holder = bpy.context.active_object
+    _geometry_nodes(holder, "[Microscopy Nodes volume]", "GeometryNodeObjectInfo")
+    with pytest.raises(ViewselError, match=r"modifier '\[Microscopy Nodes volume\]' \(Nodes\)"):
+        _scored(holder)
