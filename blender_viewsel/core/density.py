@@ -81,7 +81,7 @@ MATH = {
     "LESS_THAN": lambda a, b, c: (a < b).astype(np.float64),
     "GREATER_THAN": lambda a, b, c: (a > b).astype(np.float64),
     "SIGN": lambda a, b, c: np.sign(a),
-    "COMPARE": lambda a, b, c: (np.abs(a - b) <= np.maximum(c, 1e-5)).astype(np.float64),
+    "COMPARE": lambda a, b, c: (np.abs(a - b) <= np.maximum(c, np.finfo(np.float32).eps)).astype(np.float64),
     "SMOOTH_MIN": _smooth_min,
     "SMOOTH_MAX": lambda a, b, c: -_smooth_min(-a, -b, c),
     "ROUND": lambda a, b, c: np.floor(a + 0.5),

@@ -175,6 +175,8 @@ def _volume_info(reader, node, socket, frames):
 
 
 def _math(reader, node, socket, frames):
+    if node.operation not in curve.MATH:
+        reader.fail(node, f"does {node.operation.lower()}, an operation the reader does not know")
     a, b, c = (reader.number(s, frames) for s in node.inputs[:3])
     return curve.math(node.operation, a, b, c, node.use_clamp)
 
