@@ -357,7 +357,10 @@ def evaluate_object_command(args, log=print) -> int:
     check_outputs(args, (args.importance, args.directions))
     check_scene_options(args)
     explore, sphere, settings = explore_options(args), load_sphere(args), Settings.from_options(args)
+    from .scene import volume
+
     obj, steps, tf = _object_inputs(args)
+    frame = volume.current_frame(obj)
     if len(steps) > 1:
         if explore.perspective or explore.refine or args.importance:
             raise ViewselError(f"{args.object!r} is a volume sequence: --projection perspective, --refine and "
@@ -373,9 +376,7 @@ def evaluate_object_command(args, log=print) -> int:
             steps[0], tf, views=sphere, settings=settings, explore=explore, importance=args.importance,
             backend=args.backend, progress=progress, log=_stderr(log),
         ))  # fmt: skip
-    from .scene import volume
-
-    volume.note_scale(result, obj)
+    volume.note_frame(result, frame)
     if args.plot:
         from .core import drawing
 

@@ -120,7 +120,7 @@ class EvaluationJob(Job):
         with options_named_as_shown():
             explore.check_values()
         backend, reason = select_backend(backend_name, log=warnings.append)
-        generator = volume.noting_scale(evaluate(data, tf, sphere, backend, settings, importance, explore), obj)
+        generator = volume.noting_frame(evaluate(data, tf, sphere, backend, settings, importance, explore), obj)
         super().__init__(generator, store_result, obj, warnings, reason)
 
 

@@ -77,7 +77,7 @@ class SeriesJob(Job):
             backend, reason = select_backend(backend_name, log=warnings.append)
             tf = shader_tree.scene_transfer_function(obj, context.scene, steps)
             generator = timevarying.evaluate_series(steps, tf, sphere, backend, settings, options)
-            generator = volume.noting_scale(generator, obj)
+            generator = volume.noting_frame(generator, obj)
         except BaseException:
             if undo is not None:
                 undo()

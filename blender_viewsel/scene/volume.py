@@ -347,7 +347,7 @@ def read_object_volume(obj):
     if _LAST_READ.get("key") != key:
         _LAST_READ.clear()  # one volume held: the transfer function and the scoring read the same file in turn
         _LAST_READ.update(key=key, volume=read_volume(path, grid=grid))
-    return in_world_lengths(_LAST_READ["volume"], obj)
+    return in_world_lengths(_LAST_READ["volume"], obj, grid)
 
 
 _LAST_READ: dict = {}
@@ -392,65 +392,90 @@ def world_scale(obj) -> np.ndarray:
     return np.linalg.norm(np.array(obj.matrix_world)[:3, :3], axis=0)
 
 
-def _unit_scale(scale) -> bool:
-    return bool(np.allclose(scale, 1.0, rtol=0.0, atol=1e-6))
-
-
 def has_unit_scale(obj) -> bool:
-    return _unit_scale(world_scale(obj))
+    return bool(np.allclose(world_scale(obj), 1.0, rtol=0.0, atol=1e-6))
 
 
-def in_world_lengths(volume, obj):
-    """``volume`` (in ``obj``'s object space) with its spacing and origin scaled to world lengths.
+FRAME_SETTING = "object_frame"  # in a Result's settings: its frame's axes in object space (absent: object space)
 
-    Scoring happens in this frame: the object's axes, world lengths. So a non-uniformly scaled object is
-    swept with the path lengths the renderer integrates, and ``scoring_matrix`` places the result.
+
+def _grid_matrix(obj, grid: str | None):
+    """The grid's index-to-object matrix as Blender renders it (``VolumeGrid.matrix_object``), None unknown."""
+    grids = obj.data.grids
+    if grid is None or not grids.load() or grids.get(grid) is None:
+        return None
+    return np.array(grids[grid].matrix_object)
+
+
+def _frame(obj, grid_matrix) -> np.ndarray:
+    """The scoring frame's axes in object space (3x3, columns): the grid's index axes, at world lengths.
+
+    Scoring happens in this frame, so a non-uniformly scaled object, or a grid rotated by its own transform,
+    is swept along its voxels with the path lengths the renderer integrates.
     """
-    scale = world_scale(obj)
-    if _unit_scale(scale):
-        return volume
-    if not np.all(scale > 0):
+    axes = np.eye(3) if grid_matrix is None else grid_matrix[:3, :3]
+    lengths = np.linalg.norm(np.array(obj.matrix_world)[:3, :3] @ axes, axis=0)
+    if not np.all(lengths > 0):
         raise ViewselError(f"volume {obj.name!r} is scaled to nothing along an axis: no view sees it")
-    notes = volume.notes
-    linear = np.array(obj.matrix_world)[:3, :3] / scale
-    if not np.allclose(linear.T @ linear, np.eye(3), atol=1e-4):
+    return axes / lengths
+
+
+def _is_object_space(frame) -> bool:
+    return bool(np.allclose(frame, np.eye(3), rtol=0.0, atol=1e-6))
+
+
+def in_world_lengths(volume, obj, grid: str | None = None):
+    """``volume`` (grid ``grid`` of ``obj``, read in object space) in its scoring frame (``_frame``)."""
+    from ..core.formats.common import ORIENTATION_NOTE
+
+    grid_matrix = _grid_matrix(obj, grid)
+    frame = _frame(obj, grid_matrix)
+    notes = tuple(n for n in volume.notes if grid_matrix is None or n != ORIENTATION_NOTE)  # applied here
+    if _is_object_space(frame):
+        return volume if notes == volume.notes else volume.with_data(volume.data, notes=notes)
+    world = np.array(obj.matrix_world)[:3, :3] @ frame
+    if not np.allclose(world.T @ world, np.eye(3), atol=1e-4):
         notes += (f"the transform of {obj.name!r} shears its grid (a rotated child of a non-uniformly scaled parent): "
                   "scored with the lengths of its axes only",)  # fmt: skip
-    return volume.with_data(
-        volume.data,
-        spacing=tuple(float(s) for s in np.asarray(volume.spacing) * scale),
-        origin=tuple(float(o) for o in np.asarray(volume.origin) * scale),
-        notes=notes,
-    )
+    axes = np.eye(3) if grid_matrix is None else grid_matrix[:3, :3]
+    spacing = np.linalg.norm(np.array(obj.matrix_world)[:3, :3] @ axes, axis=0)
+    if grid_matrix is None:
+        spacing = spacing * np.asarray(volume.spacing)
+    origin = np.linalg.solve(frame, np.asarray(volume.origin))
+    return volume.with_data(volume.data, spacing=tuple(spacing.tolist()), origin=tuple(origin.tolist()), notes=notes)
 
 
-SCALE_SETTING = "object_scale"  # in a Result's settings: the object's world scale it was scored at (absent: 1)
+def current_frame(obj) -> np.ndarray:
+    """The scoring frame ``obj`` is scored in now (``_frame`` of the grid its material reads)."""
+    path = Path(vdb_path(obj))
+    grid = scored_grid(obj, path) if file_status(path) is not None else None
+    return _frame(obj, _grid_matrix(obj, grid))
 
 
 def scoring_matrix(obj, result=None) -> np.ndarray:
-    """World from the scoring frame (``in_world_lengths``): the object's matrix without the scale ``result`` was
-    scored at (None: its scale now), so a result is placed as it was scored even when the object was scaled since.
-    """
+    """World from the scoring frame of ``result`` (None: the one ``obj`` is scored in now): the object's matrix
+    times the frame's axes, so a result is placed as it was scored, where the object sits now."""
     matrix = np.array(obj.matrix_world)
-    scale = world_scale(obj) if result is None else np.asarray(result.settings.get(SCALE_SETTING, (1.0, 1.0, 1.0)))
-    if _unit_scale(scale) or not np.all(scale > 0):
-        return matrix
-    matrix[:3, :3] = matrix[:3, :3] / scale
+    if result is None:
+        frame = current_frame(obj)
+    else:
+        frame = np.asarray(result.settings.get(FRAME_SETTING, np.eye(3)), dtype=np.float64)
+    if not _is_object_space(frame):
+        matrix[:3, :3] = matrix[:3, :3] @ frame
     return matrix
 
 
-def note_scale(result, obj, scale=None) -> None:
-    """Note in ``result`` (of ``obj``) the object's world scale it was scored at (``scale``; None: now), unless 1."""
-    scale = world_scale(obj) if scale is None else scale
-    if not _unit_scale(scale):
-        result.settings[SCALE_SETTING] = [float(s) for s in scale]
+def note_frame(result, frame) -> None:
+    """Note in ``result`` the scoring frame it was scored in, unless that is object space."""
+    if not _is_object_space(frame):
+        result.settings[FRAME_SETTING] = [[float(v) for v in row] for row in frame]
 
 
-def noting_scale(generator, obj):
-    """``generator`` (a pipeline run on ``obj``), its Result noting the object's scale (``note_scale``)."""
-    scale = world_scale(obj)
+def noting_frame(generator, obj):
+    """``generator`` (a pipeline run on ``obj``), its Result noting the frame it was scored in (``note_frame``)."""
+    frame = current_frame(obj)
     result = yield from generator
-    note_scale(result, obj, scale)
+    note_frame(result, frame)
     return result
 
 
@@ -519,5 +544,5 @@ def sequence_steps(obj):
             raise ViewselError(f"volume {obj.name!r} is a sequence, but its file name has no frame number", first)
         _check_on_disk(path, f"the file that volume {obj.name!r} shows at frame {volume.frame_start + i}")
         files.append(path)
-    steps = series.read_series(files, grid=scored_grid(obj, files[0]))
-    return [in_world_lengths(step, obj) for step in steps]
+    grid = scored_grid(obj, files[0])
+    return [in_world_lengths(step, obj, grid) for step in series.read_series(files, grid=grid)]

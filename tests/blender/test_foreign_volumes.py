@@ -7,6 +7,8 @@ file, with the opacity the shader implies worked out here by hand (1 - exp(-dens
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from scipy.stats import spearmanr
@@ -344,7 +346,7 @@ def test_a_sequence_from_blenders_importer(tmp_path, fast_settings):
     obj = bpy.context.active_object
     assert obj.data.is_sequence and obj.data.frame_duration == 3
     assert "FINISHED" in bpy.ops.viewsel.evaluate_series()
-    result = __import__("json").loads(bpy.context.scene.viewsel_series.result_json)
+    result = json.loads(bpy.context.scene.viewsel_series.result_json)
     ranges = [_range(f) for f in files]
     lo, hi = min(r[0] for r in ranges), max(r[1] for r in ranges)
     reference = api.evaluate_series(
@@ -374,8 +376,6 @@ def test_undo_of_an_evaluation_of_a_foreign_volume(tmp_path, fast_settings):
 
 
 def test_headless_object_scores_what_the_material_renders_and_tf_overrides_it(tmp_path, blender_file):
-    import json
-
     from blender_viewsel import cli
 
     path = _write(tmp_path / "ball.vdb")
@@ -531,3 +531,40 @@ def test_a_geometry_nodes_volume_with_no_file_names_its_modifier():
     _geometry_nodes(holder, "[Microscopy Nodes volume]", "GeometryNodeObjectInfo")
     with pytest.raises(ViewselError, match=r"modifier '\[Microscopy Nodes volume\]' \(Nodes\)"):
         _scored(holder)
+
+
+def test_a_grid_rotated_and_mirrored_by_its_own_transform(tmp_path):
+    """As older Molecular Nodes wrote its maps: the grid's transform turns and mirrors its index axes."""
+    from mathutils import Vector
+
+    from blender_viewsel.core.formats.common import ORIENTATION_NOTE
+    from blender_viewsel.core.formats.vdb import import_openvdb
+
+    path = tmp_path / "map.vdb"
+    openvdb = import_openvdb(path)
+    grid = openvdb.FloatGrid()
+    grid.copyFromArray(lopsided())
+    grid.name = "density"
+    # Row-vector matrix: index x goes to -z, y to y, z to -x (a mirror), then a shift.
+    turn = [[0.0, 0.0, -VOXEL, 0.0], [0.0, VOXEL, 0.0, 0.0], [-VOXEL, 0.0, 0.0, 0.0], [0.4, -0.2, 0.3, 1.0]]
+    grid.transform = openvdb.createLinearTransform(turn)
+    openvdb.write(str(path), grids=[grid])
+    obj = _imported(path)
+    obj.rotation_euler = (0.0, 0.0, 0.6)
+    bpy.context.view_layer.update()
+    result = _scored(obj)
+    assert ORIENTATION_NOTE not in result.notes  # applied, not just noted
+    lo, hi = _range(path)
+    # In the grid's own axes at world lengths the volume is the file's array on a VOXEL grid.
+    reference = _reference(VolumeData(lopsided(), spacing=(VOXEL,) * 3), lambda x: x, lo, hi)
+    got, want = _matches(result, reference)
+    np.testing.assert_allclose(got, want, atol=2e-3)
+    made = cameras.create_cameras(bpy.context.scene, obj, result)
+    bpy.context.view_layer.update()
+    to_world = np.array(obj.matrix_world)[:3, :3] @ (np.array(turn)[:3, :3].T / VOXEL)  # index axes, unit length
+    corners = np.array([tuple(obj.matrix_world @ Vector(c)) for c in obj.bound_box])
+    centre = corners.mean(axis=0)
+    for camera in made:
+        view = result.views[camera["viewsel_view"]]
+        toward = np.array(camera.matrix_world.translation) - centre
+        np.testing.assert_allclose(toward / np.linalg.norm(toward), to_world @ view.direction, atol=2e-2)
