@@ -472,8 +472,13 @@ def note_frame(result, frame) -> None:
 
 
 def noting_frame(generator, obj):
-    """``generator`` (a pipeline run on ``obj``), its Result noting the frame it was scored in (``note_frame``)."""
-    frame = current_frame(obj)
+    """``generator`` (a pipeline run on ``obj``), its Result noting the frame it is scored in (``note_frame``).
+
+    The frame is read now, while the object is there: the run may outlive it (deleted, undone)."""
+    return _noted(generator, current_frame(obj))
+
+
+def _noted(generator, frame):
     result = yield from generator
     note_frame(result, frame)
     return result
