@@ -126,13 +126,19 @@ def test_blender_importer_without_material_scores_the_default_volume_shader(tmp_
     assert len(obj.material_slots) == 0  # nothing added
 
 
-def test_hand_made_attribute_math_principled(tmp_path):
-    path = _write(tmp_path / "ball.vdb")
+def _hand_made(path):
+    """The shader most users build: Attribute "density" -> Math multiply by 8 -> Principled Volume Density."""
     obj = _imported(path)
     tree, output = _material(obj)
     volume = _principled(tree, output)
     times = _math(tree, "MULTIPLY", 8.0, volume.inputs["Density"])
     tree.links.new(_attribute(tree).outputs["Fac"], times.inputs[0])
+    return obj, tree
+
+
+def test_hand_made_attribute_math_principled(tmp_path):
+    path = _write(tmp_path / "ball.vdb")
+    obj, tree = _hand_made(path)
     before = _tree_state(tree)
     result = _scored(obj)
     lo, hi = _range(path)
@@ -379,12 +385,7 @@ def test_headless_object_scores_what_the_material_renders_and_tf_overrides_it(tm
     from blender_viewsel import cli
 
     path = _write(tmp_path / "ball.vdb")
-    obj = _imported(path)
-    tree, output = _material(obj)
-    volume = _principled(tree, output)
-    times = _math(tree, "MULTIPLY", 8.0, volume.inputs["Density"])
-    tree.links.new(_attribute(tree).outputs["Fac"], times.inputs[0])
-    name = obj.name
+    name = _hand_made(path)[0].name
     bpy.ops.wm.save_mainfile()
     bpy.ops.wm.open_mainfile(filepath=str(blender_file))  # as blender -b FILE.blend would have it
     common = ["evaluate", "--object", name, "--sphere", SPHERE, "--partitions", "3", "--backend", "numpy", "--quiet"]
@@ -421,12 +422,8 @@ def test_headless_object_refusals_are_one_line(tmp_path, capsys):
 
 
 def test_every_view_operator_works_on_a_foreign_volume(tmp_path, fast_settings):
-    obj = _imported(_write(tmp_path / "ball.vdb"))
+    obj, tree = _hand_made(_write(tmp_path / "ball.vdb"))
     obj.location, obj.rotation_euler, obj.scale = (1.0, 2.0, 0.0), (0.0, 0.4, 0.9), (1.5, 1.5, 0.75)
-    tree, output = _material(obj)
-    volume = _principled(tree, output)
-    times = _math(tree, "MULTIPLY", 8.0, volume.inputs["Density"])
-    tree.links.new(_attribute(tree).outputs["Fac"], times.inputs[0])
     before = _tree_state(tree)
     scene = bpy.context.scene
     assert "FINISHED" in bpy.ops.viewsel.evaluate_views()
