@@ -205,12 +205,36 @@ def find_nodes(obj):
     other = volume_material(obj)
     if other is None:
         raise ViewselError(f"volume {obj.name!r} has no material (it is scored as Blender renders it: with its default "
-                           "volume material); the add-on changes only its own transfer-function material")  # fmt: skip
+                           "volume material); Apply Preset in the panel asks before giving it the add-on's "
+                           "transfer-function material")  # fmt: skip
     raise ViewselError(
         f"material {other.name!r} of volume {obj.name!r} was not made by this add-on: it is scored as its nodes say, "
-        "and left as it is (presets and looks change only the add-on's own transfer-function material; the "
-        "Transfer Function override scores it with another)"
+        "and left as it is (presets and looks change only the add-on's own transfer-function material: Apply "
+        "Preset in the panel asks before putting one in its slot; the Transfer Function override scores it with "
+        "another)"
     )
+
+
+def put_own_material(obj):
+    """Put a new transfer-function material in ``obj``'s first slot, in place of the one made elsewhere (or none).
+
+    Only after the user said so (Apply Preset asks first). The material it replaces is not changed: it keeps a
+    fake user, so it stays in the file, to be put back from the material slot's list. Returns it (None: none).
+    """
+    from . import volume
+
+    data, grid = volume.object_space_volume(obj)  # the grid the material read: the new one shows the same
+    lo, hi = float(data.data.min()), float(data.data.max())
+    value_range = (lo, hi if hi > lo else lo + 1.0)
+    made = build_material(f"{obj.name} Transfer Function", grid, value_range, min(data.spacing))
+    replaced = obj.material_slots[0].material if len(obj.material_slots) else None
+    if replaced is not None:
+        replaced.use_fake_user = True
+        obj.material_slots[0].material = made
+    else:
+        obj.data.materials.append(made)
+    obj[volume.PROP_GRID], obj[volume.PROP_RANGE] = grid, value_range
+    return replaced
 
 
 def transfer_function(obj):

@@ -336,8 +336,14 @@ def _check_on_disk(path: Path, what: str) -> None:
 
 
 def read_object_volume(obj):
-    """The VolumeData scored for a volume object: the grid its material renders, read from its .vdb, in world
-    lengths (``in_world_lengths``); refused when a modifier changes the grid (``check_modifiers``)."""
+    """The VolumeData scored for a volume object: the grid its material renders, read from its .vdb, in its
+    scoring frame (``in_world_lengths``); refused when a modifier changes the grid (``check_modifiers``)."""
+    volume, grid = object_space_volume(obj)
+    return in_world_lengths(volume, obj, grid)
+
+
+def object_space_volume(obj):
+    """(the grid ``obj``'s material renders, as its .vdb holds it in object space; that grid's name)."""
     from ..core.formats import read_volume
 
     check_modifiers(obj)  # first: a volume made by geometry nodes may have no file at all
@@ -347,7 +353,7 @@ def read_object_volume(obj):
     if _LAST_READ.get("key") != key:
         _LAST_READ.clear()  # one volume held: the transfer function and the scoring read the same file in turn
         _LAST_READ.update(key=key, volume=read_volume(path, grid=grid))
-    return in_world_lengths(_LAST_READ["volume"], obj, grid)
+    return _LAST_READ["volume"], grid
 
 
 _LAST_READ: dict = {}

@@ -335,9 +335,17 @@ def test_presets_and_looks_leave_a_foreign_material_alone(tmp_path):
     tree, output = _material(obj, "Mine")
     _principled(tree, output)
     before = _tree_state(tree)
-    with pytest.raises(RuntimeError, match="was not made by this add-on"):
+    with pytest.raises(RuntimeError, match="was not made by this add-on.*asks before"):
         bpy.ops.viewsel.apply_preset(preset="tent")
     assert _tree_state(tree) == before and [m.name for m in obj.data.materials] == ["Mine"]
+    # Asked (the panel's button asks first) and answered yes: the add-on's material takes the slot, "Mine" stays.
+    assert "FINISHED" in bpy.ops.viewsel.apply_preset(preset="tent", parameter=0.6, replace=True)
+    mine = bpy.data.materials["Mine"]
+    assert mine.use_fake_user and _tree_state(mine.node_tree) == before
+    assert material.is_own(obj) and obj.material_slots[0].material != mine
+    assert _scored(obj).settings["transfer_function"].startswith("ramp:")  # its ramp is what is scored now
+    tf = material.transfer_function(obj)
+    assert max(a for _, a in tf.points) == pytest.approx(1.0) and tf.points[0][1] == 0.0
 
 
 def test_a_sequence_from_blenders_importer(tmp_path, fast_settings):
