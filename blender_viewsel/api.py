@@ -498,7 +498,8 @@ def import_series(sources, *, reading: ReadingOptions = ReadingOptions()):
 
 @_in_scene
 def evaluate_object(obj=None, *, progress: Progress | None = None) -> Result:
-    """Score a volume object (the active one unless given) with its material's transfer function and the current
+    """Score a volume object (the active one unless given; any whose grids come from .vdb files) with the
+    transfer function its material renders (``scene.viewsel.tf_override``, when set, instead) and the current
     scene's settings (``scene.viewsel``, as the panel shows them: set them first to change them); store the
     Result on that scene, where the other scene calls find it, and return it."""
     import bpy
