@@ -212,13 +212,18 @@ def _float_curve(reader, node, socket, frames):
     return curve.mix(factor, value, curved, clamp_factor=False)
 
 
+def _input(node, identifier: str):
+    """``node``'s input socket of ``identifier`` (the Mix node names several sockets alike: "A", "B")."""
+    return next(s for s in node.inputs if s.identifier == identifier)
+
+
 def _mix(reader, node, socket, frames):
     if node.data_type == "FLOAT":
-        inputs = [node.inputs[name] for name in ("Factor_Float", "A_Float", "B_Float")]
+        inputs = [_input(node, name) for name in ("Factor_Float", "A_Float", "B_Float")]
         return curve.mix(*(reader.number(s, frames) for s in inputs), node.clamp_factor)
     if node.data_type == "RGBA" and node.blend_type == "MIX":
-        factor = reader.number(node.inputs["Factor_Float"], frames)
-        a, b = reader.colour(node.inputs["A_Color"], frames), reader.colour(node.inputs["B_Color"], frames)
+        factor = reader.number(_input(node, "Factor_Float"), frames)
+        a, b = reader.colour(_input(node, "A_Color"), frames), reader.colour(_input(node, "B_Color"), frames)
         result = curve.mix(factor, a, b, node.clamp_factor)
         return np.clip(result, 0.0, 1.0) if node.clamp_result else result
     reader.fail(node, f"mixes {node.data_type.lower()} with {node.blend_type.lower()}: only Mix of numbers is read")

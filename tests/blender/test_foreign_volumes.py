@@ -230,6 +230,43 @@ def test_add_shader_of_absorption_and_scatter(tmp_path):
     np.testing.assert_allclose(got, want, atol=2e-3)
 
 
+def test_volume_info_clamp_mix_value_ramp_and_a_mix_shader(tmp_path):
+    path = _write(tmp_path / "ball.vdb")
+    obj = _imported(path)
+    tree, output = _material(obj, "Chain")
+    links = tree.links
+    info, clamp = tree.nodes.new("ShaderNodeVolumeInfo"), tree.nodes.new("ShaderNodeClamp")
+    clamp.inputs["Min"].default_value, clamp.inputs["Max"].default_value = 0.1, 0.9
+    mix, quarter = tree.nodes.new("ShaderNodeMix"), tree.nodes.new("ShaderNodeValue")
+    mix.data_type = "FLOAT"
+    quarter.outputs[0].default_value = 0.25
+    mix_input = {s.identifier: s for s in mix.inputs}  # its sockets share names ("A", "B"): by identifier
+    mix_input["B_Float"].default_value = 1.0
+    ramp = tree.nodes.new("ShaderNodeValToRGB")  # black to white: its colour, as a number, is its input
+    principled, absorption = _principled(tree, output), tree.nodes.new("ShaderNodeVolumeAbsorption")
+    shaders = tree.nodes.new("ShaderNodeMixShader")
+    shaders.inputs["Fac"].default_value = 0.3
+    links.new(info.outputs["Density"], clamp.inputs["Value"])
+    links.new(quarter.outputs[0], mix_input["Factor_Float"])
+    links.new(clamp.outputs[0], mix_input["A_Float"])
+    links.new(mix.outputs[0], ramp.inputs["Fac"])
+    times = _math(tree, "MULTIPLY", 6.0, principled.inputs["Density"])
+    links.new(ramp.outputs["Color"], times.inputs[0])
+    links.new(times.outputs[0], absorption.inputs["Density"])
+    links.new(principled.outputs[0], shaders.inputs[1])
+    links.new(absorption.outputs[0], shaders.inputs[2])
+    links.new(shaders.outputs[0], output.inputs["Volume"])
+    result = _scored(obj)
+
+    def by_hand(x):
+        m = np.clip(x, 0.1, 0.9) + 0.25 * (1.0 - np.clip(x, 0.1, 0.9))
+        return (0.7 * 1.0 + 0.3 * (1.0 - 0.8)) * 6.0 * m  # the mix of the Principled's and the absorption's
+
+    lo, hi = _range(path)
+    got, want = _matches(result, _reference(path, by_hand, lo, hi))
+    np.testing.assert_allclose(got, want, atol=2e-3)
+
+
 def test_a_rotated_non_uniformly_scaled_object_is_scored_as_it_sits(tmp_path):
     path = _write(tmp_path / "ball.vdb")
     obj = _imported(path)
