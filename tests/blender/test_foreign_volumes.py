@@ -407,6 +407,15 @@ def test_a_sequence_from_blenders_importer(tmp_path, fast_settings):
     got = [v["entropy"] for v in result["views"]]
     assert spearmanr(got, [v.entropy for v in reference.views]).statistic >= 0.99
     assert result["best"] == reference.best
+    assert "FINISHED" in bpy.ops.viewsel.create_camera_path()
+    # Headless, the same sequence by name scores the same.
+    from blender_viewsel import cli
+
+    out = tmp_path / "seq.json"
+    argv = ["evaluate", "--object", obj.name, "--sphere", SPHERE, "--partitions", "3", "--backend", "numpy"]
+    assert cli.main([*argv, "--quiet", "--json", str(out)], log=lambda *a, **k: None) == 0
+    headless = json.loads(out.read_text())
+    assert [v["entropy"] for v in headless["views"]] == pytest.approx(got, abs=1e-6)
 
 
 def test_undo_of_an_evaluation_of_a_foreign_volume(tmp_path, fast_settings):
