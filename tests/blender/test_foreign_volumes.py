@@ -444,7 +444,10 @@ def test_headless_object_scores_what_the_material_renders_and_tf_overrides_it(tm
     bpy.ops.wm.open_mainfile(filepath=str(blender_file))  # as blender -b FILE.blend would have it
     common = ["evaluate", "--object", name, "--sphere", SPHERE, "--partitions", "3", "--backend", "numpy", "--quiet"]
     out, saved = tmp_path / "shader.json", tmp_path / "scored.blend"
-    assert cli.main([*common, "--json", str(out), "--blend", str(saved)], log=lambda *a, **k: None) == 0
+    sphere_map = tmp_path / "map.png"
+    outputs = ["--json", str(out), "--blend", str(saved), "--map", str(sphere_map)]
+    assert cli.main([*common, *outputs], log=lambda *a, **k: None) == 0
+    assert sphere_map.stat().st_size > 0
     lo, hi = _range(path)
     spec = _tf_spec(lambda x: 8.0 * x, lo, hi)
     tf_out = tmp_path / "tf.json"
