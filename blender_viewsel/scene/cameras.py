@@ -18,7 +18,7 @@ _LENS = ("lens", "sensor_width", "sensor_height", "sensor_fit")
 def placed_volume(obj, result) -> framing.PlacedVolume:
     """The scored volume's box as ``obj`` places it in the world; None puts its object space at the origin.
 
-    Scored in the object's axes with world lengths (``volume.in_world_lengths``): placed without its scale."""
+    Scored in the object's axes with world lengths (``volume.in_scoring_frame``): placed without its scale."""
     from .volume import scoring_matrix
 
     matrix = None if obj is None else scoring_matrix(obj, result)

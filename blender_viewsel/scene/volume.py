@@ -337,9 +337,9 @@ def _check_on_disk(path: Path, what: str) -> None:
 
 def read_object_volume(obj):
     """The VolumeData scored for a volume object: the grid its material renders, read from its .vdb, in its
-    scoring frame (``in_world_lengths``); refused when a modifier changes the grid (``check_modifiers``)."""
+    scoring frame (``in_scoring_frame``); refused when a modifier changes the grid (``check_modifiers``)."""
     volume, grid = object_space_volume(obj)
-    return in_world_lengths(volume, obj, grid)
+    return in_scoring_frame(volume, obj, grid)
 
 
 def object_space_volume(obj):
@@ -413,8 +413,9 @@ def _grid_matrix(obj, grid: str | None):
     return np.array(grids[grid].matrix_object)
 
 
-def _frame(obj, grid_matrix) -> np.ndarray:
-    """The scoring frame's axes in object space (3x3, columns): the grid's index axes, at world lengths.
+def _frame(obj, grid_matrix) -> tuple[np.ndarray, np.ndarray]:
+    """(the scoring frame's axes in object space (3x3, columns): the grid's index axes at world lengths; the world
+    length of one step along each: a voxel's edges, or without the grid's matrix one object unit's).
 
     Scoring happens in this frame, so a non-uniformly scaled object, or a grid rotated by its own transform,
     is swept along its voxels with the path lengths the renderer integrates.
@@ -423,19 +424,19 @@ def _frame(obj, grid_matrix) -> np.ndarray:
     lengths = np.linalg.norm(np.array(obj.matrix_world)[:3, :3] @ axes, axis=0)
     if not np.all(lengths > 0):
         raise ViewselError(f"volume {obj.name!r} is scaled to nothing along an axis: no view sees it")
-    return axes / lengths
+    return axes / lengths, lengths
 
 
 def _is_object_space(frame) -> bool:
     return bool(np.allclose(frame, np.eye(3), rtol=0.0, atol=1e-6))
 
 
-def in_world_lengths(volume, obj, grid: str | None = None):
+def in_scoring_frame(volume, obj, grid: str | None = None):
     """``volume`` (grid ``grid`` of ``obj``, read in object space) in its scoring frame (``_frame``)."""
     from ..core.formats.common import ORIENTATION_NOTE
 
     grid_matrix = _grid_matrix(obj, grid)
-    frame = _frame(obj, grid_matrix)
+    frame, lengths = _frame(obj, grid_matrix)
     notes = tuple(n for n in volume.notes if grid_matrix is None or n != ORIENTATION_NOTE)  # applied here
     if _is_object_space(frame):
         return volume if notes == volume.notes else volume.with_data(volume.data, notes=notes)
@@ -443,10 +444,7 @@ def in_world_lengths(volume, obj, grid: str | None = None):
     if not np.allclose(world.T @ world, np.eye(3), atol=1e-4):
         notes += (f"the transform of {obj.name!r} shears its grid (a rotated child of a non-uniformly scaled parent): "
                   "scored with the lengths of its axes only",)  # fmt: skip
-    axes = np.eye(3) if grid_matrix is None else grid_matrix[:3, :3]
-    spacing = np.linalg.norm(np.array(obj.matrix_world)[:3, :3] @ axes, axis=0)
-    if grid_matrix is None:
-        spacing = spacing * np.asarray(volume.spacing)
+    spacing = lengths if grid_matrix is not None else lengths * np.asarray(volume.spacing)
     origin = np.linalg.solve(frame, np.asarray(volume.origin))
     return volume.with_data(volume.data, spacing=tuple(spacing.tolist()), origin=tuple(origin.tolist()), notes=notes)
 
@@ -455,7 +453,7 @@ def current_frame(obj) -> np.ndarray:
     """The scoring frame ``obj`` is scored in now (``_frame`` of the grid its material reads)."""
     path = Path(vdb_path(obj))
     grid = scored_grid(obj, path) if file_status(path) is not None else None
-    return _frame(obj, _grid_matrix(obj, grid))
+    return _frame(obj, _grid_matrix(obj, grid))[0]
 
 
 def scoring_matrix(obj, result=None) -> np.ndarray:
@@ -556,4 +554,4 @@ def sequence_steps(obj):
         _check_on_disk(path, f"the file that volume {obj.name!r} shows at frame {volume.frame_start + i}")
         files.append(path)
     grid = scored_grid(obj, files[0])
-    return [in_world_lengths(step, obj, grid) for step in series.read_series(files, grid=grid)]
+    return [in_scoring_frame(step, obj, grid) for step in series.read_series(files, grid=grid)]
