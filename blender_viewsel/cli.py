@@ -349,6 +349,7 @@ def evaluate_object_command(args, log=print) -> int:
     """``evaluate --object NAME``: a volume object of the open .blend, scored as its material renders it."""
     from . import api
     from .core.settings import SeriesOptions, Settings
+    from .scene import volume
 
     if args.volume:
         raise ViewselError("--object scores a volume of the open .blend: give no volume files with it")
@@ -357,8 +358,6 @@ def evaluate_object_command(args, log=print) -> int:
     check_outputs(args, (args.importance, args.directions))
     check_scene_options(args)
     explore, sphere, settings = explore_options(args), load_sphere(args), Settings.from_options(args)
-    from .scene import volume
-
     obj, steps, tf = _object_inputs(args)
     frame = volume.current_frame(obj)
     if len(steps) > 1:

@@ -18,7 +18,7 @@ _LENS = ("lens", "sensor_width", "sensor_height", "sensor_fit")
 def placed_volume(obj, result) -> framing.PlacedVolume:
     """The scored volume's box as ``obj`` places it in the world; None puts its object space at the origin.
 
-    Scored in the object's axes with world lengths (``volume.in_scoring_frame``): placed without its scale."""
+    A result is in the frame it was scored in (``volume.in_scoring_frame``): placed by that frame."""
     from .volume import scoring_matrix
 
     matrix = None if obj is None else scoring_matrix(obj, result)
