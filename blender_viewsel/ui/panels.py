@@ -58,7 +58,8 @@ class VIEWSEL_PT_transfer_function(_ViewselPanel, bpy.types.Panel):
 
             shown = volume_material(obj)
             name = DEFAULT_MATERIAL if shown is None else f"material {shown.name!r}"
-            layout.label(text=f"Scored as {name} renders it (left unchanged)", icon="INFO")
+            how = "with the override" if props.tf_override.strip() else f"as {name} renders it"
+            layout.label(text=f"Scored {how}; {name} is left unchanged", icon="INFO")
             return
         try:
             ramp, map_range = material.find_nodes(obj)
