@@ -622,3 +622,23 @@ def test_a_grid_rotated_and_mirrored_by_its_own_transform(tmp_path):
         view = result.views[camera["viewsel_view"]]
         toward = np.array(camera.matrix_world.translation) - centre
         np.testing.assert_allclose(toward / np.linalg.norm(toward), to_world @ view.direction, atol=2e-2)
+
+
+def test_the_transfer_function_panel_of_a_foreign_volume(tmp_path):
+    from types import SimpleNamespace
+
+    from test_package import _Layout
+
+    from blender_viewsel.ui.panels import VIEWSEL_PT_transfer_function
+
+    obj, _ = _hand_made(_write(tmp_path / "ball.vdb"))
+    log = []
+    VIEWSEL_PT_transfer_function.draw(SimpleNamespace(layout=_Layout(log)), bpy.context)
+    assert ("prop", "tf_override") in log and ("ramp", "color_ramp") not in log
+    assert ("label", "Scored as material 'Hand Made' renders it; material 'Hand Made' is left unchanged") in log
+    bpy.context.scene.viewsel.tf_override = "tent"
+    log.clear()
+    VIEWSEL_PT_transfer_function.draw(SimpleNamespace(layout=_Layout(log)), bpy.context)
+    assert ("prop", "tf_override_range") in log
+    assert ("label", "Scored with the override; material 'Hand Made' is left unchanged") in log
+    assert obj.material_slots[0].material.name == "Hand Made"
