@@ -642,3 +642,22 @@ def test_the_transfer_function_panel_of_a_foreign_volume(tmp_path):
     assert ("prop", "tf_override_range") in log
     assert ("label", "Scored with the override; material 'Hand Made' is left unchanged") in log
     assert obj.material_slots[0].material.name == "Hand Made"
+
+
+def test_a_bioxel_nodes_style_layer(tmp_path):
+    """Bioxel Nodes' layer: a "scalar" grid in World render space, under a geometry-nodes modifier of its own."""
+    obj = _imported(_write(tmp_path / "layer.vdb", grid="scalar"))
+    obj.data.render.space = "WORLD"
+    inner = bpy.data.node_groups.new("_Layer", "GeometryNodeTree")
+    modifier = _geometry_nodes(obj, "GeometryNodes", "NodeReroute")
+    modifier.node_group.nodes.new("GeometryNodeGroup").node_tree = inner
+    with pytest.raises(ViewselError, match=r"modifier 'GeometryNodes' \(Nodes\)"):
+        _scored(obj)
+    modifier.show_render = False
+    with pytest.raises(ViewselError, match=r"no material.*\(its grids: 'scalar'\)"):
+        _scored(obj)
+    tree, output = _material(obj, "Layer")
+    tree.links.new(_attribute(tree, "scalar").outputs["Fac"], _principled(tree, output).inputs["Density"])
+    result = _scored(obj)
+    lo, hi = _range(tmp_path / "layer.vdb", "scalar")
+    _matches(result, _reference(tmp_path / "layer.vdb", lambda x: x, lo, hi))
