@@ -199,8 +199,8 @@ def opacity_transfer_function(values, density, step: float, spec: str) -> Transf
     a voxel ``step`` long at ``density`` (the shader's, per world unit, one per value)."""
     values = np.asarray(values, dtype=np.float64)
     density = np.broadcast_to(np.asarray(density, dtype=np.float64), values.shape)
-    if not np.all(np.isfinite(density)):
-        raise ViewselError(f"{spec}: the density is not a finite number for every grid value")
+    if np.any(np.isnan(density)):  # an infinite density is a fully opaque voxel, as it renders; NaN is nothing
+        raise ViewselError(f"{spec}: the density is not a number for some grid values")
     alpha = np.clip(voxel_opacity(density, step), 0.0, 1.0)
     if not np.any(alpha > 0):
         raise ViewselError(f"{spec}: the density is 0 at every grid value, so nothing renders and nothing is scored")

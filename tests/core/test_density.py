@@ -31,8 +31,10 @@ def test_opacity_transfer_function_over_the_grid_values():
 def test_a_density_of_nothing_is_refused():
     with pytest.raises(ViewselError, match="the density is 0 at every grid value"):
         density.opacity_transfer_function(density.grid_values((0, 1), 3), 0.0, 1.0, "material 'm'")
-    with pytest.raises(ViewselError, match="not a finite number"):
-        density.opacity_transfer_function(density.grid_values((0, 1), 3), np.inf, 1.0, "material 'm'")
+    with pytest.raises(ViewselError, match="not a number"):
+        density.opacity_transfer_function(density.grid_values((0, 1), 3), np.nan, 1.0, "material 'm'")
+    opaque = density.opacity_transfer_function(density.grid_values((0, 1), 3), [0.0, 1.0, np.inf], 1.0, "m")
+    assert opaque.points[-1][1] == 1.0  # an infinite density: a voxel nothing crosses
 
 
 @pytest.mark.parametrize(
