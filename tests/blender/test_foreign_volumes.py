@@ -145,6 +145,11 @@ def test_hand_made_attribute_math_principled(tmp_path):
     got, want = _matches(result, _reference(path, lambda x: 8.0 * x, lo, hi))
     np.testing.assert_allclose(got, want, atol=2e-3)
     assert _tree_state(tree) == before  # the foreign material is read, never changed
+    # Left at its default, the Principled Volume's Density Attribute multiplies by the grid once more.
+    principled = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeVolumePrincipled")
+    principled.inputs["Density Attribute"].default_value = "density"
+    got, want = _matches(_scored(obj), _reference(path, lambda x: 8.0 * x * x, lo, hi))
+    np.testing.assert_allclose(got, want, atol=2e-3)
 
 
 def _tree_state(tree):
