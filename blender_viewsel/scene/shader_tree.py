@@ -353,8 +353,8 @@ def read_density(obj, grids, values_of) -> ShaderDensity:
     extinction = reader.extinction(socket)
     if reader.grid is None:
         raise ViewselError(
-            f"the volume shader of material {material.name!r} does not read any grid of volume {obj.name!r}: it "
-            f"renders a uniform fog, and a view of it says nothing; {WAY_OUT}"
+            f"the volume shader of material {material.name!r} does not read any grid of volume {obj.name!r}, so "
+            f"nothing of it renders (Cycles bounds a volume by the grids its shader reads); {WAY_OUT}"
         )
     return ShaderDensity(material.name, reader.grid, reader.values, np.broadcast_to(extinction, reader.values.shape))
 
@@ -364,7 +364,7 @@ def _default_density(obj, grids, values_of) -> ShaderDensity:
         have = ", ".join(repr(g) for g in grids) or "none"
         raise ViewselError(
             f"volume {obj.name!r} has no material, and {DEFAULT_MATERIAL} reads the grid 'density', which it has not "
-            f"(its grids: {have}): it renders as a uniform fog. Add a material that reads your grid (an Attribute "
+            f"(its grids: {have}), so nothing of it renders. Add a material that reads your grid (an Attribute "
             f"node into a Principled Volume's Density), or {WAY_OUT}"
         )
     values = np.asarray(values_of("density"), dtype=np.float64)
