@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import bpy
-import numpy as np
 
 from ..core import framing
 
@@ -17,8 +16,12 @@ _LENS = ("lens", "sensor_width", "sensor_height", "sensor_fit")
 
 
 def placed_volume(obj, result) -> framing.PlacedVolume:
-    """The scored volume's box as ``obj`` places it in the world; None puts its object space at the origin."""
-    matrix = None if obj is None else np.array(obj.matrix_world)
+    """The scored volume's box as ``obj`` places it in the world; None puts its object space at the origin.
+
+    A result is in the frame it was scored in (``volume.in_scoring_frame``): placed by that frame."""
+    from .volume import scoring_matrix
+
+    matrix = None if obj is None else scoring_matrix(obj, result)
     return framing.PlacedVolume.of(result.center, result.extent, matrix)
 
 
