@@ -78,6 +78,7 @@ def main() -> None:
           f"({sweep / floor:.1f} x floor); JS {js * 1e9:.3f} ns an atom and pair: sweep / JS {sweep / js:.1f} "
           f"(the default assumes {SWEEP_PER_JS:g})")  # fmt: skip
     compare("bonsai", read_volume(ROOT / "data" / "bonsai.nrrd"), "ramp")
+    compare("dense", volume("dense", 128), "0.3:0,0.6:0.3,1:0.8")
     compare("dense", volume("dense", 256), "0.3:0,0.6:0.3,1:0.8")
     if args.engine.is_file():
         compare("engine", read_volume(args.engine), "ramp")

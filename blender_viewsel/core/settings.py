@@ -131,18 +131,18 @@ def default_atom_budget(voxels: int, views: int = 0, kept: int = 0) -> int:
     """Atoms for the JS matrix when the user names no budget, from the time they take beside the sweep.
 
     An atom costs its share of the JS matrix and about as much again in the sweep, which reports its mass
-    for every view. The budget is as many atoms as cost one sweep (a run then takes about twice its sweep):
-    every kept voxel where they fit in that (exact), else blocks that fine; never fewer than 2^18 (2^19 past
-    2^24 voxels), which keeps blocks about as small, next to the volume's features, as at 128^3, and never
-    more than 1 GiB of masses. ``views`` and ``kept`` unknown (0): the least budget alone.
+    for every view. The least budget, 2^18 (2^19 past 2^24 voxels), keeps blocks about as small, next to the
+    volume's features, as at 128^3; a run may take twice what it takes with that: the budget is twice the
+    least and as many atoms again as cost one sweep. Every kept voxel where they fit in that (exact), else
+    blocks that fine; never more than 1 GiB of masses. ``views`` and ``kept`` unknown (0): the least alone.
     """
     least = min(MAX_DEFAULT_ATOMS, max(MIN_DEFAULT_ATOMS, voxels // 32))
     if views < 2 or kept <= 0:
         return least
     # The sweep: voxels x views x SWEEP_PER_JS units; an atom: twice its views (views - 1) / 2 pairs of them.
-    one_sweep = int(voxels * SWEEP_PER_JS / (views - 1))
+    affordable = 2 * least + int(voxels * SWEEP_PER_JS / (views - 1))
     most = MAX_DEFAULT_MASS_BYTES // (views * 8)
-    return max(least, min(most, kept if kept <= one_sweep else one_sweep))
+    return max(least, min(most, kept if kept <= affordable else affordable))
 
 
 MIN_DEFAULT_ATOMS = 1 << 18

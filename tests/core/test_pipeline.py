@@ -465,17 +465,18 @@ def test_default_atom_budget_grows_with_the_volume_within_bounds():
 
 
 def test_default_atom_budget_follows_what_the_js_matrix_costs_beside_the_sweep():
-    voxels, views = 256**3, 128
-    one_sweep = int(voxels * settings.SWEEP_PER_JS / (views - 1))  # atoms that cost one sweep, JS and all
-    assert one_sweep > settings.MAX_DEFAULT_ATOMS
-    # Exact where every kept voxel an atom costs at most one sweep, even past the least budget.
-    assert settings.default_atom_budget(voxels, views, one_sweep) == one_sweep
-    # Beyond: as many atoms as cost one sweep; no more than 1 GiB of masses.
-    assert settings.default_atom_budget(voxels, views, one_sweep + 1) == one_sweep
+    voxels, views = 128**3, 128
+    least = settings.MIN_DEFAULT_ATOMS
+    # Twice the least, and atoms that cost one sweep (JS and their share of the sweep) on top.
+    affordable = 2 * least + int(voxels * settings.SWEEP_PER_JS / (views - 1))
+    # Exact where every kept voxel an atom fits in that.
+    assert settings.default_atom_budget(voxels, views, affordable) == affordable
+    assert settings.default_atom_budget(voxels, views, least // 2) == least  # never below the least
+    # Beyond: blocks within what is affordable; no more than 1 GiB of masses.
+    assert settings.default_atom_budget(voxels, views, affordable + 1) == affordable
     assert settings.default_atom_budget(512**3, views, 512**3) == settings.MAX_DEFAULT_MASS_BYTES // (views * 8)
-    # Never below the least budget, and that alone while the kept voxels are not known.
-    assert settings.default_atom_budget(128**3, views, 10**7) == settings.MIN_DEFAULT_ATOMS
-    assert settings.default_atom_budget(voxels, views) == settings.MAX_DEFAULT_ATOMS
+    # The least alone while the kept voxels are not known.
+    assert settings.default_atom_budget(256**3, views) == settings.MAX_DEFAULT_ATOMS
     # A run resolves it from its kept voxels; the user's budget is kept as given.
     volume = VolumeData(lopsided(24), source="synthetic.npy")
     provider = pipeline.SingleVolume(volume, RAMP, Settings(), NumpyBackend(threads=1))
