@@ -71,7 +71,8 @@ def test_render_stills_and_contact_sheet(scored, tmp_path):
     assert sheet.shape[1] > 3 * 32 and sheet.shape[0] > 18  # three stills and the map, labelled
     cams = cameras.viewpoint_cameras(scene)
     assert stills.still_label(cams[0], result) == (
-        f"#1  H {cams[0][cameras.PROP_ENTROPY]:.3f} bits\nregion 0 ({result.region_sizes()[0]} views)"
+        f"#1  H {cams[0][cameras.PROP_ENTROPY]:.3f} bits\nregion 0 ({result.region_sizes()[0]} views), "
+        f"adds {result.coverage.adds(0):.0%}"
     )
 
 
