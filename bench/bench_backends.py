@@ -20,8 +20,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from blender_viewsel.core.backend import VolumeFields  # noqa: E402
 from blender_viewsel.core.progress import run  # noqa: E402
-from blender_viewsel.gpu.base import VolumeFields  # noqa: E402
 from blender_viewsel.gpu.numpy_backend import NumpyBackend  # noqa: E402
 
 

@@ -40,13 +40,13 @@ sys.path.insert(0, str(ROOT))
 
 from blender_viewsel.core import measures  # noqa: E402
 from blender_viewsel.core.atoms import ViewMasses, plan_atoms  # noqa: E402
+from blender_viewsel.core.backend import VolumeFields  # noqa: E402
 from blender_viewsel.core.formats import read_volume  # noqa: E402
 from blender_viewsel.core.pipeline import prepare_fields, run  # noqa: E402
 from blender_viewsel.core.settings import Settings, default_atom_budget  # noqa: E402
 from blender_viewsel.core.transfer_function import parse_transfer_function  # noqa: E402
 from blender_viewsel.core.view_sphere import tessellate  # noqa: E402
 from blender_viewsel.core.volume import VolumeData, downsample  # noqa: E402
-from blender_viewsel.gpu.base import VolumeFields  # noqa: E402
 from blender_viewsel.gpu.numpy_backend import NumpyBackend  # noqa: E402
 
 SPHERE = "octahedron:2"

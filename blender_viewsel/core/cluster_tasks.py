@@ -23,8 +23,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..gpu.base import ViewSummary, VisibilityBackend
 from .atoms import AtomPlan, plan_atoms
+from .backend import ViewSummary, VisibilityBackend
 from .errors import ViewselError
 from .pipeline import PreparedRun, SingleVolume, check_memory, prepare, scored_copy, step_opacity
 from .progress import run

@@ -17,7 +17,7 @@ each step's opacity and conditional 1/W. The skeleton's steps can be called one 
 ``Progress`` as it goes and returns the ``Result`` (``result = yield from evaluate(...)``, or
 ``run(evaluate(...))``). The CLI drains it; the Blender operator steps it from a modal timer so that
 Esc can stop it between views. The visibility backend is passed in: the core knows only its contract
-(``gpu.base.VisibilityBackend``).
+(``core.backend.VisibilityBackend``).
 """
 
 from __future__ import annotations
@@ -29,10 +29,10 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from ..gpu.base import VisibilityBackend, VolumeFields
 from ..gpu.numpy_backend import LAYOUT_CACHE_BYTES
 from . import measures
 from .atoms import AtomPlan, SummedMasses, ViewMasses, plan_atoms
+from .backend import VisibilityBackend, VolumeFields
 from .errors import ViewselError
 from .formats.common import available_memory as _available_memory
 from .noteworthiness import inverse_noteworthiness, noteworthiness, value_information

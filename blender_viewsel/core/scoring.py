@@ -20,8 +20,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..gpu.base import VisibilityBackend
 from . import framing
+from .backend import VisibilityBackend
 from .errors import ViewselError
 from .progress import Progress
 from .result import Result, _clean

@@ -15,7 +15,7 @@ import math
 import re
 from dataclasses import dataclass
 
-from ..gpu import BACKEND_CHOICES
+from .backend import BACKEND_CHOICES
 from .errors import ViewselError
 from .framing import field_of_view, fit_distance
 from .looks import DEFAULT_LOOK, LOOKS

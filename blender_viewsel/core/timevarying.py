@@ -25,8 +25,8 @@ from collections.abc import Generator, Iterator
 
 import numpy as np
 
-from ..gpu.base import VisibilityBackend
 from .atoms import AtomPlan, SummedMasses, TimeAveragedQ
+from .backend import VisibilityBackend
 from .errors import ViewselError
 from .noteworthiness import inverse_noteworthiness, noteworthiness, value_information
 from .path_search import angle_matrix, best_path, find_segments

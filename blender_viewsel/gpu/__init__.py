@@ -1,15 +1,18 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Every visibility backend, the numpy reference included, behind one contract (``base.VisibilityBackend``).
+"""The visibility backends, the CPU ones included, behind the core's contract (``core.backend``).
 
-``numpy_backend`` is the portable CPU reference (on the compiled kernels of ``cpu_kernels`` where numba
-loads); ``moderngl_backend`` and ``blender_backend`` are the GL ones (their shared host side in ``common``,
-their GLSL in ``shaders/``). ``select_backend(name)`` gives a
-backend and a one-line reason for it. A GPU backend comes wrapped in ``FallbackBackend``: if it fails to
-start or fails mid-run, the run goes on on numpy after a one-line warning, and ``backend.name`` says which
-backend actually ran. Nothing here imports bpy or moderngl until a backend is asked for.
+NOTE: the name is historical: this package holds every backend, not only the GPU ones. ``numpy_backend`` is
+the portable CPU reference (on the compiled numba kernels of ``cpu_kernels`` where numba loads);
+``moderngl_backend`` and ``blender_backend`` are the GL ones (their shared host side in ``common``, their
+GLSL in ``shaders/``). ``select_backend(name)`` gives a backend and a one-line reason for it; it is the
+one place a backend is chosen, numpy for perspective views included where the one asked for cannot see
+them. A GPU backend comes wrapped in ``FallbackBackend``: if it fails to start or fails mid-run, the run
+goes on on numpy after a one-line warning, and ``backend.name`` says which backend actually ran. Nothing
+here imports bpy or moderngl until a backend is asked for; the core never imports this package.
 
-A new backend is one new module implementing ``VisibilityBackend`` plus its registration here: a line in
-``BACKEND_CHOICES`` and, for a GPU one that ``auto`` may pick, a starter in ``_GPU_STARTERS``.
+A new backend is one new module implementing ``core.backend.VisibilityBackend`` plus its registration: a
+line in ``core.backend.BACKEND_CHOICES`` and, for a GPU one that ``auto`` may pick, a starter in
+``_GPU_STARTERS`` here.
 """
 
 from __future__ import annotations
@@ -20,23 +23,12 @@ from collections.abc import Callable, Iterable, Iterator
 
 import numpy as np
 
+from ..core.backend import BACKENDS, ViewSummary, VisibilityBackend, VolumeFields
 from ..core.errors import ViewselError
-from .base import ViewSummary, VisibilityBackend, VolumeFields
 from .common import VolumeTooLargeForGPU, is_software_renderer
 from .numpy_backend import NumpyBackend
 
-# (name, label, what it is) of every choice, for the command line and the panel.
-BACKEND_CHOICES = (
-    ("auto", "Auto", "A GPU when there is a real one, else numpy"),
-    ("numpy", "CPU (numpy)", "On the CPU: compiled kernels (numba) where they load, else numpy, the reference"),
-    ("blender", "Blender GPU", "Blender's gpu module"),
-    ("moderngl", "ModernGL", "A standalone OpenGL context"),
-)
-BACKENDS = tuple(choice[0] for choice in BACKEND_CHOICES)
-
 __all__ = [
-    "BACKENDS",
-    "BACKEND_CHOICES",
     "FallbackBackend",
     "NumpyBackend",
     "ViewSummary",
@@ -94,6 +86,10 @@ class FallbackBackend(VisibilityBackend):
         self.active = NumpyBackend()
         if self._opened is not None:
             self.active.open(self._opened)
+
+    def host_bytes(self, shape: tuple[int, int, int]) -> int:
+        """The most the primary or numpy holds: the run may go on on numpy."""
+        return max(self.primary.host_bytes(shape), NumpyBackend().host_bytes(shape))
 
     def max_resolution(self, block: int | None = None) -> int | None:
         """Longest axis the active backend takes (None: no limit)."""
@@ -196,12 +192,26 @@ def _start_moderngl(asked: bool):
 _GPU_STARTERS: dict[str, Callable[[bool], VisibilityBackend]] = {"blender": _start_blender, "moderngl": _start_moderngl}
 
 
-def select_backend(name: str = "auto", *, log: Callable[[str], None] = print) -> tuple[VisibilityBackend, str]:
+def select_backend(
+    name: str = "auto", *, perspective: bool = False, log: Callable[[str], None] = print
+) -> tuple[VisibilityBackend, str]:
     """(backend, one-line reason). ``log`` gets the one-line warnings; showing the reason is the caller's.
 
     ``auto``: a real GPU first (Blender's ``gpu`` module when running inside Blender, else a standalone
-    moderngl context), numpy when there is none or the only GL is a software renderer.
+    moderngl context), numpy when there is none or the only GL is a software renderer. ``perspective``: the
+    views are seen from a camera at a finite distance; numpy scores them where the backend cannot.
     """
+    backend, reason = _started(name, log)
+    if not perspective or backend.supports_perspective:
+        return backend, reason
+    note = f"the {backend.name} backend has no perspective visibility: numpy scores the views"
+    log(f"warning: {note}")
+    backend.close()
+    return _numpy(note)
+
+
+def _started(name: str, log: Callable[[str], None]) -> tuple[VisibilityBackend, str]:
+    """(backend, reason) of ``select_backend``, whatever the projection."""
     name = (name or "auto").lower()
     if name not in BACKENDS:
         raise ViewselError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}")

@@ -21,9 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.backend import ViewSummary, VolumeFields
 from ..core.visibility import block_shape
 from . import shaders
-from .base import ViewSummary, VolumeFields
 from .common import (
     DEFAULT_MEMORY_BUDGET,
     GLBackend,

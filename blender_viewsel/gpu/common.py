@@ -9,10 +9,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.backend import ViewSummary, VisibilityBackend, VolumeFields
 from ..core.errors import ViewselError
 from ..core.measures import as_steps
 from ..core.visibility import Eye, block_shape, perspective_geometry, sweep_geometry
-from .base import ViewSummary, VisibilityBackend, VolumeFields
 
 # Renderer strings of CPU rasterisers: GL there runs 5-25x slower than the numpy backend (bench/bench_backends.py
 # measures it on Mesa llvmpipe), so ``auto`` never picks one.

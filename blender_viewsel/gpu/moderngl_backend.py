@@ -15,9 +15,9 @@ from collections.abc import Iterable, Iterator
 
 import numpy as np
 
+from ..core.backend import ViewSummary, VolumeFields
 from ..core.visibility import block_shape
 from . import shaders
-from .base import ViewSummary, VolumeFields
 from .common import (
     DEFAULT_MEMORY_BUDGET,
     GLBackend,

@@ -37,8 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.backend import ViewSummary, VisibilityBackend, VolumeFields
 from ..core.visibility import Eye, PerspectiveGeometry, block_shape, perspective_geometry, sweep_geometry
-from .base import ViewSummary, VisibilityBackend, VolumeFields
 
 # The smallest float32 normal: log2 of a zero u stays finite and u log u stays 0.
 _TINY = np.float32(np.finfo(np.float32).tiny)
@@ -501,6 +501,12 @@ class NumpyBackend(VisibilityBackend):
         self._inverse = None
         self._samples = None
         self._atoms = None
+
+    def host_bytes(self, shape: tuple[int, int, int]) -> int:
+        """The per-axis copies of log transmittance and 1/W (float32, rows padded: 8 bytes a voxel): of three
+        axes, or of the axis swept and the next where three would not fit ``LAYOUT_CACHE_BYTES``."""
+        per_axis = 8 * math.prod(shape)
+        return (3 if 3 * per_axis <= LAYOUT_CACHE_BYTES else 2) * per_axis
 
     def _layout(self, axis: int) -> _AxisLayout:
         # NOTE: built on first use (a single view should not pay for three permuted copies), and the

@@ -10,6 +10,7 @@ from types import SimpleNamespace
 import pytest
 
 from blender_viewsel import cli
+from blender_viewsel.core.backend import BACKENDS
 from blender_viewsel.core.options import Option, OptionError
 from blender_viewsel.core.partition import REPRESENTATIVES
 from blender_viewsel.core.settings import (
@@ -23,7 +24,6 @@ from blender_viewsel.core.settings import (
     ViewOptions,
 )
 from blender_viewsel.core.transfer_function import PRESETS
-from blender_viewsel.gpu import BACKENDS
 
 OPTION_CLASSES = (
     Settings,

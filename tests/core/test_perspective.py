@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from blender_viewsel.core.backend import VolumeFields
 from blender_viewsel.core.errors import ViewselError
 from blender_viewsel.core.formats import read_volume
 from blender_viewsel.core.pipeline import evaluate, run, volume_radius
@@ -15,7 +16,6 @@ from blender_viewsel.core.transfer_function import parse_transfer_function
 from blender_viewsel.core.view_sphere import parse_sphere
 from blender_viewsel.core.visibility import Eye, perspective_geometry, sweep_geometry
 from blender_viewsel.core.volume import VolumeData, downsample
-from blender_viewsel.gpu.base import VolumeFields
 from blender_viewsel.gpu.numpy_backend import NumpyBackend
 
 TOOTH_TF = parse_transfer_function("0.4:0,0.6:0.6,1:0.9")

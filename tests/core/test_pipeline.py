@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 
 from blender_viewsel.core import atoms, pipeline, settings
+from blender_viewsel.core.backend import VolumeFields
 from blender_viewsel.core.errors import ViewselError
 from blender_viewsel.core.pipeline import Progress, evaluate, run
 from blender_viewsel.core.settings import Settings
 from blender_viewsel.core.transfer_function import parse_transfer_function
 from blender_viewsel.core.view_sphere import from_directions, parse_sphere
 from blender_viewsel.core.volume import VolumeData, downsample
-from blender_viewsel.gpu.base import VolumeFields
 from blender_viewsel.gpu.numpy_backend import NumpyBackend
 
 RAMP = parse_transfer_function("ramp")

@@ -171,7 +171,7 @@ def test_settings_that_change_the_scores_are_named(volume, result):
 @pytest.mark.parametrize("view", [np.array([0.3, -0.5, 0.81]), Eye((0.3, -0.5, 0.81), 40.0)])
 def test_one_atom_for_the_whole_volume_sums_as_the_reference(view):
     """The scorer opens the backend with one atom: its mass is sigma, its sums those of the reference reduction."""
-    from blender_viewsel.gpu.base import VolumeFields, summarize
+    from blender_viewsel.core.backend import VolumeFields, summarize
 
     rng = np.random.default_rng(2)
     opacity = (rng.random((9, 13, 11)) ** 3).astype(np.float32)

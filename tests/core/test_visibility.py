@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from blender_viewsel.core.backend import VolumeFields, summarize
 from blender_viewsel.core.visibility import block_shape, sweep_geometry
-from blender_viewsel.gpu.base import VolumeFields, summarize
 from blender_viewsel.gpu.numpy_backend import NumpyBackend
 
 AXIS_DIRECTIONS = [(axis, sign) for axis in range(3) for sign in (1, -1)]

@@ -15,11 +15,11 @@ import pytest
 from test_parity import DIRECTIONS, SPACING, make_volume, random_samples
 
 from blender_viewsel.core import measures
+from blender_viewsel.core.backend import VolumeFields
 from blender_viewsel.core.progress import relay, run
 from blender_viewsel.core.view_sphere import tessellate
 from blender_viewsel.core.visibility import Eye, block_shape
 from blender_viewsel.gpu import numpy_backend, select_backend
-from blender_viewsel.gpu.base import VolumeFields
 from blender_viewsel.gpu.numpy_backend import NumpyBackend
 
 pytest.importorskip("numba")
@@ -203,7 +203,7 @@ _RUN = """
 import json, sys
 import numpy as np
 {before}
-from blender_viewsel.gpu.base import VolumeFields
+from blender_viewsel.core.backend import VolumeFields
 from blender_viewsel.gpu.numpy_backend import NumpyBackend, compiled_kernels
 opacity = np.full((6, 7, 8), 0.2, np.float32)
 backend = NumpyBackend()

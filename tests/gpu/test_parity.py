@@ -9,11 +9,11 @@ import sys
 import numpy as np
 import pytest
 
+from blender_viewsel.core.backend import VisibilityBackend, VolumeFields
 from blender_viewsel.core.errors import ViewselError
 from blender_viewsel.core.progress import run
 from blender_viewsel.core.visibility import block_shape
 from blender_viewsel.gpu import BACKENDS, FallbackBackend, NumpyBackend, VolumeTooLargeForGPU, select_backend
-from blender_viewsel.gpu.base import VisibilityBackend, VolumeFields
 
 # Every major axis and both signs, and oblique views whose look-back offsets reach past one texel.
 DIRECTIONS = [

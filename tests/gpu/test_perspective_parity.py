@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from test_parity import SPACING, _Flaky, make_volume
 
+from blender_viewsel.core.backend import VolumeFields
 from blender_viewsel.core.errors import ViewselError
 from blender_viewsel.core.visibility import Eye
 from blender_viewsel.gpu import NumpyBackend
-from blender_viewsel.gpu.base import VolumeFields
 
 SHAPE = (13, 17, 11)
 # Near and far, on every side, and one only past a face across its most parallel axis (z is level with it).

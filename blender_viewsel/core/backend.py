@@ -1,15 +1,18 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""The contract every visibility backend keeps.
+"""The contract every visibility backend keeps, and the backends' names: what the core asks of a backend.
 
-A backend is opened on one volume (``open(VolumeFields(...))``) and then streams, view by view, a
-``ViewSummary``: the sums the measures need, so that the full visibility volume need not leave it.
+The backends themselves live in ``blender_viewsel.gpu`` (``gpu.select_backend`` picks one); the core imports
+only this module. A backend is opened on one volume (``open(VolumeFields(...))``) and then streams, view by
+view, a ``ViewSummary``: the sums the measures need, so that the full visibility volume need not leave it.
 
 Required: ``name``, ``open``, ``visibility`` and ``summary``. Every optional capability has a default
 here, which a backend overrides where it can do better; callers never probe for one:
 
 - ``supports_samples`` (False): it reports u at single voxels (``VolumeFields.samples``).
 - ``supports_perspective`` (False): it takes a ``core.visibility.Eye`` (a camera at a finite distance, rays
-  meeting there) wherever it takes a direction; the pipeline scores perspective views on numpy otherwise.
+  meeting there) wherever it takes a direction; ``gpu.select_backend`` picks numpy for perspective otherwise.
+- ``host_bytes(shape)`` (0): the main memory it holds beside the run's own fields for a volume of ``shape``;
+  the memory check adds it.
 - ``max_resolution(block)`` (None, no limit): the longest axis it can hold; the pipeline scores a
   downsampled copy beyond it.
 - ``summaries(directions)`` (one ``summary`` after another): a batched sweep.
@@ -29,7 +32,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.measures import js_matrix_steps
+from .measures import js_matrix_steps
+from .visibility import block_shape
+
+# (name, label, what it is) of every backend, for the command line and the panel (``gpu`` starts them).
+BACKEND_CHOICES = (
+    ("auto", "Auto", "A GPU when there is a real one, else numpy"),
+    ("numpy", "CPU (numpy)", "On the CPU: compiled kernels (numba) where they load, else numpy, the reference"),
+    ("blender", "Blender GPU", "Blender's gpu module"),
+    ("moderngl", "ModernGL", "A standalone OpenGL context"),
+)
+BACKENDS = tuple(choice[0] for choice in BACKEND_CHOICES)
 
 
 @dataclass(frozen=True, eq=False)
@@ -130,6 +143,10 @@ class VisibilityBackend(ABC):
         """The longest axis this backend holds (with atom blocks of edge ``block``); None: no limit."""
         return None
 
+    def host_bytes(self, shape: tuple[int, int, int]) -> int:
+        """Bytes of main memory it holds for a volume of ``shape``, beyond the fields it is opened on."""
+        return 0
+
     def js_matrix_steps(self, probabilities: np.ndarray):
         """JS(i, j) in bits between the rows of ``probabilities`` (V, A), as a generator that yields the
         share done and returns the matrix (the form of ``core.measures.js_matrix_steps``, the default)."""
@@ -141,8 +158,6 @@ class VisibilityBackend(ABC):
 
 def summarize(visibility: np.ndarray, inverse_weight: np.ndarray, block: int) -> ViewSummary:
     """Reference reduction of a full visibility volume (what every backend must match)."""
-    from ..core.visibility import block_shape
-
     u = visibility.astype(np.float64) * inverse_weight
     positive = u > 0
     u_log_u = float(np.sum(u[positive] * np.log2(u[positive])))
