@@ -42,7 +42,8 @@ from blender_viewsel.core import measures  # noqa: E402
 from blender_viewsel.core.atoms import ViewMasses, plan_atoms  # noqa: E402
 from blender_viewsel.core.backend import VolumeFields  # noqa: E402
 from blender_viewsel.core.formats import read_volume  # noqa: E402
-from blender_viewsel.core.pipeline import prepare_fields, run  # noqa: E402
+from blender_viewsel.core.pipeline import run  # noqa: E402
+from blender_viewsel.core.preparation import prepare_fields  # noqa: E402
 from blender_viewsel.core.settings import Settings, default_atom_budget  # noqa: E402
 from blender_viewsel.core.transfer_function import parse_transfer_function  # noqa: E402
 from blender_viewsel.core.view_sphere import tessellate  # noqa: E402

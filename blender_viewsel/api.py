@@ -231,7 +231,7 @@ def evaluate(
         return _evaluate_on_cluster(volume, tf, sphere, settings, explore, importance, reading, backend, cluster,
                                     progress, log)  # fmt: skip
     from .core.pipeline import evaluate as pipeline_evaluate
-    from .core.pipeline import size_note
+    from .core.preparation import size_note
 
     settings.check(sphere.count)
     data = _volume(volume, reading)

@@ -39,7 +39,8 @@ from . import cluster_tasks as tasks
 from .cluster_tasks import Job, StepSource
 from .errors import USER_ERRORS, ViewselError
 from .options import Options, option
-from .pipeline import Outcome, PreparedRun, SingleVolume, ViewScores, assemble_result, check_js_time, measured_views
+from .pipeline import Outcome, ViewScores, assemble_result, measured_views
+from .preparation import PreparedRun, SingleVolume, check_js_time
 from .progress import Progress, relay
 from .result import Result
 from .settings import SeriesOptions, Settings

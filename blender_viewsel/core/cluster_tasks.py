@@ -26,7 +26,7 @@ import numpy as np
 from .atoms import AtomPlan, plan_atoms
 from .backend import ViewSummary, VisibilityBackend
 from .errors import ViewselError
-from .pipeline import PreparedRun, SingleVolume, check_memory, prepare, scored_copy, step_opacity
+from .preparation import PreparedRun, SingleVolume, check_memory, prepare, scored_copy, step_opacity
 from .progress import run
 from .result import Result
 from .settings import SeriesOptions, Settings
@@ -351,7 +351,7 @@ class Planned:
 
 @plain_errors
 def plan(job: Job, kept: KeptVoxels, budget: int, samples: bool) -> Planned:
-    """Plan the atoms as ``pipeline.prepare`` does, on the union of every step's kept voxels."""
+    """Plan the atoms as ``preparation.prepare`` does, on the union of every step's kept voxels."""
     counts = [kept.counts[step] for step in sorted(kept.counts)]
     mask = kept.mask()
     if not mask.any():

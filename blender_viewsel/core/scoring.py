@@ -23,6 +23,7 @@ import numpy as np
 from . import framing
 from .backend import VisibilityBackend
 from .errors import ViewselError
+from .preparation import PreparedRun, SingleVolume, check_memory, volume_radius
 from .progress import Progress
 from .result import Result, _clean
 from .settings import ExploreOptions, Settings
@@ -126,12 +127,10 @@ class ViewScorer:
     """
 
     def __init__(self, prepared, backend: VisibilityBackend, explore: ExploreOptions = ExploreOptions()):
-        """``prepared``: a ``pipeline.PreparedRun`` of one volume (its plan is not used)."""
+        """``prepared``: a ``preparation.PreparedRun`` of one volume (its plan is not used)."""
         provider = prepared.provider
         if len(provider.scored) != 1:
             raise ViewselError("views are scored one at a time on one volume, not a time series")
-        from .pipeline import volume_radius
-
         (volume,) = prepared.volumes(atoms=False)
         self.backend, self.explore = backend, explore
         self.fields = volume.fields
@@ -155,7 +154,7 @@ class ViewScorer:
         importance: VolumeData | None = None, explore: ExploreOptions = ExploreOptions(),
     ) -> Generator[Progress, None, ViewScorer]:  # fmt: skip
         """A scorer for ``volume`` (a generator: its progress, then the scorer)."""
-        from .pipeline import PreparedRun, SingleVolume, check_memory, perspective_backend
+        from .pipeline import perspective_backend
 
         settings.check_values()
         explore.check_values()

@@ -30,7 +30,8 @@ from .backend import VisibilityBackend
 from .errors import ViewselError
 from .noteworthiness import inverse_noteworthiness, noteworthiness, value_information
 from .path_search import angle_matrix, best_path, find_segments
-from .pipeline import FieldProvider, score_views, scored_copy, step_opacity
+from .pipeline import score_views
+from .preparation import FieldProvider, scored_copy, step_opacity
 from .progress import Progress
 from .result import BestFixed, PathStep, PathSummary, Result, Segment, SeriesSection, SeriesStep
 from .series import check_steps, frame_number

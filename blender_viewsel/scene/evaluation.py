@@ -99,7 +99,8 @@ class EvaluationJob(Job):
 
     def __init__(self, context, obj=None):
         from ..core.formats import read_importance
-        from ..core.pipeline import evaluate, size_note
+        from ..core.pipeline import evaluate
+        from ..core.preparation import size_note
         from ..gpu import select_backend
 
         props = context.scene.viewsel

@@ -10,7 +10,8 @@ import pytest
 from blender_viewsel.core.backend import VolumeFields
 from blender_viewsel.core.errors import ViewselError
 from blender_viewsel.core.formats import read_volume
-from blender_viewsel.core.pipeline import evaluate, run, volume_radius
+from blender_viewsel.core.pipeline import evaluate, run
+from blender_viewsel.core.preparation import volume_radius
 from blender_viewsel.core.settings import DEFAULT_CAMERA_DISTANCE, ExploreOptions, Settings
 from blender_viewsel.core.transfer_function import parse_transfer_function
 from blender_viewsel.core.view_sphere import parse_sphere
@@ -163,7 +164,7 @@ def test_each_view_is_scored_from_where_the_camera_stands(tooth):
     """The evaluation's view j is the Eye at distance R radii toward direction j."""
     sphere = parse_sphere("octahedron:1")
     result = _evaluate(tooth, sphere, ExploreOptions(projection="perspective", distance=3.0))
-    from blender_viewsel.core.pipeline import prepare_fields
+    from blender_viewsel.core.preparation import prepare_fields
 
     opacity, inverse = prepare_fields(tooth, TOOTH_TF, Settings())
     backend = NumpyBackend()

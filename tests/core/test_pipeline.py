@@ -10,7 +10,7 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from blender_viewsel.core import atoms, pipeline, settings
+from blender_viewsel.core import atoms, pipeline, preparation, settings
 from blender_viewsel.core.backend import VolumeFields
 from blender_viewsel.core.errors import ViewselError
 from blender_viewsel.core.pipeline import Progress, evaluate, run
@@ -76,7 +76,7 @@ def test_the_steps_called_one_by_one_give_the_result_of_evaluate(lopsided_result
     """The skeleton is pure steps: prepare, sweep, JS matrix, measures, Result; a prepared volume scores again."""
     volume = VolumeData(lopsided(), source="synthetic.npy")
     sphere, settings, backend = parse_sphere("octahedron:1"), Settings(partitions=3), NumpyBackend(threads=2)
-    prepared = run(pipeline.prepare(pipeline.SingleVolume(volume, RAMP, settings, backend), sphere, backend))
+    prepared = run(preparation.prepare(preparation.SingleVolume(volume, RAMP, settings, backend), sphere, backend))
     with backend:
         scores = run(pipeline.sweep_views(backend, prepared, sphere))
         js = run(pipeline.view_distances(backend, scores))
@@ -342,7 +342,7 @@ def test_memory_check_refuses_a_run_that_would_not_fit(monkeypatch):
     finally:
         tracemalloc.stop()
     available = int(peak * 0.6)
-    monkeypatch.setattr(pipeline, "_available_memory", lambda: available)
+    monkeypatch.setattr(preparation, "_available_memory", lambda: available)
     try:
         score(data, atom_budget=1 << 20)
     except ViewselError as error:
@@ -356,18 +356,18 @@ def test_memory_check_refuses_a_run_that_would_not_fit(monkeypatch):
 def test_memory_advice_is_enough(monkeypatch):
     """Following the suggested --max-resolution passes the same check."""
     volume = VolumeData(lopsided(64), source="big.npy")
-    monkeypatch.setattr(pipeline, "_available_memory", lambda: 20 << 20)
+    monkeypatch.setattr(preparation, "_available_memory", lambda: 20 << 20)
     with pytest.raises(ViewselError, match=r"--max-resolution \d+") as info:
-        pipeline.check_memory(volume.shape, 32, settings.MIN_DEFAULT_ATOMS, volume.source)
+        preparation.check_memory(volume.shape, 32, settings.MIN_DEFAULT_ATOMS, volume.source)
     assert "big.npy" in str(info.value)
     suggested = int(re.search(r"--max-resolution (\d+)", str(info.value)).group(1))
     assert 2 <= suggested < 64
-    pipeline.check_memory(downsample(volume, suggested).shape, 32, settings.MIN_DEFAULT_ATOMS, volume.source)
+    preparation.check_memory(downsample(volume, suggested).shape, 32, settings.MIN_DEFAULT_ATOMS, volume.source)
 
 
 def test_memory_check_passes_when_memory_is_unknown(monkeypatch):
-    monkeypatch.setattr(pipeline, "_available_memory", lambda: None)
-    pipeline.check_memory((4096, 4096, 4096), 128, settings.MIN_DEFAULT_ATOMS, "huge.npy")
+    monkeypatch.setattr(preparation, "_available_memory", lambda: None)
+    preparation.check_memory((4096, 4096, 4096), 128, settings.MIN_DEFAULT_ATOMS, "huge.npy")
 
 
 def test_nan_voxels_read_with_nan_as_zero_get_zero_opacity(tmp_path):
@@ -384,13 +384,13 @@ def test_nan_voxels_read_with_nan_as_zero_get_zero_opacity(tmp_path):
     volume = read_volume(path, nan_as_zero=True)
     assert any("0 opacity" in note for note in volume.notes)
     tf = parse_transfer_function("0:0.5,1:1")
-    opacity, inverse = pipeline.prepare_fields(volume, tf, Settings())
+    opacity, inverse = preparation.prepare_fields(volume, tf, Settings())
     assert np.all(opacity[holes] == 0), f"NaN voxels got opacity {np.unique(opacity[holes])}"
     assert np.all(inverse[holes] == 0)
 
 
 def _js(data, plan, directions, tf):
-    opacity, inverse = pipeline.prepare_fields(VolumeData(data), tf, Settings())
+    opacity, inverse = preparation.prepare_fields(VolumeData(data), tf, Settings())
     with NumpyBackend(threads=2) as backend:
         backend.open(VolumeFields(opacity, (1.0, 1.0, 1.0), inverse, plan.block, plan.samples, plan.kept_blocks))
         summaries = list(backend.summaries(directions))
@@ -409,7 +409,7 @@ def test_sampled_merging_loss_brings_block_js_close_to_exact_and_says_how_close(
     data = lopsided(48)
     tf = parse_transfer_function("0.02:0,0.3:0.3,1:0.9")
     directions = parse_sphere("octahedron:1").directions
-    _, inverse = pipeline.prepare_fields(VolumeData(data), tf, Settings())
+    _, inverse = preparation.prepare_fields(VolumeData(data), tf, Settings())
     kept = int((inverse > 0).sum())
     exact_plan = atoms.plan_atoms(inverse, kept)
     corrected_plan = atoms.plan_atoms(inverse, kept // 3)

@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 
 from blender_viewsel.cli import main
-from blender_viewsel.core import framing, pipeline, scoring
+from blender_viewsel.core import framing, preparation, scoring
 from blender_viewsel.core.errors import ViewselError
-from blender_viewsel.core.pipeline import evaluate, run, volume_radius
+from blender_viewsel.core.pipeline import evaluate, run
+from blender_viewsel.core.preparation import volume_radius
 from blender_viewsel.core.result import Result
 from blender_viewsel.core.settings import DEFAULT_CAMERA_DISTANCE, ExploreOptions, Settings
 from blender_viewsel.core.transfer_function import parse_transfer_function
@@ -116,8 +117,8 @@ def _entropy(u):
 
 def test_repeated_scores_skip_the_preparation(volume, result, monkeypatch):
     calls = []
-    prepare_fields = pipeline.prepare_fields
-    monkeypatch.setattr(pipeline, "prepare_fields", lambda *a, **k: calls.append(1) or prepare_fields(*a, **k))
+    prepare_fields = preparation.prepare_fields
+    monkeypatch.setattr(preparation, "prepare_fields", lambda *a, **k: calls.append(1) or prepare_fields(*a, **k))
     with scorer_of(volume, PERSPECTIVE) as scorer:
         for view in result.views[:6]:
             scorer.score(view.direction)
