@@ -181,10 +181,11 @@ def _importance(importance, volume: VolumeData, reading: ReadingOptions):
     return read_importance(importance, volume, **_read_keywords(reading))
 
 
-def _backend(name: str, log: Log):
+def _backend(name: str, log: Log, perspective: bool = False):
+    """The backend ``name`` asks for (one that sees in perspective where ``perspective``), its reason logged."""
     from .gpu import select_backend
 
-    backend, reason = select_backend(name, log=log)
+    backend, reason = select_backend(name, perspective=perspective, log=log)
     log(f"backend: {reason}")
     return backend
 
@@ -238,7 +239,7 @@ def evaluate(
     weights = _importance(importance, data, reading)
     if (note := size_note(data.shape, settings)) is not None:
         log(f"note: {note}")
-    run = pipeline_evaluate(data, tf, sphere, _backend(backend, log), settings, weights, explore)
+    run = pipeline_evaluate(data, tf, sphere, _backend(backend, log, explore.perspective), settings, weights, explore)
     return drain(run, progress)
 
 
@@ -374,7 +375,8 @@ def score(
     tf = transfer_function(tf, tf_range)
     data = _volume(volume, reading)
     weights = _importance(importance, data, reading)
-    with run(scoring.ViewScorer.prepare(data, tf, settings, _backend(backend, log), weights, explore)) as scorer:
+    scorer = scoring.ViewScorer.prepare(data, tf, settings, _backend(backend, log, perspective=True), weights, explore)
+    with run(scorer) as scorer:
         if against is not None and (differences := scorer.setting_differences(against)):
             raise ViewselError(f"evaluated with other settings: {'; '.join(differences)}", against_file)
         if isinstance(view, scoring.Aim):  # aimed at the volume's centre, known only now

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import ViewselError
 from .measures import js_matrix_steps
 from .visibility import block_shape
 
@@ -154,6 +155,13 @@ class VisibilityBackend(ABC):
 
     def close(self) -> None:  # noqa: B027 - optional hook, most backends free things here
         """Free what ``open`` allocated; safe to call twice."""
+
+
+def check_perspective(backend: VisibilityBackend, perspective: bool) -> None:
+    """Refuse a backend that cannot see the perspective views asked of it (a caller's mistake: ``gpu.select_backend``
+    with ``perspective`` picks one that can)."""
+    if perspective and not backend.supports_perspective:
+        raise ViewselError(f"the {backend.name} backend has no perspective visibility; choose the numpy backend")
 
 
 def summarize(visibility: np.ndarray, inverse_weight: np.ndarray, block: int) -> ViewSummary:

@@ -326,7 +326,7 @@ def kept_voxels(job: Job, value_range, index: int, previous: StepSource | None, 
     """The voxels step ``index`` keeps (given the step before it), as bits."""
     provider = OneStep(job, value_range, previous, current)
     (scored,) = provider.scored
-    check_memory(scored.shape, job.sphere.count, provider.budget(), scored.source)
+    check_memory(scored.shape, job.sphere.count, provider.budget(), scored.source, CACHE.backend(job))
     ((_, inverse),) = provider.fields()
     kept = inverse > 0
     return KeptVoxels({index: int(np.count_nonzero(kept))}, np.packbits(kept.ravel()), kept.shape)

@@ -29,7 +29,7 @@ import numpy as np
 
 from . import measures
 from .atoms import SummedMasses
-from .backend import VisibilityBackend
+from .backend import VisibilityBackend, check_perspective
 from .partition import Partition, partition_views
 from .preparation import FieldProvider, PreparedRun, SingleVolume, prepare, volume_radius
 from .progress import Progress, relay, run  # noqa: F401 - run drains evaluate(): part of this API
@@ -236,18 +236,6 @@ def score_views(
     return result
 
 
-def perspective_backend(backend: VisibilityBackend, explore: ExploreOptions, log) -> VisibilityBackend:
-    """The backend, or numpy where it cannot see in perspective (``log`` gets the one-line note; the backend
-    handed over is closed)."""
-    if not explore.perspective or backend.supports_perspective:
-        return backend
-    from ..gpu.numpy_backend import NumpyBackend
-
-    log(f"the {backend.name} backend has no perspective visibility: numpy scores the views")
-    backend.close()
-    return NumpyBackend()
-
-
 def evaluate(
     volume: VolumeData,
     tf: TransferFunction,
@@ -257,13 +245,13 @@ def evaluate(
     importance: VolumeData | None = None,
     explore: ExploreOptions = ExploreOptions(),
 ) -> Generator[Progress, None, Result]:
-    """Score every view of ``sphere``; see the module docstring for how to drive it."""
+    """Score every view of ``sphere``; see the module docstring for how to drive it.
+
+    ``backend`` must see in perspective where ``explore`` asks for it (``gpu.select_backend(perspective=True)``).
+    """
     started = time.perf_counter()
     settings.check(sphere.count)
     explore.check_values()
-    notes: list[str] = []
-    backend = perspective_backend(backend, explore, notes.append)
+    check_perspective(backend, explore.perspective)
     provider = SingleVolume(volume, tf, settings, backend, importance)
-    result = yield from score_views(provider, sphere, backend, started, explore)
-    result.notes[:0] = notes
-    return result
+    return (yield from score_views(provider, sphere, backend, started, explore))

@@ -16,7 +16,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..gpu.numpy_backend import LAYOUT_CACHE_BYTES
 from .atoms import AtomPlan, SummedMasses, ViewMasses, plan_atoms
 from .backend import VisibilityBackend, VolumeFields
 from .errors import ViewselError
@@ -32,11 +31,9 @@ from .visibility import rescaled_opacity
 from .volume import VolumeData, downsample
 
 # Bytes of working memory per voxel: the float32 fields a run holds (data, opacity, 1/W, log transmittance),
-# those alive while they are made (information, noteworthiness), the kept mask; and the numpy backend's
-# per-axis copies (log transmittance and 1/W, rows padded: 8 bytes), of three axes, or of the axis swept and
-# the next where three would not fit its cache (``LAYOUT_CACHE_BYTES``).
+# those alive while they are made (information, noteworthiness), the kept mask. The backend's own copies are
+# its to tell (``VisibilityBackend.host_bytes``).
 _BYTES_PER_VOXEL = 4 * 6 + 1
-_BYTES_PER_VOXEL_AND_AXIS = 4 * 2
 # Per atom and view: the float32 masses, and the summaries of the views in flight.
 _BYTES_PER_ATOM_AND_VIEW = 4 * 2
 # Seconds per atom and pair of views of the numpy JS matrix on a slow CPU core, to refuse runs that
@@ -48,18 +45,17 @@ MAX_JS_SECONDS = 600  # ten minutes of view distances is the most a run may ask 
 # ----------------------------------------------------------------------------- what a run can afford
 
 
-def check_memory(shape: tuple[int, int, int], views: int, budget: int, source: str) -> None:
-    """Refuse a volume that cannot fit, and say what --max-resolution would."""
+def check_memory(shape: tuple[int, int, int], views: int, budget: int, source: str, backend: VisibilityBackend) -> None:
+    """Refuse a volume that cannot fit (with what ``backend`` holds of it), and say what --max-resolution would."""
     available = _available_memory()
     if available is None:
         return
-    voxels = int(np.prod(shape))
-    needed = _needed_memory(voxels, views, budget)
+    needed = _needed_memory(shape, views, budget, backend)
     if needed <= available:
         return
     # The longest axis that fits, shrunk as ``downsample`` shrinks the volume to it.
     edge = max(shape)
-    while edge > 2 and _needed_memory(_downsampled_voxels(shape, edge), views, budget) > available:
+    while edge > 2 and _needed_memory(_downsampled_shape(shape, edge), views, budget, backend) > available:
         edge = min(edge - 1, int(edge * 0.95))
     if edge <= 2:
         option, advice = "atom_budget", f"try a smaller {OPTION_MARK} (now {budget}) or fewer views (now {views})"
@@ -82,7 +78,7 @@ def size_note(shape: tuple[int, int, int], settings: Settings) -> OptionError | 
     """
     if settings.max_resolution is not None or int(np.prod(shape)) <= LARGE_VOXELS:
         return None
-    smaller = _downsampled_voxels(shape, 256)
+    smaller = int(np.prod(_downsampled_shape(shape, 256)))
     return OptionError(
         Settings.described_option("max_resolution"),
         f"{'x'.join(map(str, shape))} is {int(np.prod(shape)) / 1e6:.0f}M voxels, scored whole: expect a minute or "
@@ -90,14 +86,14 @@ def size_note(shape: tuple[int, int, int], settings: Settings) -> OptionError | 
     )
 
 
-def _downsampled_voxels(shape, edge: int) -> int:
-    return int(np.prod([max(1, round(n * edge / max(shape))) for n in shape]))
+def _downsampled_shape(shape, edge: int) -> tuple[int, int, int]:
+    return tuple(max(1, round(n * edge / max(shape))) for n in shape)
 
 
-def _needed_memory(voxels: int, views: int, budget: int) -> int:
-    axes = 3 if 3 * _BYTES_PER_VOXEL_AND_AXIS * voxels <= LAYOUT_CACHE_BYTES else 2
-    per_voxel = _BYTES_PER_VOXEL + axes * _BYTES_PER_VOXEL_AND_AXIS
-    return voxels * per_voxel + views * min(budget, voxels) * _BYTES_PER_ATOM_AND_VIEW
+def _needed_memory(shape, views: int, budget: int, backend: VisibilityBackend) -> int:
+    voxels = int(np.prod(shape))
+    own = voxels * _BYTES_PER_VOXEL + views * min(budget, voxels) * _BYTES_PER_ATOM_AND_VIEW
+    return own + backend.host_bytes(shape)
 
 
 def check_js_time(views: int, atoms: int) -> None:
@@ -291,7 +287,7 @@ def prepare(
     steps, so that masses add up over time)."""
     budget = provider.budget()
     first = provider.scored[0]
-    check_memory(first.shape, sphere.count, budget, first.source)
+    check_memory(first.shape, sphere.count, budget, first.source, backend)
     yield Progress(0.0, "transfer function and noteworthiness")
     ever_kept = np.zeros(first.shape, dtype=bool)
     kept_counts = []

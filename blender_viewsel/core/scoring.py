@@ -21,7 +21,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from . import framing
-from .backend import VisibilityBackend
+from .backend import VisibilityBackend, check_perspective
 from .errors import ViewselError
 from .preparation import PreparedRun, SingleVolume, check_memory, volume_radius
 from .progress import Progress
@@ -154,13 +154,11 @@ class ViewScorer:
         importance: VolumeData | None = None, explore: ExploreOptions = ExploreOptions(),
     ) -> Generator[Progress, None, ViewScorer]:  # fmt: skip
         """A scorer for ``volume`` (a generator: its progress, then the scorer)."""
-        from .pipeline import perspective_backend
-
         settings.check_values()
         explore.check_values()
-        backend = perspective_backend(backend, ExploreOptions(projection="perspective"), lambda note: None)
+        check_perspective(backend, True)  # a camera sees in perspective
         provider = SingleVolume(volume, tf, settings, backend, importance)
-        check_memory(provider.scored[0].shape, 1, 1, volume.source)
+        check_memory(provider.scored[0].shape, 1, 1, volume.source, backend)
         yield Progress(0.0, "transfer function and noteworthiness")
         (_, inverse), = provider.fields()  # fmt: skip
         kept = int(np.count_nonzero(inverse))

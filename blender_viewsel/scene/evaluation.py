@@ -120,7 +120,7 @@ class EvaluationJob(Job):
         )
         with options_named_as_shown():
             explore.check_values()
-        backend, reason = select_backend(backend_name, log=warnings.append)
+        backend, reason = select_backend(backend_name, perspective=explore.perspective, log=warnings.append)
         generator = evaluate(data, tf, sphere, backend, settings, importance, explore)
         super().__init__(generator, store_result, obj, warnings, reason)
 

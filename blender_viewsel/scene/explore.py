@@ -139,7 +139,7 @@ def scorer_for(scene, obj, explore: ExploreOptions = ExploreOptions()) -> scorin
     release_scorer()
     data = volume.read_object_volume(obj)
     importance = read_importance(bpy.path.abspath(props.importance_path), data) if props.importance_path else None
-    backend, _ = select_backend(backend_name, log=lambda message: None)
+    backend, _ = select_backend(backend_name, perspective=True, log=lambda message: None)
     scorer = run(scoring.ViewScorer.prepare(data, tf, settings, backend, importance, explore))
     _HELD.update(key=key, scorer=scorer)
     return scorer

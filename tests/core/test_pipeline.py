@@ -358,16 +358,18 @@ def test_memory_advice_is_enough(monkeypatch):
     volume = VolumeData(lopsided(64), source="big.npy")
     monkeypatch.setattr(preparation, "_available_memory", lambda: 20 << 20)
     with pytest.raises(ViewselError, match=r"--max-resolution \d+") as info:
-        preparation.check_memory(volume.shape, 32, settings.MIN_DEFAULT_ATOMS, volume.source)
+        preparation.check_memory(volume.shape, 32, settings.MIN_DEFAULT_ATOMS, volume.source, NumpyBackend())
     assert "big.npy" in str(info.value)
     suggested = int(re.search(r"--max-resolution (\d+)", str(info.value)).group(1))
     assert 2 <= suggested < 64
-    preparation.check_memory(downsample(volume, suggested).shape, 32, settings.MIN_DEFAULT_ATOMS, volume.source)
+    preparation.check_memory(
+        downsample(volume, suggested).shape, 32, settings.MIN_DEFAULT_ATOMS, volume.source, NumpyBackend()
+    )
 
 
 def test_memory_check_passes_when_memory_is_unknown(monkeypatch):
     monkeypatch.setattr(preparation, "_available_memory", lambda: None)
-    preparation.check_memory((4096, 4096, 4096), 128, settings.MIN_DEFAULT_ATOMS, "huge.npy")
+    preparation.check_memory((4096, 4096, 4096), 128, settings.MIN_DEFAULT_ATOMS, "huge.npy", NumpyBackend())
 
 
 def test_nan_voxels_read_with_nan_as_zero_get_zero_opacity(tmp_path):
@@ -538,3 +540,20 @@ def test_views_come_back_to_their_places_in_any_sweep_order():
         reordered = run(evaluate(volume, RAMP, sphere, backend, Settings(partitions=3)))
         np.testing.assert_allclose([v.entropy for v in reordered.views], [v.entropy for v in plain.views], atol=1e-6)
         assert reordered.representatives == plain.representatives
+
+
+def test_memory_check_adds_what_the_backend_holds(monkeypatch):
+    """The run's fields are the core's to count, the backend's copies the backend's (``host_bytes``)."""
+    from blender_viewsel.gpu import FallbackBackend
+
+    class Holding(NumpyBackend):
+        def host_bytes(self, shape):
+            return 1 << 40
+
+    monkeypatch.setattr(preparation, "_available_memory", lambda: 1 << 30)
+    preparation.check_memory((32, 32, 32), 32, 64, "small.npy", NumpyBackend())
+    with pytest.raises(ViewselError, match="volume 32x32x32 needs about 1024.0 GiB"):
+        preparation.check_memory((32, 32, 32), 32, 64, "small.npy", Holding())
+    # A GPU backend may hand the run to numpy: its share is at least numpy's.
+    assert FallbackBackend(Holding()).host_bytes((8, 8, 8)) == 1 << 40
+    assert NumpyBackend().host_bytes((8, 8, 8)) == 3 * 8 * 8**3

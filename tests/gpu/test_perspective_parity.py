@@ -57,7 +57,21 @@ def test_a_camera_inside_the_box_is_refused_on_the_gpu_too(gl_backend):
         gl_backend.visibility(Eye((0.0, 0.0, 1.0), 2.0))
 
 
-def test_a_backend_without_perspective_hands_the_run_to_numpy_with_a_note():
+def test_select_backend_hands_perspective_views_to_numpy_where_the_backend_cannot(monkeypatch):
+    from blender_viewsel import gpu
+
+    flaky = _Flaky(good=1000)
+    monkeypatch.setattr(gpu, "_GPU_STARTERS", {"moderngl": lambda asked: flaky})
+    warnings = []
+    backend, reason = gpu.select_backend("moderngl", perspective=True, log=warnings.append)
+    assert backend.name == "numpy" and flaky.closed
+    note = "the flaky backend has no perspective visibility: numpy scores the views"
+    assert reason.endswith(note) and warnings == [f"warning: {note}"]
+    kept, _ = gpu.select_backend("moderngl", log=warnings.append)  # orthographic: it stays
+    assert kept.name == "flaky"
+
+
+def test_the_core_refuses_perspective_views_of_a_backend_that_cannot_see_them():
     from blender_viewsel.core.pipeline import evaluate, run
     from blender_viewsel.core.settings import ExploreOptions, Settings
     from blender_viewsel.core.transfer_function import parse_transfer_function
@@ -65,10 +79,8 @@ def test_a_backend_without_perspective_hands_the_run_to_numpy_with_a_note():
     from blender_viewsel.core.volume import VolumeData
 
     opacity, _ = make_volume((8, 9, 10))
-    flaky = _Flaky(good=1000)
     explore = ExploreOptions(projection="perspective")
     volume = VolumeData(opacity, source="random.npy")
     tf, sphere = parse_transfer_function("ramp"), parse_sphere("octahedron:1")
-    result = run(evaluate(volume, tf, sphere, flaky, Settings(partitions=2), explore=explore))
-    assert result.backend == "numpy" and flaky.closed
-    assert result.notes[0] == "the flaky backend has no perspective visibility: numpy scores the views"
+    with pytest.raises(ViewselError, match="the flaky backend has no perspective visibility"):
+        run(evaluate(volume, tf, sphere, _Flaky(good=1000), Settings(partitions=2), explore=explore))
