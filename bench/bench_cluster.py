@@ -29,11 +29,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench_timevarying import moving_blobs  # noqa: E402
 
-from blender_viewsel.core import cluster, series, timevarying  # noqa: E402
+from blender_viewsel.core import series, timevarying  # noqa: E402
 from blender_viewsel.core.pipeline import run  # noqa: E402
 from blender_viewsel.core.transfer_function import parse_transfer_function  # noqa: E402
 from blender_viewsel.core.view_sphere import sphere_for_view_count  # noqa: E402
 from blender_viewsel.gpu import NumpyBackend  # noqa: E402
+from blender_viewsel.runs import cluster  # noqa: E402
 
 TF = parse_transfer_function("tent:0.5")
 

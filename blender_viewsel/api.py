@@ -27,7 +27,6 @@ import functools
 from collections.abc import Callable
 from pathlib import Path
 
-from .core.cluster import ClusterOptions
 from .core.errors import ViewselError
 from .core.result import Result
 from .core.scoring import Aim, Camera
@@ -40,6 +39,7 @@ from .core.settings import (
     TourOptions,
 )
 from .core.volume import VolumeData
+from .runs.cluster import ClusterOptions
 
 __all__ = [
     "ViewselError",
@@ -246,8 +246,8 @@ def evaluate(
 def _evaluate_on_cluster(volume, tf, sphere, settings, explore, importance, reading, backend, cluster,
                          progress, log) -> Result:  # fmt: skip
     """One volume on the cluster: its workers read it (``read_volume``, as here) and its importance themselves."""
-    from .core import cluster as on_cluster
     from .core.formats import read_importance
+    from .runs import cluster as on_cluster
 
     if explore.perspective or explore.refine:
         what = "perspective projection" if explore.perspective else "refinement"
@@ -262,7 +262,7 @@ def _evaluate_on_cluster(volume, tf, sphere, settings, explore, importance, read
 
 def _connected(cluster, backend: str, log: Log):
     """The Dask cluster ``cluster`` names (a scheduler address, or ``ClusterOptions``); None: no cluster."""
-    from .core.cluster import connected
+    from .runs.cluster import connected
 
     if not cluster:
         return contextlib.nullcontext()
@@ -290,9 +290,9 @@ def evaluate_series(
     ``sources``: the step files in order, one folder of them, a numbered file (its numbered siblings come
     along), a 4D file or a NetCDF file, or a list of ``VolumeData`` steps on one grid.
     """
-    from .core import cluster as on_cluster
     from .core import series as steps_of
     from .core.timevarying import evaluate_series as timevarying_evaluate
+    from .runs import cluster as on_cluster
 
     tf, sphere = transfer_function(tf, tf_range), view_sphere(views)
     settings.check(sphere.count)
@@ -330,8 +330,8 @@ def evaluate_batch(
     ``json``, and ``result`` (None when it failed) or ``error`` (its one-line message)."""
     from dataclasses import asdict
 
-    from .core import batch
     from .core.paths import check_output
+    from .runs import batch
 
     tf, sphere = transfer_function(tf, tf_range), view_sphere(views)
     settings.check(sphere.count)

@@ -225,7 +225,7 @@ def evaluate_command(args, log=print) -> int:
 
 def _cluster(args):
     """The ``ClusterOptions`` of ``--scheduler``, or None without it."""
-    from .core.cluster import ClusterOptions
+    from .runs.cluster import ClusterOptions
 
     return ClusterOptions.from_options(args) if args.scheduler else None
 
@@ -602,7 +602,7 @@ def _write_score(args, score, comparison) -> None:
 
 
 def _cluster_arguments(parser) -> None:
-    from .core.cluster import ClusterOptions
+    from .runs.cluster import ClusterOptions
 
     add_options(parser.add_argument_group("cluster (needs dask[distributed])"), *ClusterOptions.described())
 
@@ -630,8 +630,8 @@ def _batch_parser(commands) -> None:
 def batch_command(args, log=print) -> int:
     """``evaluate-batch``: a Result per volume, the summary table on stdout and in ``--out``; 2 if any failed."""
     from . import api
-    from .core import batch
     from .core.settings import ReadingOptions, Settings
+    from .runs import batch
 
     api.transfer_function(args.tf, args.tf_range)  # a bad --tf before the views
     sphere = load_sphere(args)

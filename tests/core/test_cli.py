@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from blender_viewsel import cli
-from blender_viewsel.core import pipeline
+from blender_viewsel.core import preparation
 
 REPO = Path(__file__).resolve().parents[2]
 TOOTH = REPO / "data" / "tooth.nrrd"
@@ -247,7 +247,7 @@ def test_raw_of_the_right_size_runs(capsys, tmp_path):
 
 
 def test_not_enough_memory_suggests_max_resolution(capsys, volume, monkeypatch):
-    monkeypatch.setattr(pipeline, "_available_memory", lambda: 1 << 17)
+    monkeypatch.setattr(preparation, "_available_memory", lambda: 1 << 17)
     code, _, err = evaluate(capsys, volume, "--sphere", "octahedron:0", "--partitions", "2", *FAST)
     line = assert_one_line_error(code, err, "blob.npy", "--max-resolution")
     assert re.search(r"--max-resolution \d+", line)

@@ -24,8 +24,7 @@ import pytest
 distributed = pytest.importorskip("distributed")
 
 from blender_viewsel import cli  # noqa: E402
-from blender_viewsel.core import cluster, measures, series, timevarying  # noqa: E402
-from blender_viewsel.core.cluster_tasks import StepSource  # noqa: E402
+from blender_viewsel.core import measures, series, timevarying  # noqa: E402
 from blender_viewsel.core.errors import ViewselError  # noqa: E402
 from blender_viewsel.core.formats import read_volume  # noqa: E402
 from blender_viewsel.core.pipeline import evaluate, run  # noqa: E402
@@ -33,6 +32,8 @@ from blender_viewsel.core.settings import SeriesOptions, Settings  # noqa: E402
 from blender_viewsel.core.transfer_function import parse_transfer_function  # noqa: E402
 from blender_viewsel.core.view_sphere import parse_sphere  # noqa: E402
 from blender_viewsel.gpu import NumpyBackend, VolumeFields  # noqa: E402
+from blender_viewsel.runs import cluster  # noqa: E402
+from blender_viewsel.runs.cluster_tasks import StepSource  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "data"

@@ -5,7 +5,7 @@ Every volume file of the folder is one volume (numbered siblings are not a serie
 same reading options. Each Result goes to ``OUT/<file name>.json`` as soon as it is done (written whole,
 never half a file), and ``OUT/summary.tsv`` lists every volume, with the error of those that failed;
 a volume that fails does not stop the others. On one machine the volumes run one after another; on a
-Dask cluster (``core.cluster``) each is one task, evaluated whole on a worker.
+Dask cluster (``runs.cluster``) each is one task, evaluated whole on a worker.
 """
 
 from __future__ import annotations
@@ -17,13 +17,13 @@ from collections.abc import Callable, Generator
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import USER_ERRORS, ViewselError, user_error
-from .paths import file_status, os_error, user_path, write_atomically
-from .progress import Progress, relay
-from .result import Result
-from .settings import Settings
-from .transfer_function import TransferFunction
-from .view_sphere import ViewSphere
+from ..core.errors import USER_ERRORS, ViewselError, user_error
+from ..core.paths import file_status, os_error, user_path, write_atomically
+from ..core.progress import Progress, relay
+from ..core.result import Result
+from ..core.settings import Settings
+from ..core.transfer_function import TransferFunction
+from ..core.view_sphere import ViewSphere
 
 SUMMARY = "summary.tsv"
 COLUMNS = ("volume", "status", "shape", "views", "best", "entropy", "direction", "representatives", "seconds")
@@ -60,8 +60,8 @@ class BatchEntry:
 
 def batch_files(folder) -> list[Path]:
     """The volume files of ``folder`` (regular files with a readable extension), in natural order."""
-    from . import formats
-    from .series import natural_key
+    from ..core import formats
+    from ..core.series import natural_key
 
     folder = user_path(folder)
     status = file_status(folder)
@@ -99,7 +99,7 @@ def evaluate_batch(
 
     ``cluster``: a ``cluster.Cluster`` to run on (one task per volume), else here one after another.
     """
-    from .formats import read_volume
+    from ..core.formats import read_volume
 
     settings.check(sphere.count)
     folder = user_path(out)
@@ -125,8 +125,8 @@ def evaluate_batch(
 
 
 def _one_by_one(readers, tf, sphere, settings, backend_name, finished, log) -> Generator[Progress, None, None]:
+    from ..core.pipeline import evaluate
     from ..gpu import select_backend
-    from .pipeline import evaluate
 
     backend, reason = select_backend(backend_name, log=log)
     log(f"backend: {reason}")

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""What the workers of a Dask cluster run for ``core.cluster``: each task redoes one part of a local run.
+"""What the workers of a Dask cluster run for ``runs.cluster``: each task redoes one part of a local run.
 
 Workers read the files themselves, from the path the client gave (a file system every machine shares);
 what travels back is small: a step's facts (its grid, names, value range), its kept voxels as bits, or
@@ -23,17 +23,17 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .atoms import AtomPlan, plan_atoms
-from .backend import ViewSummary, VisibilityBackend
-from .errors import ViewselError
-from .preparation import PreparedRun, SingleVolume, check_memory, prepare, scored_copy, step_opacity
-from .progress import run
-from .result import Result
-from .settings import SeriesOptions, Settings
-from .timevarying import VolumeSeries, conditional_fields
-from .transfer_function import TransferFunction
-from .view_sphere import ViewSphere
-from .volume import VolumeData
+from ..core.atoms import AtomPlan, plan_atoms
+from ..core.backend import ViewSummary, VisibilityBackend
+from ..core.errors import ViewselError
+from ..core.preparation import PreparedRun, SingleVolume, check_memory, prepare, scored_copy, step_opacity
+from ..core.progress import run
+from ..core.result import Result
+from ..core.settings import SeriesOptions, Settings
+from ..core.timevarying import VolumeSeries, conditional_fields
+from ..core.transfer_function import TransferFunction
+from ..core.view_sphere import ViewSphere
+from ..core.volume import VolumeData
 
 RECENT_READS = 3  # volumes a worker keeps read: a step's task reads the step before it, which the last one read
 
@@ -71,8 +71,8 @@ class StepSource:
 
     def read(self) -> list[VolumeData]:
         """The volumes one read of this source gives: one, or every step of a whole-series file."""
-        from . import series
-        from .formats import read_volume
+        from ..core import series
+        from ..core.formats import read_volume
 
         if self.whole:
             return series.read_series(self.path, **dict(self.reading))
@@ -405,7 +405,7 @@ def js_part(job: Job, probabilities: np.ndarray) -> np.ndarray:
 @plain_errors
 def evaluate_whole(job: Job, read) -> Result:
     """One volume evaluated whole on this worker, as a local run would (for a batch of volumes)."""
-    from .pipeline import evaluate
+    from ..core.pipeline import evaluate
 
     with CACHE.backend(job) as backend:
         return run(evaluate(read(), job.tf, job.sphere, backend, job.settings))

@@ -35,17 +35,17 @@ from dataclasses import dataclass, field, fields, is_dataclass
 
 import numpy as np
 
+from ..core.errors import USER_ERRORS, ViewselError
+from ..core.options import Options, option
+from ..core.pipeline import Outcome, ViewScores, assemble_result, measured_views
+from ..core.preparation import PreparedRun, SingleVolume, check_js_time
+from ..core.progress import Progress, relay
+from ..core.result import Result
+from ..core.settings import SeriesOptions, Settings
+from ..core.transfer_function import TransferFunction
+from ..core.view_sphere import ViewSphere
 from . import cluster_tasks as tasks
 from .cluster_tasks import Job, StepSource
-from .errors import USER_ERRORS, ViewselError
-from .options import Options, option
-from .pipeline import Outcome, ViewScores, assemble_result, measured_views
-from .preparation import PreparedRun, SingleVolume, check_js_time
-from .progress import Progress, relay
-from .result import Result
-from .settings import SeriesOptions, Settings
-from .transfer_function import TransferFunction
-from .view_sphere import ViewSphere
 
 INSTALL = "pip install 'dask[distributed]'"
 DEFAULT_TIMEOUT = 10.0
@@ -395,7 +395,7 @@ def view_groups(order: np.ndarray, directions: np.ndarray, spacing, parts: int) 
     batches), and its float32 sums depend on which views share a batch: a cut elsewhere would change the
     last bits of some views' sums.
     """
-    from .visibility import sweep_geometry
+    from ..core.visibility import sweep_geometry
 
     sides = [(g.axis, g.reverse) for g in (sweep_geometry(directions[v], spacing) for v in order)]
     cuts = [k for k in range(1, len(order)) if sides[k] != sides[k - 1]] + [len(order)]
@@ -438,8 +438,8 @@ def evaluate_series(
     backend: str = "numpy",
 ) -> Generator[Progress, None, Result]:
     """``timevarying.evaluate_series`` on the cluster, over the steps ``series_sources`` found."""
-    from .series import check_steps
-    from .timevarying import VolumeSeries
+    from ..core.series import check_steps
+    from ..core.timevarying import VolumeSeries
 
     started = time.perf_counter()
     settings.check(sphere.count)
@@ -572,7 +572,7 @@ def series_sources(paths, **reading) -> list[StepSource]:
 
     A file that holds a whole series (NetCDF) stands for all its steps until a worker has read it.
     """
-    from . import series
+    from ..core import series
 
     kw = tuple(sorted(reading.items()))
     return [StepSource(str(f.path), f.step, f.whole, kw) for f in series.series_files(paths)]
