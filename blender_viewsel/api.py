@@ -449,13 +449,13 @@ def _register() -> None:
 
 def _in_scene(call):
     """A scene call: the add-on registered for it, and on failure the file as it was (what the call made removed,
-    the selection put back: ``ops.common.kept_on_error``, as the operators do)."""
+    the selection put back: ``scene.rollback.kept_on_error``, as the operators do)."""
 
     @functools.wraps(call)
     def wrapper(*args, **kwargs):
         import bpy
 
-        from .ops.common import kept_on_error
+        from .scene.rollback import kept_on_error
 
         _register()
         with kept_on_error(bpy.context):
@@ -516,15 +516,15 @@ def evaluate_object(obj=None, *, progress: Progress | None = None) -> Result:
 @_in_scene
 def store_result(result: Result, obj, scene=None) -> None:
     """Keep ``result`` (of the file ``obj`` shows, from ``evaluate``) on the scene, as ``evaluate_object`` does."""
-    from .scene import evaluation
+    from .scene import stored
 
-    evaluation.store_result(_scene(scene), obj, result)
+    stored.store_result(_scene(scene), obj, result)
 
 
 def _scored(scene):
-    from .scene import evaluation
+    from .scene import stored
 
-    return evaluation.scored_volume(scene)
+    return stored.scored_volume(scene)
 
 
 @_in_scene

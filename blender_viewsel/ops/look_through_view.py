@@ -19,11 +19,11 @@ class VIEWSEL_OT_look_through_view(bpy.types.Operator):
     @reports_errors
     def execute(self, context):
         from ..core.errors import ViewselError
-        from ..scene import evaluation, viewport
+        from ..scene import stored, viewport
 
         props = context.scene.viewsel
         index = self.index if self.index >= 0 else props.active_index
-        result, _ = evaluation.scored_volume(context.scene)  # a clear error when the result or its volume is gone
+        result, _ = stored.scored_volume(context.scene)  # a clear error when the result or its volume is gone
         if not 0 <= index < len(result.views):
             raise ViewselError(f"no view {index} to look through: the result has views 0..{len(result.views) - 1}")
         if not viewport.look_through(context, index):

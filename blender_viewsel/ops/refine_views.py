@@ -22,9 +22,9 @@ class VIEWSEL_OT_refine_views(JobOperatorMixin, bpy.types.Operator):
         return RefineJob(context, context.scene.viewsel_explore.refine_target)
 
     def job_finished(self, context, refinement):
-        from ..scene import evaluation
+        from ..scene import stored
 
-        result = evaluation.stored_result(context.scene)
+        result = stored.stored_result(context.scene)
         best_sample = result.views[result.best].entropy
         top = max(refinement.refined, key=lambda r: r.entropy)
         gains = ", ".join(f"{r.gain:+.4f}" for r in refinement.refined)

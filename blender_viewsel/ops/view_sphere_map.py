@@ -45,9 +45,9 @@ class VIEWSEL_OT_save_view_sphere_png(bpy.types.Operator, ExportHelper):
     @reports_errors
     def execute(self, context):
         from ..core.paths import check_output
-        from ..scene import evaluation, sphere_map
+        from ..scene import sphere_map, stored
 
-        result = evaluation.stored_result(context.scene)
+        result = stored.stored_result(context.scene)
         check_output(bpy.path.abspath(self.filepath), "the map PNG")  # a folder, or a path below a file
         path = sphere_map.write_png(result, bpy.path.abspath(self.filepath), self.colour_by)
         self.report({"INFO"}, f"Wrote {path}")

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Scoring a volume object: inputs from the scene, a steppable job, and the result stored on the scene."""
+"""Scoring a volume object: inputs from the scene and a steppable job (its result is stored by ``stored``)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import bpy
 
 from ..core.errors import ViewselError
 from ..core.settings import ExploreOptions, Settings, ViewOptions
-from . import material, volume
+from . import material, stored, volume
 from .properties import options_named_as_shown
 
 
@@ -122,49 +122,4 @@ class EvaluationJob(Job):
             explore.check_values()
         backend, reason = select_backend(backend_name, perspective=explore.perspective, log=warnings.append)
         generator = evaluate(data, tf, sphere, backend, settings, importance, explore)
-        super().__init__(generator, store_result, obj, warnings, reason)
-
-
-def store_result(scene, obj, result) -> None:
-    """Write ``result`` onto the scene: the JSON (the full record) and the list the UI shows."""
-    props = scene.viewsel
-    props.result_json = result.to_json()
-    props.result_object = obj
-    ranks = {view: rank for rank, view in enumerate(result.representatives, 1)}
-    props.views.clear()
-    for i, view in enumerate(result.views):
-        item = props.views.add()
-        item.index = i
-        item.rank = ranks.get(i, 0)
-        item.entropy = view.entropy
-        item.likelihood = view.likelihood
-        item.instability = -1.0 if view.instability is None else view.instability
-        item.region = view.partition
-        item.direction = view.direction
-    # Set without looking through: storing a result must not move the user's view.
-    props["active_index"] = result.representatives[0] if result.representatives else -1
-
-
-def stored_result(scene):
-    """The scene's last Result, or a clear error when there is none."""
-    import json
-
-    from ..core.result import Result
-
-    text = scene.viewsel.result_json
-    if not text:
-        raise ViewselError("no views scored yet: run Evaluate Views first")
-    return Result.from_dict(json.loads(text))
-
-
-def result_object(scene):
-    """The volume the scene's last Result scored, or a clear error when it has left the scene."""
-    obj = scene.viewsel.result_object
-    if obj is None or scene.objects.get(obj.name) is None:
-        raise ViewselError("the scored volume is no longer in the scene: run Evaluate Views again")
-    return obj
-
-
-def scored_volume(scene):
-    """(the scene's last Result, the volume it scored), or a clear error when either is gone."""
-    return stored_result(scene), result_object(scene)
+        super().__init__(generator, stored.store_result, obj, warnings, reason)

@@ -30,7 +30,7 @@ from ..core import framing, refine, scoring
 from ..core.errors import USER_ERRORS, ViewselError, user_error
 from ..core.result import ViewRecord
 from ..core.settings import ExploreOptions
-from . import cameras, evaluation, material, volume
+from . import cameras, evaluation, material, stored, volume
 from .evaluation import Job
 from .properties import OnEveryScene, panel_options, with_options
 
@@ -119,7 +119,7 @@ def scored_object(scene, view_layer=None):
 def stored_result_of(scene, obj):
     """The stored result when it scored ``obj``, else None."""
     props = scene.viewsel
-    return evaluation.stored_result(scene) if props.result_json and props.result_object == obj else None
+    return stored.stored_result(scene) if props.result_json and props.result_object == obj else None
 
 
 def scorer_for(scene, obj, explore: ExploreOptions = ExploreOptions()) -> scoring.ViewScorer:
@@ -356,7 +356,7 @@ class RefineJob(Job):
 
     def __init__(self, context, target: str = "REPRESENTATIVES", where: Looking | None = None):
         scene = context.scene
-        result, obj = evaluation.scored_volume(scene)
+        result, obj = stored.scored_volume(scene)
         if result.series is not None:
             raise ViewselError("Refine searches the views of one volume; the stored result is a time series")
         scorer = scorer_for(scene, obj, scoring.explore_of(result))
@@ -375,7 +375,7 @@ class RefineJob(Job):
         super().__init__(_wrapped(searches, target), self._store_refinement, obj, [])
 
     def _store_refinement(self, scene, obj, refinement: Refinement) -> None:
-        result = evaluation.stored_result(scene)
+        result = stored.stored_result(scene)
         if refinement.target == "VIEW":
             _turn_viewport(self.where, cameras.placed_volume(obj, result), refinement.refined[0].direction)
             return
@@ -437,7 +437,7 @@ def _turn_viewport(where: Looking, placed, direction) -> None:
 def make_starting_points(scene, count: int, with_cameras: bool) -> list:
     """List the ``count`` most unstable views of the stored result (and keep them in it); with cameras in the
     scene's "Starting Points" collection, replacing those made before."""
-    result, obj = evaluation.scored_volume(scene)
+    result, obj = stored.scored_volume(scene)
     points = refine.starting_points(result, count)
     if not points:
         raise ViewselError("the stored result's views have no neighbours, so no instability: no starting points")

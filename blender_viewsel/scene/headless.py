@@ -54,7 +54,7 @@ class Built:
 def build_scene(inputs: SceneInputs, result, log=print) -> Built:
     """Import the volume into a fresh scene with its look, the cameras, a tour, the map and stills; save it.
     Returns what it made."""
-    from . import camera_path, cameras, evaluation, looks, sphere_map
+    from . import camera_path, cameras, looks, sphere_map, stored
 
     _check(inputs)
     # NOTE: read_homefile, not read_factory_settings: factory settings would also reset the
@@ -70,7 +70,7 @@ def build_scene(inputs: SceneInputs, result, log=print) -> Built:
     built = Built(_import(inputs, result.series is not None, log))
     obj = built.volume
     _fill_material(obj, inputs.transfer_function, result)
-    evaluation.store_result(scene, obj, result)
+    stored.store_result(scene, obj, result)
     scene.viewsel.look = inputs.look
     built.cameras = cameras.create_cameras(scene, obj, result)
     log(f"made {len(built.cameras)} cameras in '{cameras.COLLECTION}'")

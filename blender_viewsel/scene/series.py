@@ -138,7 +138,7 @@ class _ImportUndo:
         self.made = [obj, obj.data, *(m for m in obj.data.materials if m is not None)]
 
     def __call__(self) -> None:
-        self.selection.restore()  # first: see ops.common.kept_on_error
+        self.selection.restore()  # first: see rollback.kept_on_error
         made, self.made = self.made, []
         _remove_made(made)
         for path in self.files:

@@ -99,7 +99,7 @@ def render_stills(scene, folder, options: StillsOptions | None = None, log=print
 def render_stills_with_sheet(scene, folder, options: StillsOptions | None = None, sheet=None, log=print):
     """``render_stills``, then their contact sheet at ``sheet`` (None: contact_sheet.png in ``folder``), labelled
     with the scene's stored result when it has one. Returns ([(path, camera)], the sheet's path)."""
-    from .evaluation import stored_result
+    from .stored import stored_result
 
     options = options or StillsOptions()
     written = render_stills(scene, folder, options, log)

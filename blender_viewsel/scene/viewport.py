@@ -26,15 +26,15 @@ def look_through(context, index: int) -> bool:
 
     Each viewport frames the volume with its own lens and shape, perspective or orthographic.
     """
-    from . import cameras, evaluation
+    from . import cameras, stored
 
     scene = context.scene
     props = scene.viewsel
     if not props.look_through_on_click or index < 0 or not props.result_json:
         return False
     try:
-        result = evaluation.stored_result(scene)
-        obj = evaluation.result_object(scene)
+        result = stored.stored_result(scene)
+        obj = stored.result_object(scene)
     except ViewselError:
         return False
     if index >= len(result.views):

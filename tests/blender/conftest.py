@@ -56,9 +56,9 @@ def fast_settings():
 @pytest.fixture
 def scored(ball_npy, fast_settings):
     """A ball imported and evaluated: (volume object, Result)."""
-    from blender_viewsel.scene import evaluation
+    from blender_viewsel.scene import stored
 
     assert "FINISHED" in bpy.ops.viewsel.import_volume(filepath=str(ball_npy))
     obj = bpy.context.active_object
     assert "FINISHED" in bpy.ops.viewsel.evaluate_views()
-    return obj, evaluation.stored_result(bpy.context.scene)
+    return obj, stored.stored_result(bpy.context.scene)

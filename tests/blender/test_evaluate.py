@@ -26,14 +26,14 @@ def test_evaluate_stores_results(scored):
 
 def test_scoring_uses_the_ramp(ball_npy, fast_settings):
     """Changing the ramp changes what is scored: the ramp is the transfer function."""
-    from blender_viewsel.scene import evaluation
+    from blender_viewsel.scene import stored
 
     bpy.ops.viewsel.import_volume(filepath=str(ball_npy))
     bpy.ops.viewsel.evaluate_views()
-    first = evaluation.stored_result(bpy.context.scene)
+    first = stored.stored_result(bpy.context.scene)
     bpy.ops.viewsel.apply_preset(preset="high", parameter=0.7)
     bpy.ops.viewsel.evaluate_views()
-    second = evaluation.stored_result(bpy.context.scene)
+    second = stored.stored_result(bpy.context.scene)
     assert first.settings["tf_points"] != second.settings["tf_points"]
     assert [v.entropy for v in first.views] != [v.entropy for v in second.views]
 

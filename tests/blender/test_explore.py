@@ -132,13 +132,13 @@ def test_live_is_off_by_default_and_its_timer_is_registered_with_the_add_on():
 
 
 def test_refine_moves_the_representatives_cameras_past_the_samples(scored):
-    from blender_viewsel.scene import cameras, evaluation
+    from blender_viewsel.scene import cameras, stored
 
     obj, result = scored
     bpy.ops.viewsel.create_cameras()
     before = {c["viewsel_view"]: tuple(c.location) for c in cameras.viewpoint_cameras(bpy.context.scene)}
     assert bpy.ops.viewsel.refine_views() == {"FINISHED"}
-    refined = evaluation.stored_result(bpy.context.scene).refined
+    refined = stored.stored_result(bpy.context.scene).refined
     assert [r.view for r in refined] == result.representatives
     placed = cameras.placed_volume(obj, result)
     for camera in cameras.viewpoint_cameras(bpy.context.scene):
@@ -195,7 +195,7 @@ def test_refine_without_a_result_is_a_clear_message():
 
 
 def test_starting_points_are_listed_and_their_cameras_replaced_not_piled_up(scored):
-    from blender_viewsel.scene import evaluation, explore
+    from blender_viewsel.scene import explore, stored
 
     obj, result = scored
     props = bpy.context.scene.viewsel_explore
@@ -205,7 +205,7 @@ def test_starting_points_are_listed_and_their_cameras_replaced_not_piled_up(scor
     expected = sorted(range(len(instability)), key=lambda i: (-instability[i], i))[:4]
     assert [p.view for p in props.starting_points] == expected
     assert [c[explore.PROP_START] for c in explore.start_cameras(bpy.context.scene)] == expected
-    assert [p.view for p in evaluation.stored_result(bpy.context.scene).starting_points] == expected
+    assert [p.view for p in stored.stored_result(bpy.context.scene).starting_points] == expected
     props.starting_count = 2
     bpy.ops.viewsel.starting_points()
     assert len(explore.start_cameras(bpy.context.scene)) == 2
@@ -289,14 +289,14 @@ def test_the_panel_evaluates_perspective_views_as_the_core_does(ball_npy, fast_s
     from blender_viewsel.core.settings import ExploreOptions, Settings
     from blender_viewsel.core.view_sphere import parse_sphere
     from blender_viewsel.gpu import NumpyBackend
-    from blender_viewsel.scene import evaluation, material, volume
+    from blender_viewsel.scene import material, stored, volume
 
     assert bpy.ops.viewsel.import_volume(filepath=str(ball_npy)) == {"FINISHED"}
     obj = bpy.context.active_object
     seen = bpy.context.scene.viewsel_explore
     seen.projection, seen.distance = "perspective", 3.0
     assert bpy.ops.viewsel.evaluate_views() == {"FINISHED"}
-    result = evaluation.stored_result(bpy.context.scene)
+    result = stored.stored_result(bpy.context.scene)
     assert result.settings["projection"] == "perspective" and result.settings["distance"] == pytest.approx(3.0)
     data, tf = volume.read_object_volume(obj), material.transfer_function(obj)
     explore = ExploreOptions(projection="perspective", distance=3.0)

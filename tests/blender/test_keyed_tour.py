@@ -13,7 +13,7 @@ bpy = pytest.importorskip("bpy")
 
 from blender_viewsel.core import framing  # noqa: E402
 from blender_viewsel.core.settings import StillsOptions, TourOptions  # noqa: E402
-from blender_viewsel.scene import camera_path, cameras, evaluation, looks, tour  # noqa: E402
+from blender_viewsel.scene import camera_path, cameras, looks, stored, tour  # noqa: E402
 
 FAST = TourOptions(tour_hold=3, tour_quarter_turn=8)
 
@@ -131,7 +131,7 @@ def test_tour_frames_follow_the_plans_clock(toured):
     quarter = framing.rotation_matrix(plan.pose_at(start + 0.25 * (end - start))[0])[:, 2]
     turned = math.acos(np.clip(quarter @ a, -1, 1)) / math.acos(np.clip(a @ b, -1, 1))
     assert 0.1 < turned < 0.25  # smoothstep(0.25) = 0.156
-    assert evaluation.stored_result(bpy.context.scene).representatives[0] == toured[1]["viewsel_views"][0]
+    assert stored.stored_result(bpy.context.scene).representatives[0] == toured[1]["viewsel_views"][0]
 
 
 def test_headless_tour_is_keyed_into_the_blend_and_rendered(tmp_path, ball_npy):

@@ -195,7 +195,7 @@ def test_a_scene_with_no_camera_is_a_clear_report_and_changes_nothing(scored, tm
 @pytest.fixture
 def tooth_scored(tmp_path):
     """The bundled tooth, imported with the demo's transfer function and scored small: (object, result)."""
-    from blender_viewsel.scene import evaluation, material
+    from blender_viewsel.scene import material, stored
 
     assert "FINISHED" in bpy.ops.viewsel.import_volume(filepath=str(TOOTH))
     obj = bpy.context.active_object
@@ -203,7 +203,7 @@ def tooth_scored(tmp_path):
     props = bpy.context.scene.viewsel
     props.sphere, props.partitions, props.backend, props.max_resolution = "octahedron:1", 2, "numpy", 48
     assert "FINISHED" in bpy.ops.viewsel.evaluate_views()
-    return obj, evaluation.stored_result(bpy.context.scene)
+    return obj, stored.stored_result(bpy.context.scene)
 
 
 def test_the_default_look_shows_the_tooths_shading_and_structure(tooth_scored, tmp_path):
@@ -226,14 +226,14 @@ def test_the_default_look_shows_the_tooths_shading_and_structure(tooth_scored, t
 def test_eevee_renders_the_stills_and_the_tour(scored, tmp_path):
     """One small EEVEE render per Blender line (its first render compiles shaders for a minute here)."""
     from blender_viewsel.core.settings import TourOptions
-    from blender_viewsel.scene import evaluation, tour
+    from blender_viewsel.scene import stored, tour
 
     scene = bpy.context.scene
     bpy.ops.viewsel.create_cameras()
     for cam in cameras.viewpoint_cameras(scene)[1:]:
         bpy.data.objects.remove(cam)
     looks.apply_look(scene, scored[0])
-    tour.create_tour(evaluation.stored_result(scene), scored[0], scene, TourOptions(tour_hold=1, tour_quarter_turn=1))
+    tour.create_tour(stored.stored_result(scene), scored[0], scene, TourOptions(tour_hold=1, tour_quarter_turn=1))
     before = settings_snapshot(scene)
     options = StillsOptions(resolution=24, aspect="1:1", samples=1, engine="EEVEE")
     written = stills.render_stills(scene, tmp_path / "stills", options, log=lambda m: None)

@@ -13,14 +13,14 @@ STILLS = dict(resolution=32, samples=1, aspect="1:1", denoise="off")
 
 def test_a_script_scores_a_volume_object_and_makes_everything_of_it(tmp_path, ball_npy, fast_settings):
     from blender_viewsel import api
-    from blender_viewsel.scene import evaluation
+    from blender_viewsel.scene import stored
 
     obj = api.import_volume(ball_npy)
     assert obj.type == "VOLUME" and bpy.context.active_object == obj
     told = []
     result = api.evaluate_object(obj, progress=lambda fraction, message: told.append(fraction))
     assert told and len(result.views) == 32 and len(result.representatives) == 3
-    assert evaluation.stored_result(bpy.context.scene).representatives == result.representatives
+    assert stored.stored_result(bpy.context.scene).representatives == result.representatives
     cameras = api.make_cameras()
     assert [c["viewsel_rank"] for c in cameras] == [1, 2, 3]
     sphere = api.make_map(png=tmp_path / "map.png")
