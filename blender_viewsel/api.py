@@ -440,7 +440,7 @@ def _register() -> None:
 
     import bpy
 
-    from . import register, unregister
+    from .addon import register, unregister
 
     if not hasattr(bpy.types.Scene, "viewsel"):
         register()

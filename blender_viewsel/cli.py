@@ -367,9 +367,10 @@ def check_tour_output(args, inputs) -> None:
 def build_scene(args, result, log) -> None:
     """The scene half of a run, with the add-on registered for it when it is not (the bpy module from Python)."""
     from . import api
+    from .addon import registered
     from .core.settings import LookOptions, ReadingOptions, StillsOptions, TourOptions
 
-    with addon_registered():
+    with registered():
         api.build_scene(
             result, args.volume, tf=args.tf, reading=ReadingOptions.from_options(args), blend=args.blend,
             render=args.render, sphere_map=args.map, stills=StillsOptions.from_options(args),
@@ -377,27 +378,6 @@ def build_scene(args, result, log) -> None:
             tour=TourOptions.from_options(args) if args.tour or args.render_tour else None,
             render_tour=args.render_tour, log=_stderr(log),
         )  # fmt: skip
-
-
-@contextlib.contextmanager
-def addon_registered():
-    """The add-on registered while the block runs (for ``Scene.viewsel``: the saved .blend keeps the results).
-
-    Inside Blender with the add-on enabled it is registered already and stays so; from plain Python it is
-    registered here and unregistered afterwards.
-    """
-    import bpy
-
-    from . import register, unregister
-
-    registered_here = not hasattr(bpy.types.Scene, "viewsel")
-    if registered_here:
-        register()
-    try:
-        yield
-    finally:
-        if registered_here:
-            unregister()
 
 
 def format_table(result) -> str:

@@ -223,7 +223,7 @@ def test_cache_folder_expands_home_and_refuses_a_relative_one(ball_npy, tmp_path
 
 def test_a_failed_register_leaves_nothing_registered(monkeypatch):
     blender_viewsel.unregister()
-    classes = blender_viewsel._classes()
+    classes = blender_viewsel.addon._classes()
     real = bpy.utils.register_class
     failing = classes[len(classes) // 2]
 
@@ -236,7 +236,7 @@ def test_a_failed_register_leaves_nothing_registered(monkeypatch):
     with pytest.raises(ValueError, match="cannot register"):
         blender_viewsel.register()
     assert [cls.__name__ for cls in classes if cls.is_registered] == []
-    assert blender_viewsel._registered == () and not hasattr(bpy.types.Scene, "viewsel")
+    assert blender_viewsel.addon._registered == () and not hasattr(bpy.types.Scene, "viewsel")
     monkeypatch.setattr(bpy.utils, "register_class", real)
     blender_viewsel.register()  # and it registers cleanly afterwards (the fixture unregisters it)
     assert all(cls.is_registered for cls in classes)
