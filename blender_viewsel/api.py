@@ -25,6 +25,7 @@ from __future__ import annotations
 import contextlib
 import functools
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 from .core.errors import ViewselError
@@ -53,6 +54,8 @@ __all__ = [
     "ClusterOptions",
     "Camera",
     "Aim",
+    "Sources",
+    "find_sources",
     "read_volume",
     "evaluate",
     "evaluate_series",
@@ -107,6 +110,59 @@ def run_script(main: Callable[[list[str]], int | None]) -> None:
 # ----------------------------------------------------------------------------- scoring: files and arrays
 
 
+@dataclass(frozen=True)
+class Sources:
+    """The files of a run, found once (``find_sources``): one volume, or where each step of a time series lies.
+
+    ``evaluate`` takes ``paths[0]`` of one volume, ``evaluate_series`` the Sources themselves (not listed again).
+    ``note``: what a single numbered file read as a series stands for, said aloud (a folder, a pattern or
+    several files are a series by the user's choice: None).
+    """
+
+    paths: tuple[str, ...]
+    steps: tuple | None = None  # ``core.series.StepFile`` per step; None: one volume
+    note: str | None = None
+
+    @property
+    def series(self) -> bool:
+        return self.steps is not None
+
+    @property
+    def files(self) -> list[str]:
+        """Every file the run reads: each step's, or the one volume's."""
+        return [str(step.path) for step in self.steps] if self.series else list(self.paths)
+
+
+def find_sources(paths, reading: ReadingOptions = ReadingOptions(), *, series: bool | None = None) -> Sources:
+    """What ``paths`` name: several files, a folder, a numbered file among its siblings, a pattern, a 4D file or a
+    NetCDF variable are a time series; one other file is one volume (and so is any file with ``reading.step``).
+
+    ``series`` False: the one file given is one volume (a file that holds several steps needs ``reading.step``);
+    True: a time series or an error; None: as the files say.
+    """
+    from .core import series as steps_of
+    from .core.formats import count_steps, is_series_file
+
+    listed = tuple(str(p) for p in paths) if isinstance(paths, (list, tuple)) else (str(paths),)
+    if series is False:
+        if len(listed) > 1:
+            raise ViewselError(f"--no-series scores one file, and {len(listed)} were given")
+        path = listed[0]
+        if reading.step is None and is_series_file(path):
+            raise ViewselError(
+                "--no-series: the file holds a whole time series; pick one of its steps with --step", path
+            )
+        steps = count_steps(path) if reading.step is None else 1
+        if steps > 1:
+            raise ViewselError(f"--no-series: the file holds {steps} steps; pick one with --step", path)
+        return Sources(listed)
+    one = len(listed) == 1
+    if series is None and one and (reading.step is not None or not steps_of.is_series(listed[0], grid=reading.grid)):
+        return Sources(listed)
+    note = steps_of.sequence_note(listed[0]) if one else None
+    return Sources(listed, tuple(steps_of.series_files(list(listed))), note)
+
+
 def read_volume(path, reading: ReadingOptions = ReadingOptions()) -> VolumeData:
     """One volume from a file: the file itself, or one step (``reading.step``) of a 4D file or NetCDF variable."""
     from .core import series
@@ -140,7 +196,8 @@ def transfer_function(tf="ramp", tf_range=None):
 
 def view_sphere(views=None):
     """The views to score: None (the default sphere), a count (the nearest tessellation), a spec such as
-    ``"icosahedron:2"``, a (V, 3) array of directions toward the camera, or a ``.npy`` file of one."""
+    ``"icosahedron:2"``, a (V, 3) array of directions toward the camera, or a ``.npy`` file of one (a ``Path``:
+    whatever its name)."""
     import numpy as np
 
     from .core.view_sphere import DEFAULT_SPHERE, ViewSphere, from_directions, load_directions, parse_sphere
@@ -152,7 +209,7 @@ def view_sphere(views=None):
         return parse_sphere(DEFAULT_SPHERE)
     if isinstance(views, (int, np.integer)) and not isinstance(views, bool):
         return nearest(int(views))
-    if isinstance(views, (str, Path)) and str(views).lower().endswith(".npy"):
+    if isinstance(views, Path) or (isinstance(views, str) and views.lower().endswith(".npy")):
         return load_directions(str(views))
     if isinstance(views, str):
         return parse_sphere(views)
@@ -249,15 +306,33 @@ def _evaluate_on_cluster(volume, tf, sphere, settings, explore, importance, read
     from .core.formats import read_importance
     from .runs import cluster as on_cluster
 
-    if explore.perspective or explore.refine:
-        what = "perspective projection" if explore.perspective else "refinement"
-        raise ViewselError(f"{what} scores one volume on this machine; it is not available on a cluster")
+    _one_local_volume(explore, "on a cluster")
     if not isinstance(volume, (str, Path)) or not isinstance(importance, (str, Path, type(None))):
         raise ViewselError("on a cluster the workers read the volume (and its importance) themselves: give files")
     read = functools.partial(read_volume, volume, reading)
     weigh = functools.partial(read_importance, importance, **_read_keywords(reading)) if importance else None
     with _connected(cluster, backend, log) as connection:
-        return drain(on_cluster.evaluate_volume(connection, read, tf, sphere, settings, backend, weigh), progress)
+        result = drain(on_cluster.evaluate_volume(connection, read, tf, sphere, settings, backend, weigh), progress)
+    return _with_starting_points(result, explore)
+
+
+def _one_local_volume(explore: ExploreOptions, where: str) -> None:
+    """Perspective projection and refinement score one volume on this machine: refused ``where`` they cannot."""
+    from .core.options import OPTION_MARK, OptionError
+
+    if explore.perspective or explore.refine:
+        name, what = ("projection", f"{OPTION_MARK} perspective") if explore.perspective else ("refine", OPTION_MARK)
+        raise OptionError(ExploreOptions.described_option(name),
+                          f"{what} scores one volume on this machine; it is not available {where}")  # fmt: skip
+
+
+def _with_starting_points(result: Result, explore: ExploreOptions) -> Result:
+    """``result`` with the starting points ``explore`` asks for, for the runs that do not add them themselves."""
+    from .core.refine import starting_points
+
+    if explore.starting_points and result.starting_points is None:
+        result.starting_points = starting_points(result, explore.starting_points)
+    return result
 
 
 def _connected(cluster, backend: str, log: Log):
@@ -278,6 +353,7 @@ def evaluate_series(
     views=None,
     settings: Settings = Settings(),
     series: SeriesOptions = SeriesOptions(),
+    explore: ExploreOptions = ExploreOptions(),
     reading: ReadingOptions = ReadingOptions(),
     backend: str = "auto",
     cluster=None,
@@ -288,26 +364,40 @@ def evaluate_series(
     step's entropy and the camera path (``key_path`` keys it in a scene).
 
     ``sources``: the step files in order, one folder of them, a numbered file (its numbered siblings come
-    along), a 4D file or a NetCDF file, or a list of ``VolumeData`` steps on one grid.
+    along), a 4D file or a NetCDF file, a list of ``VolumeData`` steps on one grid, or the ``Sources`` of
+    ``find_sources`` (a numbered file's note is logged first and kept first in the Result's notes).
+    ``explore``: its starting points (a series is seen orthographic, from the samples only).
     """
     from .core import series as steps_of
+    from .core.formats import ReadOptions
     from .core.timevarying import evaluate_series as timevarying_evaluate
     from .runs import cluster as on_cluster
 
     tf, sphere = transfer_function(tf, tf_range), view_sphere(views)
     settings.check(sphere.count)
     series.check_values()
+    explore.check_values()
+    _one_local_volume(explore, "for a time series")
+    found = sources if isinstance(sources, Sources) else None
+    if found is not None and found.note:
+        log(f"note: {found.note}")
     listed = list(sources) if isinstance(sources, (list, tuple)) else [sources]
+    given = found is None and listed and all(isinstance(s, VolumeData) for s in listed)
+    files = None if given else list(found.steps) if found is not None else steps_of.series_files(listed)
     if cluster:
-        found = on_cluster.series_sources(listed, **_read_keywords(reading))
+        if files is None:
+            raise ViewselError("on a cluster the workers read the steps themselves: give files")
+        where = on_cluster.step_sources(files, **_read_keywords(reading))
         with _connected(cluster, backend, log) as connection:
-            run = on_cluster.evaluate_series(connection, found, tf, sphere, settings, series, backend)
-            return drain(run, progress)
-    if listed and all(isinstance(s, VolumeData) for s in listed):
-        volumes = steps_of.check_steps(listed)
+            run = on_cluster.evaluate_series(connection, where, tf, sphere, settings, series, backend)
+            result = drain(run, progress)
     else:
-        volumes = steps_of.read_series(listed, **_read_keywords(reading))
-    return drain(timevarying_evaluate(volumes, tf, sphere, _backend(backend, log), settings, series), progress)
+        options = ReadOptions(**_read_keywords(reading))
+        volumes = steps_of.check_steps(listed) if files is None else steps_of.read_steps(files, options)
+        result = drain(timevarying_evaluate(volumes, tf, sphere, _backend(backend, log), settings, series), progress)
+    if found is not None and found.note:
+        result.notes.insert(0, found.note)
+    return _with_starting_points(result, explore)
 
 
 def evaluate_batch(

@@ -171,14 +171,13 @@ def time_left(fraction: float, elapsed: float) -> str:
     return f"~{seconds // 60}m{seconds % 60:02d}s left" if seconds >= 60 else f"~{seconds}s left"
 
 
-def load_sphere(args):
-    """The views ``--directions``, ``--views`` or ``--sphere`` name."""
-    from .api import view_sphere
-    from .core.view_sphere import load_directions
+def views_of(args):
+    """The views ``--directions`` (a file), ``--views`` or ``--sphere`` name, as ``api.view_sphere`` takes them."""
+    from pathlib import Path
 
     if args.directions:
-        return load_directions(args.directions)
-    return view_sphere(args.views if args.views is not None else args.sphere)
+        return Path(args.directions)
+    return args.views if args.views is not None else args.sphere
 
 
 def _stderr(log):
@@ -196,31 +195,33 @@ def _progress(args, run):
 
 def evaluate_command(args, log=print) -> int:
     from . import api
-    from .core.settings import ReadingOptions, Settings
+    from .core import drawing
+    from .core.settings import ExploreOptions, ReadingOptions, SeriesOptions, Settings
 
-    check_outputs(args, (*args.volume, args.importance, args.directions))
+    reading = ReadingOptions.from_options(args)
+    sources = api.find_sources(args.volume, reading, series=False if args.no_series else None)
+    check_outputs(args, (*sources.files, args.importance, args.directions))
     check_scene_options(args)  # before the work, not after it, when the scene is built
-    explore = explore_options(args)
-    series = len(args.volume) > 1 or _is_series(args)
-    if (explore.perspective or explore.refine) and series:
-        what = "--projection perspective" if explore.perspective else "--refine"
-        raise ViewselError(f"{what} scores one volume on this machine; it is not available for a time series")
-    api.transfer_function(args.tf, args.tf_range)  # a bad --tf before the views
-    sphere = load_sphere(args)
-    settings = Settings.from_options(args)
-    _check_no_series(args)
-    if series:
-        return _evaluate_series(args, sphere, settings, log)
-    if args.plot:
+    if sources.series and args.importance:
+        raise ViewselError("--importance is for a single volume; a time series weighs voxels by their change")
+    if not sources.series and args.plot:
         raise ViewselError(
             f"--plot draws each step's entropy over time: it needs a time series, and {args.volume[0]} is one volume"
         )
-    result = _progress(args, lambda progress: api.evaluate(
-        args.volume[0], args.tf, tf_range=args.tf_range, views=sphere, settings=settings, explore=explore,
-        importance=args.importance, reading=ReadingOptions.from_options(args), backend=args.backend,
-        cluster=_cluster(args), progress=progress, log=_stderr(log),
-    ))  # fmt: skip
-    return _finish(args, result, log)
+    common = dict(tf_range=args.tf_range, views=views_of(args), settings=Settings.from_options(args),
+                  explore=ExploreOptions.from_options(args), reading=reading, backend=args.backend,
+                  cluster=_cluster(args), log=_stderr(log))  # fmt: skip
+    if sources.series:
+        result = _progress(args, lambda progress: api.evaluate_series(
+            sources, args.tf, series=SeriesOptions.from_options(args), progress=progress, **common
+        ))  # fmt: skip
+        if args.plot:
+            drawing.write_entropy_plot(result, args.plot)
+    else:
+        result = _progress(args, lambda progress: api.evaluate(
+            sources.paths[0], args.tf, importance=args.importance, progress=progress, **common
+        ))  # fmt: skip
+    return _finish(args, result, log, told=(sources.note,) if sources.note else ())
 
 
 def _cluster(args):
@@ -228,28 +229,6 @@ def _cluster(args):
     from .runs.cluster import ClusterOptions
 
     return ClusterOptions.from_options(args) if args.scheduler else None
-
-
-def _is_series(args) -> bool:
-    from .core import series
-
-    return not args.no_series and args.step is None and series.is_series(args.volume[0], grid=args.grid)
-
-
-def _check_no_series(args) -> None:
-    """``--no-series`` scores one file as one volume: not several files, nor a whole series without ``--step``."""
-    from .core.formats import count_steps, is_series_file
-
-    if not args.no_series:
-        return
-    if len(args.volume) > 1:
-        raise ViewselError(f"--no-series scores one file, and {len(args.volume)} were given")
-    path = args.volume[0]
-    if args.step is None and is_series_file(path):
-        raise ViewselError("--no-series: the file holds a whole time series; pick one of its steps with --step", path)
-    steps = count_steps(path) if args.step is None and not is_series_file(path) else 1
-    if steps > 1:
-        raise ViewselError(f"--no-series: the file holds {steps} steps; pick one with --step", path)
 
 
 def check_outputs(args, inputs) -> None:
@@ -262,38 +241,11 @@ def check_outputs(args, inputs) -> None:
     check_tour_output(args, inputs)
 
 
-def _evaluate_series(args, sphere, settings, log) -> int:
-    from . import api
-    from .core import drawing, series
-    from .core.settings import ReadingOptions, SeriesOptions
-
-    if args.importance:
-        raise ViewselError("--importance is for a single volume; a time series weighs voxels by their change")
-    # A numbered file that became a series because of its siblings is said at once, and kept in the result.
-    guessed = series.sequence_note(args.volume[0]) if len(args.volume) == 1 else None
-    told = (guessed,) if guessed else ()
-    for note in told:
-        log(f"note: {note}", file=sys.stderr)
-    check_outputs(args, [step.path for step in series.series_files(args.volume)])
-    result = _progress(args, lambda progress: api.evaluate_series(
-        args.volume, args.tf, tf_range=args.tf_range, views=sphere, settings=settings,
-        series=SeriesOptions.from_options(args), reading=ReadingOptions.from_options(args), backend=args.backend,
-        cluster=_cluster(args), progress=progress, log=_stderr(log),
-    ))  # fmt: skip
-    if args.plot:
-        drawing.write_entropy_plot(result, args.plot)
-    return _finish(args, result, log, told)
-
-
 def _finish(args, result, log, told=()) -> int:
-    """Tell the notes, print the table, write the files; ``told`` are notes said already, kept in the result."""
-    if args.starting_points and result.starting_points is None:  # runs that do not add them themselves
-        from .core.refine import starting_points
-
-        result.starting_points = starting_points(result, args.starting_points)
+    """Tell the notes (but ``told``, said as the run began), print the table, write the files."""
     for note in result.notes:
-        log(f"note: {note}", file=sys.stderr)
-    result.notes[:0] = told
+        if note not in told:
+            log(f"note: {note}", file=sys.stderr)
     table_failed = _print_table(format_table(result) + format_exploration(result), log)
     if args.json:
         result.write(args.json, timings=not args.no_timings)
@@ -409,15 +361,6 @@ def _explore_arguments(ev) -> None:
     add_options(ev.add_argument_group("projection and exploring"), *ExploreOptions.described())
 
 
-def explore_options(args):
-    """The ``ExploreOptions`` of a run, checked."""
-    from .core.settings import ExploreOptions
-
-    options = ExploreOptions.from_options(args)
-    options.check_values()
-    return options
-
-
 def format_exploration(result) -> str:
     """What ``--refine`` and ``--starting-points`` add to the table (nothing without them)."""
     lines = []
@@ -468,11 +411,10 @@ def score_command(args, log=print) -> int:
     """``score``: one view's entropy; with ``--against``, where it stands among a result's sampled views."""
     from . import api
     from .core.paths import check_output
-    from .core.settings import ReadingOptions, Settings
+    from .core.settings import ExploreOptions, ReadingOptions, Settings
 
     check_output(args.json, "--json", (*args.volume, args.importance, args.against))
-    api.transfer_function(args.tf, args.tf_range)  # a bad --tf before the volume is read
-    settings, explore = Settings.from_options(args), explore_options(args)
+    settings, explore = Settings.from_options(args), ExploreOptions.from_options(args)
     camera = _camera_of(args)  # bad numbers before the volume is read
     view = camera if camera is not None else _vector(args.direction, "--direction")
     score, comparison = api.score(
@@ -613,11 +555,10 @@ def batch_command(args, log=print) -> int:
     from .core.settings import ReadingOptions, Settings
     from .runs import batch
 
-    api.transfer_function(args.tf, args.tf_range)  # a bad --tf before the views
-    sphere = load_sphere(args)
     entries = _progress(args, lambda progress: api.evaluate_batch(
-        args.folder, args.out, args.tf, tf_range=args.tf_range, views=sphere, settings=Settings.from_options(args),
-        reading=ReadingOptions.from_options(args), backend=args.backend, cluster=_cluster(args),
+        args.folder, args.out, args.tf, tf_range=args.tf_range, views=views_of(args),
+        settings=Settings.from_options(args), reading=ReadingOptions.from_options(args), backend=args.backend,
+        cluster=_cluster(args),
         timings=not args.no_timings, progress=progress, log=_stderr(log),
     ))  # fmt: skip
     failed = _print_table(batch.summary_text(entries, not args.no_timings, separator="  "), log)

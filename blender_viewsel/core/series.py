@@ -241,8 +241,12 @@ def read_series(
     nan_as_zero: bool = False,
 ) -> list[VolumeData]:
     """Read a time series (see ``series_files`` for what ``paths`` may be)."""
-    files = series_files(paths)
     options = ReadOptions(grid=grid, shape=shape, dtype=dtype, nan_as_zero=nan_as_zero)
+    return read_steps(series_files(paths), options)
+
+
+def read_steps(files: list[StepFile], options: ReadOptions) -> list[VolumeData]:
+    """The steps ``files`` (from ``series_files``) hold, read and checked (``check_steps``)."""
     steps = [volume for step_file in files for volume in step_file.read(options)]
     return check_steps(steps, files[0].path)
 

@@ -568,14 +568,19 @@ def evaluate_each(
 
 
 def series_sources(paths, **reading) -> list[StepSource]:
-    """The steps ``series.read_series(paths, **reading)`` reads, found from names and headers alone.
+    """The steps ``series.read_series(paths, **reading)`` reads, found from names and headers alone."""
+    from ..core import series
+
+    return step_sources(series.series_files(paths), **reading)
+
+
+def step_sources(files, **reading) -> list[StepSource]:
+    """Where the workers read the steps ``files`` (``series.series_files``) name, with ``read_volume``'s keywords.
 
     A file that holds a whole series (NetCDF) stands for all its steps until a worker has read it.
     """
-    from ..core import series
-
     kw = tuple(sorted(reading.items()))
-    return [StepSource(str(f.path), f.step, f.whole, kw) for f in series.series_files(paths)]
+    return [StepSource(str(f.path), f.step, f.whole, kw) for f in files]
 
 
 def atom_tasks(atoms: int) -> int:

@@ -153,3 +153,55 @@ def test_the_progress_bar_tells_the_time_left_once_it_can():
     assert cli.time_left(0.25, 10.0) == "~30s left"
     assert cli.time_left(0.1, 40.0) == "~6m00s left"
     assert cli.time_left(1.0, 40.0) == ""
+
+
+def _numbered_series(folder: Path, count: int = 3) -> list[Path]:
+    paths = []
+    for step in range(count):
+        paths.append(folder / f"scan{step + 1}.npy")
+        np.save(paths[-1], lopsided(shift=step))
+    return paths
+
+
+def test_the_command_line_finds_a_series_once_through_the_api(tmp_path, monkeypatch, capsys):
+    """Series detection, the steps' listing and the sequence note are the API's (``find_sources``): the command
+    line lists the steps once, and its starting points come from the API too."""
+    from blender_viewsel.core import series
+
+    paths = _numbered_series(tmp_path)
+    listed = []
+    real = series.series_files
+    monkeypatch.setattr(series, "series_files", lambda *a, **k: listed.append(a) or real(*a, **k))
+    out = tmp_path / "series.json"
+    argv = ["evaluate", str(paths[0]), "--backend", "numpy", "--quiet", "--sphere", "octahedron:1", "--partitions",
+            "2", "--starting-points", "2", "--json", str(out)]  # fmt: skip
+    assert cli.main(argv) == 0
+    assert len(listed) == 1
+    err = capsys.readouterr().err
+    assert sum("numbered siblings" in line for line in err.splitlines()) == 1  # said once, as the run began
+    stored = json.loads(out.read_text())
+    assert "numbered siblings" in stored["notes"][0] and len(stored["starting_points"]) == 2
+
+
+def test_find_sources_says_what_the_files_are(tmp_path, volume_file):
+    paths = _numbered_series(tmp_path)
+    one = api.find_sources(volume_file)
+    assert not one.series and one.files == [str(volume_file)] and one.note is None
+    found = api.find_sources(paths[1])
+    assert found.series and found.files == [str(p) for p in paths] and "scan1.npy..scan3.npy" in found.note
+    assert not api.find_sources(paths[1], series=False).series
+    assert not api.find_sources(paths[1], api.ReadingOptions(step=0)).series
+    with pytest.raises(api.ViewselError, match="--no-series scores one file"):
+        api.find_sources(paths, series=False)
+    result = api.evaluate_series(found, **FAST, explore=api.ExploreOptions(starting_points=1))
+    assert result.notes[0] == found.note and len(result.starting_points) == 1
+
+
+@pytest.mark.parametrize("explore, flag", [(dict(projection="perspective"), "--projection perspective"),
+                                           (dict(refine=True), "--refine")])  # fmt: skip
+def test_perspective_and_refinement_need_one_local_volume(volume_file, explore, flag):
+    steps = [VolumeData(lopsided(shift=s), source=f"s{s}.npy") for s in range(2)]
+    with pytest.raises(api.ViewselError, match=f"^{flag} scores one volume on this machine; .* for a time series"):
+        api.evaluate_series(steps, **FAST, explore=api.ExploreOptions(**explore))
+    with pytest.raises(api.ViewselError, match=f"^{flag} scores one volume on this machine; .* on a cluster"):
+        api.evaluate(volume_file, **FAST, explore=api.ExploreOptions(**explore), cluster="local:1")

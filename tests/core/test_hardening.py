@@ -265,13 +265,13 @@ def test_json_below_a_file(capsys, volume, tmp_path):
 
 
 def test_python_warnings_become_one_line_notes(capsys, volume, monkeypatch):
-    load_sphere = cli.load_sphere
+    views_of = cli.views_of
 
-    def warning_load_sphere(args):
+    def warning_views_of(args):
         warnings.warn("something odd\non two lines", UserWarning, stacklevel=1)
-        return load_sphere(args)
+        return views_of(args)
 
-    monkeypatch.setattr(cli, "load_sphere", warning_load_sphere)
+    monkeypatch.setattr(cli, "views_of", warning_views_of)
     code, out, err = evaluate(capsys, volume, *FAST)
     assert code == 0, err
     assert "note: UserWarning: something odd" in err.splitlines()
