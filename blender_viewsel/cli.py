@@ -333,21 +333,20 @@ def build_scene(args, result, log) -> None:
 
 
 def format_table(result) -> str:
-    """The representatives, best first: what a user reads after a run."""
+    """The representatives, best first: what a user reads after a run (a column per view measure)."""
+    from .core.view_measure import VIEW_MEASURES
+
     sizes = result.region_sizes()
+    columns = " ".join(f"{m.heading:>{m.width}}" for m in VIEW_MEASURES)
     lines = [
         f"{result.source}  {'x'.join(map(str, result.shape))}  {len(result.views)} views  backend {result.backend}",
-        f"{'rank':>4} {'view':>5}  {'direction (x, y, z)':<26} {'entropy':>8} {'likely':>7} "
-        f"{'unstable':>8} {'size':>5}",
+        f"{'rank':>4} {'view':>5}  {'direction (x, y, z)':<26} {columns} {'size':>5}",
     ]
     for rank, index in enumerate(result.representatives, 1):
         view = result.views[index]
         direction = "(" + ", ".join(f"{c:+.3f}" for c in view.direction) + ")"
-        unstable = "-" if view.instability is None else f"{view.instability:.4f}"
-        lines.append(
-            f"{rank:>4} {index:>5}  {direction:<26} {view.entropy:>8.4f} {view.likelihood:>7.3f} "
-            f"{unstable:>8} {sizes[view.partition]:>5}"
-        )
+        values = " ".join(f"{m.shown(getattr(view, m.name)):>{m.width}}" for m in VIEW_MEASURES)
+        lines.append(f"{rank:>4} {index:>5}  {direction:<26} {values} {sizes[view.partition]:>5}")
     lines.append(f"best view: {result.best} (entropy {result.views[result.best].entropy:.4f} bits)")
     return "\n".join(lines)
 

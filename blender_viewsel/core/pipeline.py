@@ -21,6 +21,7 @@ Esc can stop it between views. The visibility backend is passed in: the core kno
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Generator
 from dataclasses import asdict, dataclass
@@ -29,7 +30,7 @@ import numpy as np
 
 from . import measures
 from .atoms import SummedMasses
-from .backend import VisibilityBackend, check_perspective
+from .backend import ViewSummary, VisibilityBackend, check_perspective
 from .partition import Partition, partition_views
 from .preparation import FieldProvider, PreparedRun, SingleVolume, prepare, volume_radius
 from .progress import Progress, relay, run  # noqa: F401 - run drains evaluate(): part of this API
@@ -37,6 +38,7 @@ from .refine import explore_result
 from .result import Result, SeriesSection, ViewRecord
 from .settings import ExploreOptions, Settings
 from .transfer_function import TransferFunction
+from .view_measure import FROM_DISTANCES, SWEPT, VIEW_MEASURES, Distances
 from .view_sphere import ViewSphere
 from .volume import VolumeData
 
@@ -45,10 +47,27 @@ JS_ERROR_TARGET = 1e-3  # bits: a JS matrix estimated to miss the exact one by m
 
 @dataclass(frozen=True, eq=False)
 class ViewScores:
-    """What the sweeps gave: ``entropy`` (steps, views), and the atom masses gathered for the JS matrix."""
+    """What the sweeps gave: each sweep measure (``view_measure.SWEPT``) per step and view, (steps, views), and
+    the atom masses gathered for the JS matrix. ``add`` folds in each view's summary as it comes."""
 
-    entropy: np.ndarray
+    swept: dict[str, np.ndarray]
     masses: SummedMasses
+
+    @classmethod
+    def empty(cls, prepared: PreparedRun, steps: int, views: int) -> ViewScores:
+        swept = {measure.name: np.zeros((steps, views)) for measure in SWEPT}
+        return cls(swept, prepared.provider.masses(prepared.plan, views))
+
+    def add(self, step: int, view: int, summary: ViewSummary) -> None:
+        """Fold in the summary of ``view`` at ``step``: its sweep measures, its atom masses."""
+        for measure in SWEPT:
+            self.swept[measure.name][step, view] = measure.of_summary(summary)
+        self.masses.add(view, summary)
+
+    @property
+    def entropy(self) -> np.ndarray:
+        """(steps, views): the view entropy of each step, which ranks the views (a series': conditional)."""
+        return self.swept["entropy"]
 
     @property
     def total(self) -> np.ndarray:
@@ -64,18 +83,16 @@ def sweep_views(backend: VisibilityBackend, prepared: PreparedRun, sphere: ViewS
     """
     steps, views = len(prepared.provider.scored), sphere.count
     seen = sphere.directions if seen is None else seen
-    entropy = np.zeros((steps, views))
-    masses = prepared.provider.masses(prepared.plan, views)
+    scores = ViewScores.empty(prepared, steps, views)
     for i, volume in enumerate(prepared.volumes()):
         backend.open(volume.fields)
         order = backend.sweep_order(seen)
         ordered = [seen[j] for j in order]
         for done, (j, summary) in enumerate(zip(order, backend.summaries(ordered), strict=True)):
-            entropy[i, j] = summary.entropy
-            masses.add(j, summary)
+            scores.add(i, j, summary)
             where = f"view {done + 1}/{views}" if steps == 1 else f"step {i + 1}/{steps}, view {done + 1}/{views}"
             yield Progress(0.9 * (i * views + done + 1) / (steps * views), where)
-    return ViewScores(entropy, masses)
+    return scores
 
 
 def view_distances(backend: VisibilityBackend, scores: ViewScores):
@@ -85,25 +102,26 @@ def view_distances(backend: VisibilityBackend, scores: ViewScores):
 
 @dataclass(frozen=True)
 class ViewMeasures:
-    """What the JS matrix says about each view, and the regions."""
+    """What the JS matrix says about each view (``values``: each distance measure, ``view_measure.FROM_DISTANCES``),
+    and the regions."""
 
     likelihood_threshold: float
     separation: float
-    likelihood: np.ndarray
-    instability: np.ndarray
+    values: dict[str, np.ndarray]
     partition: Partition
 
 
 def view_measures(js: np.ndarray, sphere: ViewSphere, score: np.ndarray, settings: Settings) -> ViewMeasures:
-    """Likelihood, instability and regions from the JS matrix; ``score`` ranks views (their entropy)."""
+    """The distance measures (likelihood, instability) and regions from the JS matrix; ``score`` ranks views."""
     threshold = measures.auto_threshold(js) if settings.likelihood_threshold is None else settings.likelihood_threshold
     separation = threshold if settings.separation is None else settings.separation
-    likely = measures.likelihood(js, threshold)
+    distances = Distances(js, sphere.neighbours(), threshold)
+    values = {measure.name: measure.of_distances(distances) for measure in FROM_DISTANCES}
     partition = partition_views(
-        js, sphere.directions, score, likely, settings.regions(sphere.count),
+        js, sphere.directions, score, values["likelihood"], settings.regions(sphere.count),
         settings.representative, separation, settings.angular_weight,
     )  # fmt: skip
-    return ViewMeasures(threshold, separation, likely, measures.instability(js, sphere.neighbours()), partition)
+    return ViewMeasures(threshold, separation, values, partition)
 
 
 def resolved_settings(
@@ -124,19 +142,23 @@ def resolved_settings(
     }
 
 
-def view_records(
-    sphere: ViewSphere, entropy: np.ndarray, found: ViewMeasures, per_step: np.ndarray | None = None
-) -> list[ViewRecord]:
-    """One ViewRecord per view; ``per_step`` (steps, views), for a series, gives each its conditional entropies."""
+def view_records(sphere: ViewSphere, scores: ViewScores, found: ViewMeasures, series: bool) -> list[ViewRecord]:
+    """One ViewRecord per view: each view measure (a sweep measure summed over the steps); a ``series``' views
+    carry their conditional entropies too."""
+    per_view = {name: values.sum(axis=0) for name, values in scores.swept.items()} | found.values
+
+    def measured(v: int) -> dict:
+        values = {measure: float(per_view[measure.name][v]) for measure in VIEW_MEASURES}
+        return {m.name: None if m.may_be_none and math.isnan(value) else value for m, value in values.items()}
+
+    total = scores.total
     return [
         ViewRecord(
             direction=[float(c) for c in sphere.directions[v]],
-            entropy=float(entropy[v]),
-            likelihood=float(found.likelihood[v]),
-            instability=None if np.isnan(found.instability[v]) else float(found.instability[v]),
             partition=int(found.partition.labels[v]),
-            conditional_entropy=None if per_step is None else [float(h) for h in per_step[:, v]],
-            total_entropy=None if per_step is None else float(entropy[v]),
+            conditional_entropy=[float(h) for h in scores.entropy[:, v]] if series else None,
+            total_entropy=float(total[v]) if series else None,
+            **measured(v),
         )
         for v in range(sphere.count)
     ]
@@ -170,14 +192,13 @@ def assemble_result(prepared: PreparedRun, sphere: ViewSphere, outcome: Outcome,
         )
     if outcome.failure:
         notes.append(f"numpy finished the run: {outcome.failure}")
-    per_step = None if outcome.section is None else scores.entropy
     return Result(
         source=first.source,
         shape=list(first.shape),
         spacing=list(first.spacing),
         settings=settings,
         backend=outcome.backend,
-        views=view_records(sphere, total, outcome.found, per_step),
+        views=view_records(sphere, scores, outcome.found, outcome.section is not None),
         representatives=outcome.found.partition.representatives.tolist(),  # region order: by the representative kind
         best=int(np.argmax(total)),
         timings=timings,

@@ -5,26 +5,33 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, make_dataclass
 
 import numpy as np
 
 from .errors import ViewselError
 from .paths import write_atomically
+from .view_measure import VIEW_MEASURES
 
 SCHEMA = "blender_viewsel.result/1"
 _DIGITS = 6  # decimals kept in the JSON: stable across runs, far below any threshold used
 
 
-@dataclass
-class ViewRecord:
-    direction: list[float]
-    entropy: float  # for a time series: the total over the steps
-    likelihood: float
-    instability: float | None
-    partition: int
-    conditional_entropy: list[float] | None = None  # time series: H_V(t_i | t_(i-1)) per step
-    total_entropy: float | None = None  # time series: their sum
+# One view of a Result: its direction, a field per declared view measure (``view_measure.VIEW_MEASURES``:
+# entropy, likelihood, instability), its region; a series' views add their conditional entropies
+# H_V(t_i | t_(i-1)) per step and their sum.
+ViewRecord = make_dataclass(
+    "ViewRecord",
+    [
+        ("direction", list[float]),
+        *[(m.name, float | None if m.may_be_none else float) for m in VIEW_MEASURES],
+        ("partition", int),
+        ("conditional_entropy", list[float] | None, field(default=None)),
+        ("total_entropy", float | None, field(default=None)),
+    ],
+)
+ViewRecord.__module__ = __name__  # NOTE: Python 3.11's make_dataclass does not set it; pickles need it
+ViewRecord.__doc__ = "One view of a Result: direction, its view measures, its region (partition), a series' entropies."
 
 
 @dataclass
@@ -247,9 +254,12 @@ def path_views(result: Result) -> list[int]:
 _VIEW_FIELDS = tuple(f.name for f in fields(ViewRecord))
 
 
+_MAY_BE_NONE = {m.name for m in VIEW_MEASURES if m.may_be_none}
+
+
 def _view_dict(view: ViewRecord) -> dict:
-    # The time-series fields only where they are set: a single volume's views keep the five.
-    return _clean({k: v for k, v in asdict(view).items() if v is not None or k == "instability"})
+    # The time-series fields only where they are set; a view measure's null is kept.
+    return _clean({k: v for k, v in asdict(view).items() if v is not None or k in _MAY_BE_NONE})
 
 
 def _view_record(data: dict) -> ViewRecord:

@@ -410,19 +410,17 @@ def view_groups(order: np.ndarray, directions: np.ndarray, spacing, parts: int) 
 
 def _sweep_volume(work: _Run, prepared: PreparedRun, groups, read, read_importance):
     views = work.job.sphere.count
-    entropy = np.zeros((1, views))
-    masses = prepared.provider.masses(prepared.plan, views)
+    scores = ViewScores.empty(prepared, 1, views)
     futures = [work.submit("views", tasks.sweep_views, work.job, read, read_importance, group) for group in groups]
     swept = 0
     for future in work.completed(futures):
         sums = work.result(future)
         work.took(sums)
         for view, summary in sums.summaries():
-            entropy[0, view] = summary.entropy
-            masses.add(view, summary)
+            scores.add(0, view, summary)
         swept += len(sums.views)
         yield Progress(between(0.1, 0.9, swept / views), f"view {swept}/{views}")
-    return ViewScores(entropy, masses)
+    return scores
 
 
 # ----------------------------------------------------------------------------- a time series
@@ -516,8 +514,7 @@ def _sweep_series(work: _Run, prepared: PreparedRun, atoms, sources: list[StepSo
         for before, source in zip(previous, sources, strict=True)
     ]
     step_of = {future.key: i for i, future in enumerate(futures)}
-    entropy = np.zeros((steps, views))
-    masses = prepared.provider.masses(prepared.plan, views)
+    scores = ViewScores.empty(prepared, steps, views)
     arrived, folded = {}, 0
     for done, future in enumerate(work.completed(futures), 1):
         arrived[step_of[future.key]] = future
@@ -525,12 +522,11 @@ def _sweep_series(work: _Run, prepared: PreparedRun, atoms, sources: list[StepSo
             sums = work.result(arrived.pop(folded))
             work.took(sums)
             for view, summary in sums.summaries():
-                entropy[folded, view] = summary.entropy
-                masses.add(view, summary)
+                scores.add(folded, view, summary)
             futures[folded] = None  # its sums are in: let its worker free them
             folded += 1
         yield Progress(between(0.1, 0.9, done / steps), f"step {done}/{steps}")
-    return ViewScores(entropy, masses)
+    return scores
 
 
 # ----------------------------------------------------------------------------- a batch of volumes

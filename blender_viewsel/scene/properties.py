@@ -25,6 +25,7 @@ from bpy.props import (
 
 from ..core.options import Option, OptionError
 from ..core.settings import LookOptions, PresetOptions, Settings, StillsOptions, TourOptions, ViewOptions
+from ..core.view_measure import VIEW_MEASURES
 
 ADDON_PACKAGE = __package__.rpartition(".")[0]  # "blender_viewsel", or "bl_ext.<repo>.blender_viewsel"
 
@@ -115,17 +116,24 @@ def _on_active_view(self, context):
     viewport.look_through(context, self.active_index)
 
 
+def with_view_measures(cls):
+    """Class decorator: a FloatProperty per view measure (``core.view_measure``), -1 for a view that has none."""
+    generated = {
+        m.name: FloatProperty(name=m.label, description=m.help + (" (-1: none)" if m.may_be_none else ""),
+                              precision=m.digits)
+        for m in VIEW_MEASURES
+    }  # fmt: skip
+    cls.__annotations__ = {**generated, **cls.__dict__.get("__annotations__", {})}
+    return cls
+
+
+@with_view_measures
 class ViewselViewItem(bpy.types.PropertyGroup):
-    """One scored view, as listed in the sidebar."""
+    """One scored view, as listed in the sidebar (its view measures' properties are generated)."""
 
     __slots__ = ()
     index: IntProperty(name="View", description="Index of the view on the view sphere")
     rank: IntProperty(name="Rank", description="Rank of the region's representative (0: not a representative)")
-    entropy: FloatProperty(name="Entropy", description="View entropy in bits: higher is better", precision=4)
-    likelihood: FloatProperty(name="Likelihood", description="Fraction of views that look alike", precision=3)
-    instability: FloatProperty(
-        name="Instability", description="Largest JS distance to a neighbouring view (-1: none)", precision=4
-    )
     region: IntProperty(name="Region", description="The view's region (partition) of the view sphere")
     direction: FloatVectorProperty(name="Direction", size=3, description="Object-space direction toward the camera")
 

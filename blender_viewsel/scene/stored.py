@@ -11,6 +11,7 @@ import json
 
 from ..core.errors import ViewselError
 from ..core.result import Result
+from ..core.view_measure import VIEW_MEASURES
 
 
 def store_result(scene, obj, result) -> None:
@@ -24,9 +25,9 @@ def store_result(scene, obj, result) -> None:
         item = props.views.add()
         item.index = i
         item.rank = ranks.get(i, 0)
-        item.entropy = view.entropy
-        item.likelihood = view.likelihood
-        item.instability = -1.0 if view.instability is None else view.instability
+        for measure in VIEW_MEASURES:
+            value = getattr(view, measure.name)
+            setattr(item, measure.name, -1.0 if value is None else value)
         item.region = view.partition
         item.direction = view.direction
     # Set without looking through: storing a result must not move the user's view.

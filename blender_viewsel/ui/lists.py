@@ -4,24 +4,23 @@
 import bpy
 from bpy.props import BoolProperty, EnumProperty
 
+from ..core.view_measure import VIEW_MEASURES
+
+# Rank, each view measure (``core.view_measure``: highest first), region.
 _SORT_ITEMS = (
     ("RANK", "Rank", "Representatives first, best first"),
-    ("ENTROPY", "Entropy", "Highest entropy first"),
-    ("LIKELIHOOD", "Likelihood", "Most likely first"),
-    ("INSTABILITY", "Instability", "Most unstable first: good places to start exploring"),
+    *[(m.name.upper(), m.label, m.ranking) for m in VIEW_MEASURES],
     ("REGION", "Region", "By region"),
 )
 _KEYS = {
     "RANK": lambda v: (v.rank == 0, v.rank, -v.entropy),
-    "ENTROPY": lambda v: -v.entropy,
-    "LIKELIHOOD": lambda v: -v.likelihood,
-    "INSTABILITY": lambda v: -v.instability,
+    **{m.name.upper(): lambda v, name=m.name: -getattr(v, name) for m in VIEW_MEASURES},
     "REGION": lambda v: (v.region, v.rank == 0, -v.entropy),
 }
 
 
 class VIEWSEL_UL_views(bpy.types.UIList):
-    """Rank, entropy, likelihood, instability and region of each view"""
+    """Rank, view measures and region of each view"""
 
     sort_key: EnumProperty(name="Sort By", items=_SORT_ITEMS, default="RANK")
     only_representatives: BoolProperty(name="Representatives Only", default=False)
@@ -29,9 +28,8 @@ class VIEWSEL_UL_views(bpy.types.UIList):
     def draw_item(self, context, layout, data, item, icon, active_data, active_property, index=0, flt_flag=0):
         row = layout.row(align=True)
         row.label(text=f"#{item.rank}" if item.rank else "", icon="CAMERA_DATA" if item.rank else "BLANK1")
-        row.label(text=f"{item.entropy:.3f}")
-        row.label(text=f"{item.likelihood:.2f}")
-        row.label(text="-" if item.instability < 0 else f"{item.instability:.3f}")
+        for measure in VIEW_MEASURES:
+            row.label(text=measure.shown(getattr(item, measure.name), measure.digits - 1))
         row.label(text=f"R{item.region}")
 
     def draw_filter(self, context, layout):
