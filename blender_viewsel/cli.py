@@ -379,6 +379,7 @@ def format_exploration(result) -> str:
 
 
 def _score_parser(commands) -> None:
+    from .core.framing import DEFAULT_LENS
     from .core.settings import ExploreOptions, ViewOptions
 
     score = commands.add_parser(
@@ -395,7 +396,8 @@ def _score_parser(commands) -> None:
                        "(seen as --projection says: orthographic unless told)")  # fmt: skip
     view.add_argument("--target", metavar="X,Y,Z", help="what the camera looks at (default: the volume's centre)")
     lens = view.add_mutually_exclusive_group()
-    lens.add_argument("--lens", type=float, metavar="MM", help="focal length, on a 36 mm sensor (default 50)")
+    default = f"on a {DEFAULT_LENS['sensor_width']:g} mm sensor (default {DEFAULT_LENS['lens']:g})"
+    lens.add_argument("--lens", type=float, metavar="MM", help=f"focal length, {default}")
     lens.add_argument("--fov", type=float, metavar="DEG", help="the narrower field of view, in degrees")
     view.add_argument("--aspect", default="16:9", help="width:height of the picture (default 16:9)")
     add_options(view, ExploreOptions.described_option("projection"), ExploreOptions.described_option("distance"))
@@ -480,10 +482,10 @@ def _camera_of(args):
             raise ViewselError(f"--fov must be in (0, 180) degrees, got {args.fov:g}")
         fov = math.radians(args.fov)
     else:
-        lens = 50.0 if args.lens is None else args.lens
-        if not (math.isfinite(lens) and lens > 0):
-            raise ViewselError(f"--lens must be a positive number of mm, got {lens:g}")
-        fov = framing.field_of_view(lens, 36.0, 24.0, "AUTO", aspect)
+        lens = framing.DEFAULT_LENS | ({} if args.lens is None else {"lens": args.lens})
+        if not (math.isfinite(lens["lens"]) and lens["lens"] > 0):
+            raise ViewselError(f"--lens must be a positive number of mm, got {lens['lens']:g}")
+        fov = framing.field_of_view(aspect=aspect, **lens)
     from .core.scoring import Aim
 
     target = None if args.target is None else _vector(args.target, "--target")

@@ -21,6 +21,8 @@ from .errors import ViewselError
 
 MARGIN = 1.05  # the bounding sphere fills 1 / MARGIN of the narrower field of view
 SENSOR_FITS = ("AUTO", "HORIZONTAL", "VERTICAL")
+# A new Blender camera's lens: what Create Cameras frames with by default (``field_of_view``'s keywords).
+DEFAULT_LENS = {"lens": 50.0, "sensor_width": 36.0, "sensor_height": 24.0, "sensor_fit": "AUTO"}
 # NOTE: the 3D viewport frames as a 36 mm sensor (fit AUTO) with a zoom of 2: wider than a camera of the
 # same lens (BKE_camera_params_from_view3d, CAMERA_PARAM_ZOOM_INIT_PERSP).
 VIEWPORT_SENSOR = 72.0

@@ -131,7 +131,7 @@ def resolved_settings(
     return asdict(settings) | {
         "sphere": sphere.spec,
         "views": sphere.count,
-        "transfer_function": tf.spec or ",".join(f"{p:g}:{a:g}" for p, a in tf.points),
+        "transfer_function": tf.text,
         "tf_points": [list(p) for p in tf.points],
         "tf_range": list(value_range),
         "likelihood_threshold": found.likelihood_threshold,

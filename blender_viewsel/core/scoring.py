@@ -138,7 +138,7 @@ class ViewScorer:
         self.radius = volume_radius(self.original)
         self.kept = int(np.count_nonzero(self.fields.inverse_weight))
         self.facts = {
-            "transfer_function": provider.tf.spec or ",".join(f"{p:g}:{a:g}" for p, a in provider.tf.points),
+            "transfer_function": provider.tf.text,
             "tf_points": [list(p) for p in provider.tf.points],
             "tf_range": list(provider.value_range),
             "importance": getattr(getattr(provider, "importance", None), "source", None),

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 from .backend import BACKEND_CHOICES
 from .errors import ViewselError
-from .framing import field_of_view, fit_distance
+from .framing import DEFAULT_LENS, field_of_view, fit_distance
 from .looks import DEFAULT_LOOK, LOOKS
 from .noteworthiness import DEFAULT_BINS, DEFAULT_OPACITY_THRESHOLD, IMPORTANCE_MODES
 from .options import OPTION_MARK, Choice, OptionError, Options, choices_of, option
@@ -319,7 +319,7 @@ class PresetOptions(Options):
 # Where Create Cameras puts a camera by default, in bounding-sphere radii from the volume's centre: Blender's
 # default camera (50 mm lens, 36 x 24 mm sensor, fit AUTO) framing the sphere at the default render size,
 # 1920 x 1080 (16:9). About 5.29.
-DEFAULT_CAMERA_DISTANCE = fit_distance(1.0, field_of_view(50.0, 36.0, 24.0, "AUTO", 16 / 9))
+DEFAULT_CAMERA_DISTANCE = fit_distance(1.0, field_of_view(aspect=16 / 9, **DEFAULT_LENS))
 PROJECTION_CHOICES = (
     Choice("orthographic", "Orthographic", "Parallel rays: the camera far away (the method's choice)"),
     Choice("perspective", "Perspective", "Rays that meet at the camera, at its distance"),
@@ -337,7 +337,8 @@ class ExploreOptions(Options):
     distance: float | None = option(
         None, "Distance", "perspective: the camera's distance from the volume's centre", greater_than=1.0,
         unit="bounding-sphere radii", automatic=0.0,
-        automatic_means=f"{DEFAULT_CAMERA_DISTANCE:.2f}, where Create Cameras puts them (a 50 mm lens at 16:9)",
+        automatic_means=f"{DEFAULT_CAMERA_DISTANCE:.2f}, where Create Cameras puts them "
+        f"(a {DEFAULT_LENS['lens']:g} mm lens at 16:9)",
     )  # fmt: skip
     refine: bool = option(
         False, "Refine", "search past the samples for a better view around each representative", panel=False

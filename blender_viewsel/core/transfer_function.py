@@ -61,6 +61,11 @@ class TransferFunction:
                 raise ViewselError(f"--tf-range must be LO,HI with LO < HI, got {lo},{hi}")
             object.__setattr__(self, "value_range", (lo, hi))
 
+    @property
+    def text(self) -> str:
+        """The spec it was made from, or its points as ``V:A,V:A,...``: what a Result records."""
+        return self.spec or ",".join(f"{p:g}:{a:g}" for p, a in self.points)
+
     def lut(self, size: int = LUT_SIZE) -> np.ndarray:
         """Opacity at ``size`` evenly spaced normalised values in [0, 1]."""
         positions, alphas = zip(*self.points, strict=True)

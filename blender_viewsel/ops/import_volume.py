@@ -26,7 +26,7 @@ class VIEWSEL_OT_import_volume(bpy.types.Operator, ImportHelper):
         from .. import api
         from ..scene import material
 
-        reading = api.ReadingOptions(self.grid or None, None, self.shape or None, self.dtype or None, self.nan_as_zero)
+        reading = api.ReadingOptions.from_options(self, properties=True)
         obj = api.import_volume(self.filepath, reading=reading)
         props = context.scene.viewsel
         material.apply_preset(obj, props.preset, props.preset_parameter)

@@ -13,7 +13,6 @@ PROP_RANK = "viewsel_rank"
 PROP_VIEW = "viewsel_view"
 PROP_ENTROPY = "viewsel_entropy"
 PROP_SCENE = "viewsel_scene"  # on a "Viewpoints" collection: the scene it belongs to
-_LENS = ("lens", "sensor_width", "sensor_height", "sensor_fit")
 
 
 def placed_volume(obj, result) -> framing.PlacedVolume:
@@ -30,11 +29,11 @@ def render_aspect(scene) -> float:
 
 def field_of_view(camera_data, scene) -> float:
     """The narrower field of view (radians) of ``camera_data`` (None: a new camera's) at the scene's render size."""
-    if camera_data is None:  # what bpy.data.cameras.new would give, without making one
-        properties = bpy.types.Camera.bl_rna.properties
-        lens = {name: properties[name].default for name in _LENS}
-    else:
-        lens = {name: getattr(camera_data, name) for name in _LENS}
+    lens = (
+        framing.DEFAULT_LENS
+        if camera_data is None
+        else {name: getattr(camera_data, name) for name in framing.DEFAULT_LENS}
+    )
     return framing.field_of_view(aspect=render_aspect(scene), **lens)
 
 
