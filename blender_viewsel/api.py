@@ -611,10 +611,10 @@ def store_result(result: Result, obj, scene=None) -> None:
     stored.store_result(_scene(scene), obj, result)
 
 
-def _scored(scene):
+def _result_and_volume(scene):
     from .scene import stored
 
-    return stored.scored_volume(scene)
+    return stored.result_and_volume(scene)
 
 
 @_in_scene
@@ -624,7 +624,7 @@ def make_cameras(scene=None) -> list:
     from .scene import cameras
 
     scene = _scene(scene)
-    result, obj = _scored(scene)
+    result, obj = _result_and_volume(scene)
     return cameras.create_cameras(scene, obj, result)
 
 
@@ -635,7 +635,7 @@ def make_map(scene=None, png=None, by: str = "entropy"):
     from .scene import sphere_map
 
     scene = _scene(scene)
-    result, obj = _scored(scene)
+    result, obj = _result_and_volume(scene)
     made = sphere_map.create_map(scene, obj, result, by)
     if png is not None:
         sphere_map.write_png(result, png, by)
@@ -660,7 +660,7 @@ def make_tour(scene=None, options: TourOptions = TourOptions()):
     from .scene import tour
 
     scene = _scene(scene)
-    result, obj = _scored(scene)
+    result, obj = _result_and_volume(scene)
     _, camera, _ = tour.create_tour(result, obj, scene, options)
     return camera
 

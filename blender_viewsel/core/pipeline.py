@@ -7,7 +7,7 @@ volume; ``timevarying.VolumeSeries``: a time series). The skeleton's steps can b
 
     prepare(provider, sphere, backend) -> PreparedRun      (scored copies, budget, atom plan)
     PreparedRun.volumes()              -> PreparedVolume   (one step's backend fields, per step)
-    sweep_views(backend, run, sphere)  -> ViewScores       (entropy per step and view, atom masses)
+    sweep_views(backend, run, sphere)  -> SweptViews       (entropy per step and view, atom masses)
     view_distances(backend, scores)    -> the JS matrix
     view_measures(js, sphere, ...)     -> ViewMeasures     (likelihood, instability, regions)
     assemble_result(...)               -> Result
@@ -46,7 +46,7 @@ JS_ERROR_TARGET = 1e-3  # bits: a JS matrix estimated to miss the exact one by m
 
 
 @dataclass(frozen=True, eq=False)
-class ViewScores:
+class SweptViews:
     """What the sweeps gave: each sweep measure (``view_measure.SWEPT``) per step and view, (steps, views), and
     the atom masses gathered for the JS matrix. ``add`` folds in each view's summary as it comes."""
 
@@ -54,7 +54,7 @@ class ViewScores:
     masses: SummedMasses
 
     @classmethod
-    def empty(cls, prepared: PreparedRun, steps: int, views: int) -> ViewScores:
+    def empty(cls, prepared: PreparedRun, steps: int, views: int) -> SweptViews:
         swept = {measure.name: np.zeros((steps, views)) for measure in SWEPT}
         return cls(swept, prepared.provider.masses(prepared.plan, views))
 
@@ -76,14 +76,14 @@ class ViewScores:
 
 
 def sweep_views(backend: VisibilityBackend, prepared: PreparedRun, sphere: ViewSphere, seen=None):
-    """Open the backend on each step and stream its summaries into a ``ViewScores`` (a sub-generator).
+    """Open the backend on each step and stream its summaries into a ``SweptViews`` (a sub-generator).
 
     ``seen``: the views as the backend takes them, one per direction of the sphere (``Projection.views``);
     None: the directions, orthographic.
     """
     steps, views = len(prepared.provider.scored), sphere.count
     seen = sphere.directions if seen is None else seen
-    scores = ViewScores.empty(prepared, steps, views)
+    scores = SweptViews.empty(prepared, steps, views)
     for i, volume in enumerate(prepared.volumes()):
         backend.open(volume.fields)
         order = backend.sweep_order(seen)
@@ -95,7 +95,7 @@ def sweep_views(backend: VisibilityBackend, prepared: PreparedRun, sphere: ViewS
     return scores
 
 
-def view_distances(backend: VisibilityBackend, scores: ViewScores):
+def view_distances(backend: VisibilityBackend, scores: SweptViews):
     """The JS matrix between the views, on the backend's ``js_matrix_steps``: a generator of fractions done."""
     return (yield from scores.masses.js_steps(backend.js_matrix_steps))
 
@@ -142,7 +142,7 @@ def resolved_settings(
     }
 
 
-def view_records(sphere: ViewSphere, scores: ViewScores, found: ViewMeasures, series: bool) -> list[ViewRecord]:
+def view_records(sphere: ViewSphere, scores: SweptViews, found: ViewMeasures, series: bool) -> list[ViewRecord]:
     """One ViewRecord per view: each view measure (a sweep measure summed over the steps); a ``series``' views
     carry their conditional entropies too."""
     per_view = {name: values.sum(axis=0) for name, values in scores.swept.items()} | found.values
@@ -168,7 +168,7 @@ def view_records(sphere: ViewSphere, scores: ViewScores, found: ViewMeasures, se
 class Outcome:
     """What a run found, for ``assemble_result``: the scores, the measures, a series' section, where it ran."""
 
-    scores: ViewScores
+    scores: SweptViews
     found: ViewMeasures
     section: SeriesSection | None
     backend: str
@@ -210,7 +210,7 @@ def assemble_result(prepared: PreparedRun, sphere: ViewSphere, outcome: Outcome,
     )
 
 
-def measured_views(prepared: PreparedRun, sphere: ViewSphere, scores: ViewScores, js, timings: dict):
+def measured_views(prepared: PreparedRun, sphere: ViewSphere, scores: SweptViews, js, timings: dict):
     """The views' measures and regions (and a series' section) from the JS matrix, timed as ``regions``."""
     provider = prepared.provider
     clock = time.perf_counter()

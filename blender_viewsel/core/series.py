@@ -1,6 +1,8 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Time series of volumes: which inputs are one, and reading them as a list of steps.
 
+(Scoring the steps once read is ``timevarying``'s job; the scene's series state is ``scene.series``.)
+
 A series is any of: several files given together, a folder of volume files,
 a numbered sequence (``smoke_0001.vdb`` with its siblings ``smoke_0002.vdb``
 ..., or the pattern ``smoke_####.vdb`` / ``smoke_%04d.vdb``, the way Blender

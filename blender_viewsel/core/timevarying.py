@@ -1,5 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""View scores over time: conditional entropy, the best fixed view, segments and a camera path.
+"""Scoring a time series' views over time: conditional entropy, the best fixed view, segments and a camera path.
+
+(Finding and reading the steps is ``series``'s job; this module scores them once read.)
 
 For steps t_1..t_n, the noteworthiness of voxel j at step i given step i-1 is
 W_j(t_i | t_{i-1}) = (k |a_j(t_i) - a_j(t_{i-1})| + (1 - k) a_j(t_i)) I_j(t_i)

@@ -23,7 +23,7 @@ class VIEWSEL_OT_look_through_view(bpy.types.Operator):
 
         props = context.scene.viewsel
         index = self.index if self.index >= 0 else props.active_index
-        result, _ = stored.scored_volume(context.scene)  # a clear error when the result or its volume is gone
+        result, _ = stored.result_and_volume(context.scene)  # a clear error when the result or its volume is gone
         if not 0 <= index < len(result.views):
             raise ViewselError(f"no view {index} to look through: the result has views 0..{len(result.views) - 1}")
         if not viewport.look_through(context, index):

@@ -37,7 +37,7 @@ import numpy as np
 
 from ..core.errors import USER_ERRORS, ViewselError
 from ..core.options import Options, option
-from ..core.pipeline import Outcome, ViewScores, assemble_result, measured_views
+from ..core.pipeline import Outcome, SweptViews, assemble_result, measured_views
 from ..core.preparation import PreparedRun, SingleVolume, check_js_time
 from ..core.progress import Progress, relay
 from ..core.result import Result
@@ -45,7 +45,7 @@ from ..core.settings import SeriesOptions, Settings
 from ..core.transfer_function import TransferFunction
 from ..core.view_sphere import ViewSphere
 from . import cluster_tasks as tasks
-from .cluster_tasks import Job, StepSource
+from .cluster_tasks import StepSource, TaskContext
 
 INSTALL = "pip install 'dask[distributed]'"
 DEFAULT_TIMEOUT = 10.0
@@ -113,8 +113,8 @@ class Cluster:
         """Tasks the cluster runs at once."""
         return max(1, sum(self.client.nthreads().values()))
 
-    def job(self, tf, sphere, settings, options=None, backend="numpy") -> Job:
-        return Job(uuid.uuid4().hex[:12], tf, sphere, settings, options, backend, self.threads)
+    def job(self, tf, sphere, settings, options=None, backend="numpy") -> TaskContext:
+        return TaskContext(uuid.uuid4().hex[:12], tf, sphere, settings, options, backend, self.threads)
 
 
 @contextlib.contextmanager
@@ -185,7 +185,7 @@ class _Run:
     """The tasks of one run: submitted, waited on (yielding progress), their errors told as a local run tells
     them, and cancelled if the run stops early. Used as a context manager around the run."""
 
-    def __init__(self, cluster: Cluster, job: Job):
+    def __init__(self, cluster: Cluster, job: TaskContext):
         self.cluster, self.client, self.job = cluster, cluster.client, job
         self.counters = cluster.counters
         self.distributed = _distributed()
@@ -336,7 +336,7 @@ class _Run:
         return result
 
 
-def _finish(work: _Run, prepared: PreparedRun, scores: ViewScores, timings: dict) -> Generator[Progress, None, Result]:
+def _finish(work: _Run, prepared: PreparedRun, scores: SweptViews, timings: dict) -> Generator[Progress, None, Result]:
     """View distances, measures and the Result, as ``pipeline.score_views`` ends a run."""
     sphere = work.job.sphere
     clock = time.perf_counter()
@@ -410,7 +410,7 @@ def view_groups(order: np.ndarray, directions: np.ndarray, spacing, parts: int) 
 
 def _sweep_volume(work: _Run, prepared: PreparedRun, groups, read, read_importance):
     views = work.job.sphere.count
-    scores = ViewScores.empty(prepared, 1, views)
+    scores = SweptViews.empty(prepared, 1, views)
     futures = [work.submit("views", tasks.sweep_views, work.job, read, read_importance, group) for group in groups]
     swept = 0
     for future in work.completed(futures):
@@ -514,7 +514,7 @@ def _sweep_series(work: _Run, prepared: PreparedRun, atoms, sources: list[StepSo
         for before, source in zip(previous, sources, strict=True)
     ]
     step_of = {future.key: i for i, future in enumerate(futures)}
-    scores = ViewScores.empty(prepared, steps, views)
+    scores = SweptViews.empty(prepared, steps, views)
     arrived, folded = {}, 0
     for done, future in enumerate(work.completed(futures), 1):
         arrived[step_of[future.key]] = future

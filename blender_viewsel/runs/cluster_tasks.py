@@ -39,8 +39,11 @@ RECENT_READS = 3  # volumes a worker keeps read: a step's task reads the step be
 
 
 @dataclass(frozen=True, eq=False)
-class Job:
-    """What every task of one run needs: the run's id (it keys the workers' caches) and its settings."""
+class TaskContext:
+    """What every task of one run needs: the run's id (it keys the workers' caches) and its settings.
+
+    (Not ``scene.evaluation.Job``, the steppable run of a Blender operator; a task's context is called ``job``.)
+    """
 
     run: str
     tf: TransferFunction
@@ -226,7 +229,7 @@ class _WorkerCache:
                     self.reads.popitem(last=False)
         return source.pick(volumes)
 
-    def backend(self, job: Job) -> VisibilityBackend:
+    def backend(self, job: TaskContext) -> VisibilityBackend:
         """This thread's backend of the kind the job asks for (a GPU context is worth keeping)."""
         backends = self.local.__dict__.setdefault("backends", {})
         key = (job.backend, job.threads)
@@ -234,7 +237,7 @@ class _WorkerCache:
             backends[key] = _start_backend(job.backend, job.threads)
         return backends[key]
 
-    def prepared_volume(self, job: Job, read, read_importance) -> PreparedRun:
+    def prepared_volume(self, job: TaskContext, read, read_importance) -> PreparedRun:
         """The run's single volume, prepared as a local run prepares it."""
         # NOTE: built under the lock: the volume is read once per worker, by whichever task comes first.
         with self.lock:
@@ -243,14 +246,14 @@ class _WorkerCache:
                 self.prepared[job.run] = self._prepare(job, read, read_importance)
             return self.prepared[job.run]
 
-    def _prepare(self, job: Job, read, read_importance) -> PreparedRun:
+    def _prepare(self, job: TaskContext, read, read_importance) -> PreparedRun:
         volume = read()
         importance = None if read_importance is None else read_importance(volume)
         backend = self.backend(job)
         provider = SingleVolume(volume, job.tf, job.settings, backend, importance)
         return run(prepare(provider, job.sphere, backend))
 
-    def opened(self, job: Job, prepared: PreparedRun) -> VisibilityBackend:
+    def opened(self, job: TaskContext, prepared: PreparedRun) -> VisibilityBackend:
         """This thread's backend opened on the run's single volume (opened once, kept for the run's other views)."""
         backend = self.backend(job)
         thread = threading.get_ident()
@@ -296,7 +299,7 @@ def plain_errors(task: Callable) -> Callable:
 
 
 @plain_errors
-def survey(job: Job, source: StepSource) -> list[StepFacts]:
+def survey(job: TaskContext, source: StepSource) -> list[StepFacts]:
     """The facts of the step(s) one read of ``source`` gives: grid, names, values' min and max, scored copy."""
     backend = CACHE.backend(job)
     facts = []
@@ -311,7 +314,7 @@ class OneStep(VolumeSeries):
     """Step ``current`` of a series, its fields as the whole series gives them: from ``conditional_fields``,
     given the opacity of the step before (all a task needs of it)."""
 
-    def __init__(self, job: Job, value_range, previous: StepSource | None, current: StepSource):
+    def __init__(self, job: TaskContext, value_range, previous: StepSource | None, current: StepSource):
         backend = CACHE.backend(job)
         super().__init__([CACHE.read(current)], job.tf, job.settings, job.options, backend, value_range=value_range)
         self.previous = None if previous is None else scored_copy(CACHE.read(previous), job.settings, backend)
@@ -322,7 +325,9 @@ class OneStep(VolumeSeries):
 
 
 @plain_errors
-def kept_voxels(job: Job, value_range, index: int, previous: StepSource | None, current: StepSource) -> KeptVoxels:
+def kept_voxels(
+    job: TaskContext, value_range, index: int, previous: StepSource | None, current: StepSource
+) -> KeptVoxels:
     """The voxels step ``index`` keeps (given the step before it), as bits."""
     provider = OneStep(job, value_range, previous, current)
     (scored,) = provider.scored
@@ -350,7 +355,7 @@ class Planned:
 
 
 @plain_errors
-def plan(job: Job, kept: KeptVoxels, budget: int, samples: bool) -> Planned:
+def plan(job: TaskContext, kept: KeptVoxels, budget: int, samples: bool) -> Planned:
     """Plan the atoms as ``preparation.prepare`` does, on the union of every step's kept voxels."""
     counts = [kept.counts[step] for step in sorted(kept.counts)]
     mask = kept.mask()
@@ -360,7 +365,9 @@ def plan(job: Job, kept: KeptVoxels, budget: int, samples: bool) -> Planned:
 
 
 @plain_errors
-def sweep_step(job: Job, value_range, planned: Planned, previous: StepSource | None, current: StepSource) -> ViewSums:
+def sweep_step(
+    job: TaskContext, value_range, planned: Planned, previous: StepSource | None, current: StepSource
+) -> ViewSums:
     """Every view of one step, as the local run sweeps it: in the backend's order, then sorted back."""
     atoms = planned.atoms
     provider = OneStep(job, value_range, previous, current)
@@ -374,7 +381,7 @@ def sweep_step(job: Job, value_range, planned: Planned, previous: StepSource | N
 
 
 @plain_errors
-def prepare_volume(job: Job, read, read_importance) -> PreparedFacts:
+def prepare_volume(job: TaskContext, read, read_importance) -> PreparedFacts:
     """A single volume read and prepared on this worker (kept for the run's view tasks here)."""
     prepared = CACHE.prepared_volume(job, read, read_importance)
     order = CACHE.opened(job, prepared).sweep_order(job.sphere.directions)  # NOTE: it may depend on the volume
@@ -388,7 +395,7 @@ def prepare_volume(job: Job, read, read_importance) -> PreparedFacts:
 
 
 @plain_errors
-def sweep_views(job: Job, read, read_importance, views: np.ndarray) -> ViewSums:
+def sweep_views(job: TaskContext, read, read_importance, views: np.ndarray) -> ViewSums:
     """Some views of the run's single volume (in the backend's sweep order), read once per worker."""
     prepared = CACHE.prepared_volume(job, read, read_importance)
     backend = CACHE.opened(job, prepared)
@@ -397,13 +404,13 @@ def sweep_views(job: Job, read, read_importance, views: np.ndarray) -> ViewSums:
 
 
 @plain_errors
-def js_part(job: Job, probabilities: np.ndarray) -> np.ndarray:
+def js_part(job: TaskContext, probabilities: np.ndarray) -> np.ndarray:
     """The JS matrix over some atoms: a partial matrix, which adds up with the others' to the whole."""
     return run(CACHE.backend(job).js_matrix_steps(probabilities))
 
 
 @plain_errors
-def evaluate_whole(job: Job, read) -> Result:
+def evaluate_whole(job: TaskContext, read) -> Result:
     """One volume evaluated whole on this worker, as a local run would (for a batch of volumes)."""
     from ..core.pipeline import evaluate
 

@@ -356,7 +356,7 @@ class RefineJob(Job):
 
     def __init__(self, context, target: str = "REPRESENTATIVES", where: Looking | None = None):
         scene = context.scene
-        result, obj = stored.scored_volume(scene)
+        result, obj = stored.result_and_volume(scene)
         if result.series is not None:
             raise ViewselError("Refine searches the views of one volume; the stored result is a time series")
         scorer = scorer_for(scene, obj, scoring.explore_of(result))
@@ -437,7 +437,7 @@ def _turn_viewport(where: Looking, placed, direction) -> None:
 def make_starting_points(scene, count: int, with_cameras: bool) -> list:
     """List the ``count`` most unstable views of the stored result (and keep them in it); with cameras in the
     scene's "Starting Points" collection, replacing those made before."""
-    result, obj = stored.scored_volume(scene)
+    result, obj = stored.result_and_volume(scene)
     points = refine.starting_points(result, count)
     if not points:
         raise ViewselError("the stored result's views have no neighbours, so no instability: no starting points")

@@ -50,6 +50,6 @@ def result_object(scene):
     return obj
 
 
-def scored_volume(scene):
+def result_and_volume(scene):
     """(the scene's last Result, the volume it scored), or a clear error when either is gone."""
     return stored_result(scene), result_object(scene)
