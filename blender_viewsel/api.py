@@ -465,8 +465,8 @@ def score(
     tf = transfer_function(tf, tf_range)
     data = _volume(volume, reading)
     weights = _importance(importance, data, reading)
-    scorer = scoring.ViewScorer.prepare(data, tf, settings, _backend(backend, log, perspective=True), weights, explore)
-    with run(scorer) as scorer:
+    preparing = scoring.ViewScorer.prepare(data, tf, settings, _backend(backend, log, True), weights, explore)
+    with run(preparing) as scorer:
         if against is not None and (differences := scorer.setting_differences(against)):
             raise ViewselError(f"evaluated with other settings: {'; '.join(differences)}", against_file)
         if isinstance(view, scoring.Aim):  # aimed at the volume's centre, known only now
