@@ -264,10 +264,12 @@ class _Run:
                 self.result(future)
             yield progress(done)
 
-    def took(self, sums: tasks.ViewSums) -> None:
-        """Note which backend ran a task (and why a GPU one fell back)."""
+    def fold(self, sums: tasks.ViewSums, scores: SweptViews, step: int) -> None:
+        """Fold a task's sums into ``scores`` at ``step``; note which backend ran it (and why a GPU one fell back)."""
         self.backends.add(sums.backend)
         self.failure = self.failure or sums.failure
+        for view, summary in sums.summaries():
+            scores.add(step, view, summary)
 
     def label(self, backends: set[str] | None = None) -> str:
         """Where the run went: its workers' backends (``backends``, else every one its tasks told of)."""
@@ -415,9 +417,7 @@ def _sweep_volume(work: _Run, prepared: PreparedRun, groups, read, read_importan
     swept = 0
     for future in work.completed(futures):
         sums = work.result(future)
-        work.took(sums)
-        for view, summary in sums.summaries():
-            scores.add(0, view, summary)
+        work.fold(sums, scores, 0)
         swept += len(sums.views)
         yield Progress(between(0.1, 0.9, swept / views), f"view {swept}/{views}")
     return scores
@@ -519,10 +519,7 @@ def _sweep_series(work: _Run, prepared: PreparedRun, atoms, sources: list[StepSo
     for done, future in enumerate(work.completed(futures), 1):
         arrived[step_of[future.key]] = future
         while folded in arrived:
-            sums = work.result(arrived.pop(folded))
-            work.took(sums)
-            for view, summary in sums.summaries():
-                scores.add(folded, view, summary)
+            work.fold(work.result(arrived.pop(folded)), scores, folded)
             futures[folded] = None  # its sums are in: let its worker free them
             folded += 1
         yield Progress(between(0.1, 0.9, done / steps), f"step {done}/{steps}")
