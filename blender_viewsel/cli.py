@@ -113,11 +113,23 @@ def add_options(group, *options) -> None:
         closed = bool(option.choices) and not option.open_choices
         group.add_argument(
             option.flag,
-            type=option.parse_choice if closed else option.kind,
+            type=option.parse_choice if closed else _value_or_word(option),
             choices=option.values if closed else None,
             default=option.default,
             help=option_help(option),
         )
+
+
+def _value_or_word(option):
+    """argparse's type for an option: its kind, or one of its words (``Option.words``) as it is."""
+    if not option.words:
+        return option.kind
+
+    def parse(text: str):
+        return text if text in option.words else option.kind(text)
+
+    parse.__name__ = option.kind.__name__  # argparse names the type in its error: "invalid int value"
+    return parse
 
 
 def option_help(option) -> str:
@@ -340,13 +352,18 @@ def format_table(result) -> str:
     columns = " ".join(f"{m.heading:>{m.width}}" for m in VIEW_MEASURES)
     lines = [
         f"{result.source}  {'x'.join(map(str, result.shape))}  {len(result.views)} views  backend {result.backend}",
-        f"{'rank':>4} {'view':>5}  {'direction (x, y, z)':<26} {columns} {'size':>5}",
+        f"{'rank':>4} {'view':>5}  {'direction (x, y, z)':<26} {columns} {'size':>5}"
+        + (f" {'adds':>5}" if result.coverage else ""),
     ]
     for rank, index in enumerate(result.representatives, 1):
         view = result.views[index]
         direction = "(" + ", ".join(f"{c:+.3f}" for c in view.direction) + ")"
         values = " ".join(f"{m.shown(getattr(view, m.name)):>{m.width}}" for m in VIEW_MEASURES)
-        lines.append(f"{rank:>4} {index:>5}  {direction:<26} {values} {sizes[view.partition]:>5}")
+        adds = f" {result.coverage.adds(rank - 1):>5.0%}" if result.coverage else ""
+        lines.append(f"{rank:>4} {index:>5}  {direction:<26} {values} {sizes[view.partition]:>5}{adds}")
+    if result.coverage:
+        covered = result.coverage
+        lines.append(f"{covered.sentence(len(result.views))} ({covered.cameras:.0%} of the noteworthiness)")
     lines.append(f"best view: {result.best} (entropy {result.views[result.best].entropy:.4f} bits)")
     return "\n".join(lines)
 

@@ -31,11 +31,13 @@ import numpy as np
 from . import measures
 from .atoms import SummedMasses
 from .backend import ViewSummary, VisibilityBackend, check_perspective
-from .partition import Partition, partition_views
+from .coverage import Coverage
+from .options import OPTION_MARK, OptionError
+from .partition import MAX_COVER_REGIONS, Partition, partition_covering, partition_views
 from .preparation import FieldProvider, PreparedRun, SingleVolume, prepare, volume_radius
 from .progress import Progress, relay, run  # noqa: F401 - run drains evaluate(): part of this API
 from .refine import explore_result
-from .result import Result, SeriesSection, ViewRecord
+from .result import CoverageSummary, Result, SeriesSection, ViewRecord
 from .settings import ExploreOptions, Settings
 from .transfer_function import TransferFunction
 from .view_measure import FROM_DISTANCES, SWEPT, VIEW_MEASURES, Distances
@@ -109,19 +111,36 @@ class ViewMeasures:
     separation: float
     values: dict[str, np.ndarray]
     partition: Partition
+    coverage: CoverageSummary | None = None
+    notes: tuple[str, ...] = ()
+    seen: Coverage | None = None  # what each view sees of the noteworthy voxels (a single volume's)
 
 
-def view_measures(js: np.ndarray, sphere: ViewSphere, score: np.ndarray, settings: Settings) -> ViewMeasures:
-    """The distance measures (likelihood, instability) and regions from the JS matrix; ``score`` ranks views."""
+def view_measures(
+    js: np.ndarray, sphere: ViewSphere, score: np.ndarray, settings: Settings, seen: Coverage | None = None
+) -> ViewMeasures:
+    """The distance measures (likelihood, instability) and regions from the JS matrix; ``score`` ranks views;
+    ``seen``: what each view sees of the noteworthy voxels (``core.coverage``; None for a series)."""
     threshold = measures.auto_threshold(js) if settings.likelihood_threshold is None else settings.likelihood_threshold
     separation = threshold if settings.separation is None else settings.separation
     distances = Distances(js, sphere.neighbours(), threshold)
     values = {measure.name: measure.of_distances(distances) for measure in FROM_DISTANCES}
-    partition = partition_views(
-        js, sphere.directions, score, values["likelihood"], settings.regions(sphere.count),
-        settings.representative, separation, settings.angular_weight,
-    )  # fmt: skip
-    return ViewMeasures(threshold, separation, values, partition)
+    options = dict(mode=settings.representative, separation=separation, angular_weight=settings.angular_weight)
+    notes = ()
+    if settings.cover is None:
+        partition = partition_views(js, sphere.directions, score, values["likelihood"], settings.regions(sphere.count),
+                                    seen=seen, **options)  # fmt: skip
+    elif seen is None:  # blocks without sampled voxels (a backend that reports no samples)
+        raise OptionError(Settings.described_option("cover"), f"{OPTION_MARK} needs voxels reported one by one")
+    else:
+        partition, reached = partition_covering(js, sphere.directions, score, settings.cover, seen,
+                                                angular_weight=settings.angular_weight)  # fmt: skip
+        if not reached:
+            notes = (f"--cover {settings.cover:g}: {seen.summary(partition.representatives).sentence(sphere.count)}, "
+                     f"as many as good views (entropy at or above the median) apart from each other reach, "
+                     f"up to {MAX_COVER_REGIONS}",)  # fmt: skip
+    summary = None if seen is None else seen.summary(partition.representatives)
+    return ViewMeasures(threshold, separation, values, partition, summary, notes, seen)
 
 
 def resolved_settings(
@@ -136,7 +155,7 @@ def resolved_settings(
         "tf_range": list(value_range),
         "likelihood_threshold": found.likelihood_threshold,
         "separation": found.separation,
-        "partitions": settings.regions(sphere.count),
+        "partitions": len(found.partition.representatives),
         "atom_block": block,
         "atoms": atoms,
     }
@@ -192,6 +211,7 @@ def assemble_result(prepared: PreparedRun, sphere: ViewSphere, outcome: Outcome,
         )
     if outcome.failure:
         notes.append(f"numpy finished the run: {outcome.failure}")
+    notes.extend(outcome.found.notes)
     return Result(
         source=first.source,
         shape=list(first.shape),
@@ -207,6 +227,7 @@ def assemble_result(prepared: PreparedRun, sphere: ViewSphere, outcome: Outcome,
         center=[float(c) for c in first.center],
         extent=[float(e) for e in first.extent],
         series=outcome.section,
+        coverage=outcome.found.coverage,
     )
 
 
@@ -215,10 +236,22 @@ def measured_views(prepared: PreparedRun, sphere: ViewSphere, scores: SweptViews
     provider = prepared.provider
     clock = time.perf_counter()
     yield Progress(0.97, provider.measures_message)
-    found = view_measures(js, sphere, scores.total, provider.settings)
+    seen = None if prepared.coverage is None else Coverage.of(scores.masses, prepared.coverage)
+    found = view_measures(js, sphere, scores.total, provider.settings, seen)
     section = provider.section(scores.entropy, sphere, prepared.kept_counts)
     timings["regions"] = time.perf_counter() - clock
     return found, section
+
+
+def measured_run(provider: FieldProvider, sphere: ViewSphere, backend: VisibilityBackend):
+    """The skeleton's steps one by one, without exploring: the Result, its ``ViewMeasures`` (with what each view
+    sees, ``seen``) and the JS matrix, for measuring other sets of cameras against the run's (tests, benches)."""
+    prepared = run(prepare(provider, sphere, backend))
+    with backend:
+        scores = run(sweep_views(backend, prepared, sphere))
+        js = run(view_distances(backend, scores))
+    found, section = run(measured_views(prepared, sphere, scores, js, {}))
+    return assemble_result(prepared, sphere, Outcome(scores, found, section, backend.name), {}), found, js
 
 
 def score_views(

@@ -18,6 +18,7 @@ import numpy as np
 
 from .atoms import AtomPlan, SummedMasses, ViewMasses, plan_atoms
 from .backend import VisibilityBackend, VolumeFields
+from .coverage import MAX_COVERAGE_VOXELS, CoverageVoxels, coverage_voxels
 from .errors import ViewselError
 from .formats.common import available_memory as _available_memory
 from .noteworthiness import inverse_noteworthiness, noteworthiness, value_information
@@ -93,7 +94,16 @@ def _downsampled_shape(shape, edge: int) -> tuple[int, int, int]:
 def _needed_memory(shape, views: int, budget: int, backend: VisibilityBackend) -> int:
     voxels = int(np.prod(shape))
     own = voxels * _BYTES_PER_VOXEL + views * min(budget, voxels) * _BYTES_PER_ATOM_AND_VIEW
-    return own + backend.host_bytes(shape)
+    coverage = views * min(budget, voxels, MAX_COVERAGE_VOXELS) * 4  # the views' W v at the coverage voxels
+    return own + coverage + backend.host_bytes(shape)
+
+
+def _atoms_that_fit(shape: tuple[int, int, int], views: int, backend: VisibilityBackend) -> int:
+    """The most atoms whose masses fit in the memory left beside the fields (unbounded where it is not known)."""
+    available = _available_memory()
+    if available is None or views < 1:
+        return 1 << 62
+    return max(0, (available - _needed_memory(shape, views, 0, backend)) // (views * _BYTES_PER_ATOM_AND_VIEW))
 
 
 def check_js_time(views: int, atoms: int) -> None:
@@ -168,8 +178,8 @@ class FieldProvider(ABC):
         """(opacity, 1/W) of each scored step in turn, opacity for the original's voxel length."""
 
     @abstractmethod
-    def budget(self) -> int:
-        """Most atoms in the JS matrix."""
+    def budget(self, kept: int = 0, views: int = 0) -> int:
+        """Most atoms in the JS matrix; ``kept`` voxels and ``views`` where known (0: not yet)."""
 
     @abstractmethod
     def nothing_to_score(self) -> ViewselError:
@@ -205,6 +215,7 @@ class SingleVolume(FieldProvider):
             if importance is not None and scored is not volume:
                 importance = downsample(importance, max(scored.shape))
         self.importance = importance
+        self.backend = backend  # what the default atom budget leaves room for (a cluster's client: None, told it)
         value_range = tf.resolved_range(volume.data) if value_range is None else value_range
         super().__init__([volume], [scored], tf, settings, value_range)
         self._fields: tuple[np.ndarray, np.ndarray] | None = None
@@ -215,8 +226,15 @@ class SingleVolume(FieldProvider):
             self._fields = prepare_fields(self.scored[0], self.tf, self.settings, weights, self.value_range)
         yield self._fields
 
-    def budget(self) -> int:
-        return self.settings.atom_budget or default_atom_budget(int(np.prod(self.scored[0].shape)))
+    def budget(self, kept: int = 0, views: int = 0) -> int:
+        """The user's budget, else the default from what the JS matrix may cost beside the sweep, no larger than
+        the masses that fit beside the fields (and the backend's copies of them)."""
+        if self.settings.atom_budget:
+            return self.settings.atom_budget
+        shape = self.scored[0].shape
+        least = default_atom_budget(int(np.prod(shape)))
+        fit = _atoms_that_fit(shape, views, self.backend)
+        return max(least, min(default_atom_budget(int(np.prod(shape)), views, kept), fit))
 
     def nothing_to_score(self) -> ViewselError:
         opacity, _ = next(self.fields())
@@ -257,12 +275,14 @@ class PreparedVolume:
 
 @dataclass(frozen=True, eq=False)
 class PreparedRun:
-    """Everything resolved before the first view: the steps, the atom budget and plan, the voxels kept per step."""
+    """Everything resolved before the first view: the steps, the atom budget and plan, the voxels kept per step,
+    and (a single volume's) the voxels coverage is measured on."""
 
     provider: FieldProvider
     budget: int
     plan: AtomPlan
     kept_counts: list[int]
+    coverage: CoverageVoxels | None = None
 
     def volumes(self, atoms: bool = True) -> Iterator[PreparedVolume]:
         """Each step as the backend takes it; opacity swept per scored voxel (a downsampled voxel is longer).
@@ -296,9 +316,11 @@ def prepare(
         kept_counts.append(int(np.count_nonzero(inverse)))
     if not ever_kept.any():
         raise provider.nothing_to_score()
+    budget = provider.budget(int(np.count_nonzero(ever_kept)), sphere.count)  # now that the kept voxels are known
     plan = plan_atoms(ever_kept, budget, provider.samples and backend.supports_samples)
     check_js_time(sphere.count, plan.atoms)
-    return PreparedRun(provider, budget, plan, kept_counts)
+    voxels = coverage_voxels(plan, inverse) if len(kept_counts) == 1 else None  # the one step's 1/W
+    return PreparedRun(provider, budget, plan, kept_counts, voxels)
 
 
 def volume_radius(volume: VolumeData) -> float:

@@ -117,7 +117,7 @@ class VolumeSeries(FieldProvider):
             yield opacity, inverse
             previous = opacity
 
-    def budget(self) -> int:
+    def budget(self, kept: int = 0, views: int = 0) -> int:
         cap = self.options.atom_budget
         return min(self.settings.atom_budget or cap, cap)
 
@@ -195,6 +195,6 @@ def evaluate_series(
     started = time.perf_counter()
     steps = check_steps(steps)
     options.check(len(steps))
-    settings.check(sphere.count)
+    settings.check(sphere.count, series=True)
     provider = VolumeSeries(steps, tf, settings, options, backend)
     return (yield from score_views(provider, sphere, backend, started))

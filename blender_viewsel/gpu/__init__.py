@@ -89,7 +89,7 @@ class FallbackBackend(VisibilityBackend):
 
     def host_bytes(self, shape: tuple[int, int, int]) -> int:
         """The most the primary or numpy holds: the run may go on on numpy."""
-        return max(self.primary.host_bytes(shape), NumpyBackend().host_bytes(shape))
+        return max(self.primary.host_bytes(shape), NumpyBackend.host_bytes(shape))
 
     def max_resolution(self, block: int | None = None) -> int | None:
         """Longest axis the active backend takes (None: no limit)."""

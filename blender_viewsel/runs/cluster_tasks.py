@@ -25,6 +25,7 @@ import numpy as np
 
 from ..core.atoms import AtomPlan, plan_atoms
 from ..core.backend import ViewSummary, VisibilityBackend
+from ..core.coverage import CoverageVoxels
 from ..core.errors import ViewselError
 from ..core.preparation import PreparedRun, SingleVolume, check_memory, prepare, scored_copy, step_opacity
 from ..core.progress import run
@@ -178,6 +179,7 @@ class PreparedFacts:
     plan: AtomPlan
     kept_counts: list[int]
     order: np.ndarray
+    coverage: CoverageVoxels | None = None
 
 
 # ----------------------------------------------------------------------------- a worker's caches
@@ -390,7 +392,14 @@ def prepare_volume(job: TaskContext, read, read_importance) -> PreparedFacts:
     facts = StepFacts(VolumeFacts.of(original), None if scored is original else VolumeFacts.of(scored))
     importance = None if provider.importance is None else VolumeFacts.of(provider.importance)
     return PreparedFacts(
-        facts, importance, provider.value_range, prepared.budget, prepared.plan, prepared.kept_counts, order
+        facts,
+        importance,
+        provider.value_range,
+        prepared.budget,
+        prepared.plan,
+        prepared.kept_counts,
+        order,
+        prepared.coverage,
     )
 
 

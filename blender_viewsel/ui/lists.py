@@ -20,7 +20,7 @@ _KEYS = {
 
 
 class VIEWSEL_UL_views(bpy.types.UIList):
-    """Rank, view measures and region of each view"""
+    """Rank, view measures and region of each view, and what each camera adds"""
 
     sort_key: EnumProperty(name="Sort By", items=_SORT_ITEMS, default="RANK")
     only_representatives: BoolProperty(name="Representatives Only", default=False)
@@ -31,6 +31,7 @@ class VIEWSEL_UL_views(bpy.types.UIList):
         for measure in VIEW_MEASURES:
             row.label(text=measure.shown(getattr(item, measure.name), measure.digits - 1))
         row.label(text=f"R{item.region}")
+        row.label(text=f"+{item.adds:.0%}" if item.adds >= 0 else "")
 
     def draw_filter(self, context, layout):
         row = layout.row(align=True)

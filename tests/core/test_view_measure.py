@@ -53,9 +53,10 @@ def test_a_new_sweep_measure_is_one_declaration(tmp_path):
     done = subprocess.run([sys.executable, "-c", NEW_MEASURE, "evaluate", *argv], capture_output=True, text=True,
                           cwd=ROOT, timeout=300)  # fmt: skip
     assert done.returncode == 0, done.stderr
-    header = next(line for line in done.stdout.splitlines() if line.startswith("rank"))
-    assert header.split()[-2:] == ["mass", "size"]
+    header = next(line for line in done.stdout.splitlines() if line.startswith("rank")).split()
+    assert header[header.index("unstable") + 1 :][:2] == ["mass", "size"]  # after the declared ones, in order
+    from_end = len(header) - header.index("mass")
     views = json.loads(out.read_text())["views"]
     assert all(view["visual_mass"] > 0 for view in views)
     rows = [line.split() for line in done.stdout.splitlines()[2:] if line.split()[0].isdigit()]
-    assert float(rows[0][-2]) == pytest.approx(views[int(rows[0][1])]["visual_mass"], abs=0.01)
+    assert float(rows[0][-from_end]) == pytest.approx(views[int(rows[0][1])]["visual_mass"], abs=0.01)
