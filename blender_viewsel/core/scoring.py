@@ -20,9 +20,10 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..gpu.base import VisibilityBackend
 from . import framing
+from .backend import VisibilityBackend, check_perspective
 from .errors import ViewselError
+from .preparation import PreparedRun, SingleVolume, check_memory, volume_radius
 from .progress import Progress
 from .result import Result, _clean
 from .settings import ExploreOptions, Settings
@@ -126,12 +127,10 @@ class ViewScorer:
     """
 
     def __init__(self, prepared, backend: VisibilityBackend, explore: ExploreOptions = ExploreOptions()):
-        """``prepared``: a ``pipeline.PreparedRun`` of one volume (its plan is not used)."""
+        """``prepared``: a ``preparation.PreparedRun`` of one volume (its plan is not used)."""
         provider = prepared.provider
         if len(provider.scored) != 1:
             raise ViewselError("views are scored one at a time on one volume, not a time series")
-        from .pipeline import volume_radius
-
         (volume,) = prepared.volumes(atoms=False)
         self.backend, self.explore = backend, explore
         self.fields = volume.fields
@@ -139,7 +138,7 @@ class ViewScorer:
         self.radius = volume_radius(self.original)
         self.kept = int(np.count_nonzero(self.fields.inverse_weight))
         self.facts = {
-            "transfer_function": provider.tf.spec or ",".join(f"{p:g}:{a:g}" for p, a in provider.tf.points),
+            "transfer_function": provider.tf.text,
             "tf_points": [list(p) for p in provider.tf.points],
             "tf_range": list(provider.value_range),
             "importance": getattr(getattr(provider, "importance", None), "source", None),
@@ -155,13 +154,11 @@ class ViewScorer:
         importance: VolumeData | None = None, explore: ExploreOptions = ExploreOptions(),
     ) -> Generator[Progress, None, ViewScorer]:  # fmt: skip
         """A scorer for ``volume`` (a generator: its progress, then the scorer)."""
-        from .pipeline import PreparedRun, SingleVolume, check_memory, perspective_backend
-
         settings.check_values()
         explore.check_values()
-        backend = perspective_backend(backend, ExploreOptions(projection="perspective"), lambda note: None)
+        check_perspective(backend, True)  # a camera sees in perspective
         provider = SingleVolume(volume, tf, settings, backend, importance)
-        check_memory(provider.scored[0].shape, 1, 1, volume.source)
+        check_memory(provider.scored[0].shape, 1, 1, volume.source, backend)
         yield Progress(0.0, "transfer function and noteworthiness")
         (_, inverse), = provider.fields()  # fmt: skip
         kept = int(np.count_nonzero(inverse))

@@ -1,5 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""View scores over time: conditional entropy, the best fixed view, segments and a camera path.
+"""Scoring a time series' views over time: conditional entropy, the best fixed view, segments and a camera path.
+
+(Finding and reading the steps is ``series``'s job; this module scores them once read.)
 
 For steps t_1..t_n, the noteworthiness of voxel j at step i given step i-1 is
 W_j(t_i | t_{i-1}) = (k |a_j(t_i) - a_j(t_{i-1})| + (1 - k) a_j(t_i)) I_j(t_i)
@@ -25,12 +27,13 @@ from collections.abc import Generator, Iterator
 
 import numpy as np
 
-from ..gpu.base import VisibilityBackend
 from .atoms import AtomPlan, SummedMasses, TimeAveragedQ
+from .backend import VisibilityBackend
 from .errors import ViewselError
 from .noteworthiness import inverse_noteworthiness, noteworthiness, value_information
 from .path_search import angle_matrix, best_path, find_segments
-from .pipeline import FieldProvider, score_views, scored_copy, step_opacity
+from .pipeline import score_views
+from .preparation import FieldProvider, scored_copy, step_opacity
 from .progress import Progress
 from .result import BestFixed, PathStep, PathSummary, Result, Segment, SeriesSection, SeriesStep
 from .series import check_steps, frame_number

@@ -26,7 +26,7 @@ VOLUME_FOLDER = "viewsel_volumes"
 
 
 def _preferences():
-    from .properties import ADDON_PACKAGE
+    from . import ADDON_PACKAGE
 
     addon = bpy.context.preferences.addons.get(ADDON_PACKAGE)
     return getattr(addon, "preferences", None)
@@ -56,7 +56,7 @@ def volume_folder() -> tuple[Path, str]:
                 "choose an absolute folder"
             )
     else:
-        from .properties import ADDON_PACKAGE
+        from . import ADDON_PACKAGE
 
         try:
             folder = Path(bpy.utils.extension_path_user(ADDON_PACKAGE, path="volumes", create=True))

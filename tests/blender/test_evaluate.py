@@ -26,14 +26,14 @@ def test_evaluate_stores_results(scored):
 
 def test_scoring_uses_the_ramp(ball_npy, fast_settings):
     """Changing the ramp changes what is scored: the ramp is the transfer function."""
-    from blender_viewsel.scene import evaluation
+    from blender_viewsel.scene import stored
 
     bpy.ops.viewsel.import_volume(filepath=str(ball_npy))
     bpy.ops.viewsel.evaluate_views()
-    first = evaluation.stored_result(bpy.context.scene)
+    first = stored.stored_result(bpy.context.scene)
     bpy.ops.viewsel.apply_preset(preset="high", parameter=0.7)
     bpy.ops.viewsel.evaluate_views()
-    second = evaluation.stored_result(bpy.context.scene)
+    second = stored.stored_result(bpy.context.scene)
     assert first.settings["tf_points"] != second.settings["tf_points"]
     assert [v.entropy for v in first.views] != [v.entropy for v in second.views]
 
@@ -147,14 +147,14 @@ def test_views_list_sorts_by_each_measure(scored, key):
 
 
 def test_cover_in_the_panel_picks_the_cameras_and_the_list_says_what_they_add(ball_npy, fast_settings):
-    from blender_viewsel.scene import evaluation
+    from blender_viewsel.scene import stored
 
     bpy.ops.viewsel.import_volume(filepath=str(ball_npy))
     props = bpy.context.scene.viewsel
     props.partitions = 0  # automatic: Cover picks the number
     props.cover = 0.6
     assert bpy.ops.viewsel.evaluate_views() == {"FINISHED"}
-    result = evaluation.stored_result(bpy.context.scene)
+    result = stored.stored_result(bpy.context.scene)
     assert result.settings["cover"] == pytest.approx(0.6)
     assert result.coverage.relative >= 0.6 or any("--cover" in note for note in result.notes)
     cameras = [v for v in props.views if v.rank]

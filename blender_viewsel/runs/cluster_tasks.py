@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""What the workers of a Dask cluster run for ``core.cluster``: each task redoes one part of a local run.
+"""What the workers of a Dask cluster run for ``runs.cluster``: each task redoes one part of a local run.
 
 Workers read the files themselves, from the path the client gave (a file system every machine shares);
 what travels back is small: a step's facts (its grid, names, value range), its kept voxels as bits, or
@@ -23,25 +23,28 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..gpu.base import ViewSummary, VisibilityBackend
-from .atoms import AtomPlan, plan_atoms
-from .coverage import CoverageVoxels
-from .errors import ViewselError
-from .pipeline import PreparedRun, SingleVolume, check_memory, prepare, scored_copy, step_opacity
-from .progress import run
-from .result import Result
-from .settings import SeriesOptions, Settings
-from .timevarying import VolumeSeries, conditional_fields
-from .transfer_function import TransferFunction
-from .view_sphere import ViewSphere
-from .volume import VolumeData
+from ..core.atoms import AtomPlan, plan_atoms
+from ..core.backend import ViewSummary, VisibilityBackend
+from ..core.coverage import CoverageVoxels
+from ..core.errors import ViewselError
+from ..core.preparation import PreparedRun, SingleVolume, check_memory, prepare, scored_copy, step_opacity
+from ..core.progress import run
+from ..core.result import Result
+from ..core.settings import SeriesOptions, Settings
+from ..core.timevarying import VolumeSeries, conditional_fields
+from ..core.transfer_function import TransferFunction
+from ..core.view_sphere import ViewSphere
+from ..core.volume import VolumeData
 
 RECENT_READS = 3  # volumes a worker keeps read: a step's task reads the step before it, which the last one read
 
 
 @dataclass(frozen=True, eq=False)
-class Job:
-    """What every task of one run needs: the run's id (it keys the workers' caches) and its settings."""
+class TaskContext:
+    """What every task of one run needs: the run's id (it keys the workers' caches) and its settings.
+
+    (Not ``scene.evaluation.Job``, the steppable run of a Blender operator; a task's context is called ``job``.)
+    """
 
     run: str
     tf: TransferFunction
@@ -72,8 +75,8 @@ class StepSource:
 
     def read(self) -> list[VolumeData]:
         """The volumes one read of this source gives: one, or every step of a whole-series file."""
-        from . import series
-        from .formats import read_volume
+        from ..core import series
+        from ..core.formats import read_volume
 
         if self.whole:
             return series.read_series(self.path, **dict(self.reading))
@@ -228,7 +231,7 @@ class _WorkerCache:
                     self.reads.popitem(last=False)
         return source.pick(volumes)
 
-    def backend(self, job: Job) -> VisibilityBackend:
+    def backend(self, job: TaskContext) -> VisibilityBackend:
         """This thread's backend of the kind the job asks for (a GPU context is worth keeping)."""
         backends = self.local.__dict__.setdefault("backends", {})
         key = (job.backend, job.threads)
@@ -236,7 +239,7 @@ class _WorkerCache:
             backends[key] = _start_backend(job.backend, job.threads)
         return backends[key]
 
-    def prepared_volume(self, job: Job, read, read_importance) -> PreparedRun:
+    def prepared_volume(self, job: TaskContext, read, read_importance) -> PreparedRun:
         """The run's single volume, prepared as a local run prepares it."""
         # NOTE: built under the lock: the volume is read once per worker, by whichever task comes first.
         with self.lock:
@@ -245,14 +248,14 @@ class _WorkerCache:
                 self.prepared[job.run] = self._prepare(job, read, read_importance)
             return self.prepared[job.run]
 
-    def _prepare(self, job: Job, read, read_importance) -> PreparedRun:
+    def _prepare(self, job: TaskContext, read, read_importance) -> PreparedRun:
         volume = read()
         importance = None if read_importance is None else read_importance(volume)
         backend = self.backend(job)
         provider = SingleVolume(volume, job.tf, job.settings, backend, importance)
         return run(prepare(provider, job.sphere, backend))
 
-    def opened(self, job: Job, prepared: PreparedRun) -> VisibilityBackend:
+    def opened(self, job: TaskContext, prepared: PreparedRun) -> VisibilityBackend:
         """This thread's backend opened on the run's single volume (opened once, kept for the run's other views)."""
         backend = self.backend(job)
         thread = threading.get_ident()
@@ -298,7 +301,7 @@ def plain_errors(task: Callable) -> Callable:
 
 
 @plain_errors
-def survey(job: Job, source: StepSource) -> list[StepFacts]:
+def survey(job: TaskContext, source: StepSource) -> list[StepFacts]:
     """The facts of the step(s) one read of ``source`` gives: grid, names, values' min and max, scored copy."""
     backend = CACHE.backend(job)
     facts = []
@@ -313,7 +316,7 @@ class OneStep(VolumeSeries):
     """Step ``current`` of a series, its fields as the whole series gives them: from ``conditional_fields``,
     given the opacity of the step before (all a task needs of it)."""
 
-    def __init__(self, job: Job, value_range, previous: StepSource | None, current: StepSource):
+    def __init__(self, job: TaskContext, value_range, previous: StepSource | None, current: StepSource):
         backend = CACHE.backend(job)
         super().__init__([CACHE.read(current)], job.tf, job.settings, job.options, backend, value_range=value_range)
         self.previous = None if previous is None else scored_copy(CACHE.read(previous), job.settings, backend)
@@ -324,11 +327,13 @@ class OneStep(VolumeSeries):
 
 
 @plain_errors
-def kept_voxels(job: Job, value_range, index: int, previous: StepSource | None, current: StepSource) -> KeptVoxels:
+def kept_voxels(
+    job: TaskContext, value_range, index: int, previous: StepSource | None, current: StepSource
+) -> KeptVoxels:
     """The voxels step ``index`` keeps (given the step before it), as bits."""
     provider = OneStep(job, value_range, previous, current)
     (scored,) = provider.scored
-    check_memory(scored.shape, job.sphere.count, provider.budget(), scored.source)
+    check_memory(scored.shape, job.sphere.count, provider.budget(), scored.source, CACHE.backend(job))
     ((_, inverse),) = provider.fields()
     kept = inverse > 0
     return KeptVoxels({index: int(np.count_nonzero(kept))}, np.packbits(kept.ravel()), kept.shape)
@@ -352,8 +357,8 @@ class Planned:
 
 
 @plain_errors
-def plan(job: Job, kept: KeptVoxels, budget: int, samples: bool) -> Planned:
-    """Plan the atoms as ``pipeline.prepare`` does, on the union of every step's kept voxels."""
+def plan(job: TaskContext, kept: KeptVoxels, budget: int, samples: bool) -> Planned:
+    """Plan the atoms as ``preparation.prepare`` does, on the union of every step's kept voxels."""
     counts = [kept.counts[step] for step in sorted(kept.counts)]
     mask = kept.mask()
     if not mask.any():
@@ -362,7 +367,9 @@ def plan(job: Job, kept: KeptVoxels, budget: int, samples: bool) -> Planned:
 
 
 @plain_errors
-def sweep_step(job: Job, value_range, planned: Planned, previous: StepSource | None, current: StepSource) -> ViewSums:
+def sweep_step(
+    job: TaskContext, value_range, planned: Planned, previous: StepSource | None, current: StepSource
+) -> ViewSums:
     """Every view of one step, as the local run sweeps it: in the backend's order, then sorted back."""
     atoms = planned.atoms
     provider = OneStep(job, value_range, previous, current)
@@ -376,7 +383,7 @@ def sweep_step(job: Job, value_range, planned: Planned, previous: StepSource | N
 
 
 @plain_errors
-def prepare_volume(job: Job, read, read_importance) -> PreparedFacts:
+def prepare_volume(job: TaskContext, read, read_importance) -> PreparedFacts:
     """A single volume read and prepared on this worker (kept for the run's view tasks here)."""
     prepared = CACHE.prepared_volume(job, read, read_importance)
     order = CACHE.opened(job, prepared).sweep_order(job.sphere.directions)  # NOTE: it may depend on the volume
@@ -397,7 +404,7 @@ def prepare_volume(job: Job, read, read_importance) -> PreparedFacts:
 
 
 @plain_errors
-def sweep_views(job: Job, read, read_importance, views: np.ndarray) -> ViewSums:
+def sweep_views(job: TaskContext, read, read_importance, views: np.ndarray) -> ViewSums:
     """Some views of the run's single volume (in the backend's sweep order), read once per worker."""
     prepared = CACHE.prepared_volume(job, read, read_importance)
     backend = CACHE.opened(job, prepared)
@@ -406,15 +413,15 @@ def sweep_views(job: Job, read, read_importance, views: np.ndarray) -> ViewSums:
 
 
 @plain_errors
-def js_part(job: Job, probabilities: np.ndarray) -> np.ndarray:
+def js_part(job: TaskContext, probabilities: np.ndarray) -> np.ndarray:
     """The JS matrix over some atoms: a partial matrix, which adds up with the others' to the whole."""
     return run(CACHE.backend(job).js_matrix_steps(probabilities))
 
 
 @plain_errors
-def evaluate_whole(job: Job, read) -> Result:
+def evaluate_whole(job: TaskContext, read) -> Result:
     """One volume evaluated whole on this worker, as a local run would (for a batch of volumes)."""
-    from .pipeline import evaluate
+    from ..core.pipeline import evaluate
 
     with CACHE.backend(job) as backend:
         return run(evaluate(read(), job.tf, job.sphere, backend, job.settings))
