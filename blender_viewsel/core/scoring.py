@@ -27,7 +27,7 @@ from .progress import Progress
 from .result import Result, _clean
 from .settings import ExploreOptions, Settings
 from .transfer_function import TransferFunction
-from .visibility import Eye
+from .visibility import Eye, perspective_geometry
 from .volume import VolumeData
 
 _POINT_TOLERANCE = 1e-6  # transfer-function points and ranges this close are the same (JSON keeps 6 decimals)
@@ -216,32 +216,62 @@ class ViewScorer:
 
     def _score_camera(self, camera: Camera) -> ViewScore:
         eye = Eye.at(camera.position, self.original.center)
-        mask = self.frame_mask(camera)
-        if mask is None:
+        if self._all_in_frame(camera):
             return ViewScore(self.backend.summary(eye).entropy, *self.where(eye), self.kept)
+        axis = perspective_geometry(eye, self.scored.shape, self.scored.spacing).axis
+        columns = self.frame_columns(camera, axis)
+        # NOTE: a backend that sums the frame's voxels in its sweep (numpy's compiled kernels) spares the whole
+        # visibility volume and the mask.
+        in_frame = getattr(self.backend, "summary_in_frame", None)
+        found = None if in_frame is None else in_frame(eye, columns)
+        if found is not None:
+            summary, kept_in_frame = found
+            return ViewScore(summary.entropy, *self.where(eye), self.kept, kept_in_frame / self.kept)
+        mask = columns_mask(columns, axis, self.scored.shape)
         u = self.probabilities_of(eye, mask)
         kept_in_frame = int(np.count_nonzero(mask & (self.fields.inverse_weight > 0)))
         return ViewScore(_entropy(u), *self.where(eye), self.kept, kept_in_frame / self.kept)
 
-    def frame_mask(self, camera: Camera) -> np.ndarray | None:
-        """Which voxels lie inside the camera's frame (a bool [x, y, z]), or None when all of them do."""
+    def _all_in_frame(self, camera: Camera) -> bool:
         if camera.tangents is None:
-            return None
+            return True
         half = 0.5 * self.scored.extent
         corners = self.original.center + np.array([(x, y, z) for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * half
-        if _in_frame(camera, corners).all():  # the box is convex: its corners in frame put it all in
+        return bool(_in_frame(camera, corners).all())  # the box is convex: its corners in frame put it all in
+
+    def frame_mask(self, camera: Camera) -> np.ndarray | None:
+        """Which voxels lie inside the camera's frame (a bool [x, y, z]), or None when all of them do."""
+        if self._all_in_frame(camera):
             return None
-        # Camera coordinates are affine in the voxel indices: each a sum of one term per axis.
-        axes = [np.asarray(o) + np.arange(n) * s for o, n, s in zip(self.scored.origin, self.scored.shape,
-                                                                   self.scored.spacing, strict=True)]  # fmt: skip
+        eye = Eye.at(camera.position, self.original.center)
+        axis = perspective_geometry(eye, self.scored.shape, self.scored.spacing).axis
+        return columns_mask(self.frame_columns(camera, axis), axis, self.scored.shape)
+
+    def frame_columns(self, camera: Camera, axis: int) -> np.ndarray:
+        """The voxels inside the camera's frame, as runs: for each slice across ``axis`` and each row of it (along
+        the first other axis), the columns [lo, hi) along the second that the frame holds: (slices, rows, 2).
+
+        Camera coordinates are affine in the voxel indices, so along a row each of the frame's five conditions
+        (in front of the camera, within its four sides) holds on one side of a bound: a run of columns.
+        """
+        first, second = (a for a in range(3) if a != axis)
+        centres = [np.asarray(o, dtype=np.float64) + np.arange(n) * s
+                   for o, n, s in zip(self.scored.origin, self.scored.shape, self.scored.spacing, strict=True)]  # fmt: skip
         linear, shift = camera.to_camera[:3, :3], camera.to_camera[:3, 3]
-        x, y, z = (
-            sum(np.float32(linear[c, a]) * axes[a].astype(np.float32).reshape([-1 if k == a else 1 for k in range(3)])
-                for a in range(3)) + np.float32(shift[c])
-            for c in range(3)
-        )  # fmt: skip
+        # Each camera coordinate c at (slice, row, column k) is offset[c][slice, row] + slope[c] * k.
+        offset = [linear[c, axis] * centres[axis][:, None] + linear[c, first] * centres[first][None, :]
+                  + linear[c, second] * centres[second][0] + shift[c] for c in range(3)]  # fmt: skip
+        slope = [linear[c, second] * self.scored.spacing[second] for c in range(3)]
+        (x, y, z), (dx, dy, dz) = offset, slope
         tx, ty = camera.tangents
-        return (z < 0) & (np.abs(x) <= -z * np.float32(tx)) & (np.abs(y) <= -z * np.float32(ty))
+        n = self.scored.shape[second]
+        lo, hi = np.zeros(x.shape), np.full(x.shape, float(n))
+        # z < 0 and |x| <= -z tx, |y| <= -z ty: offset + slope * k <= 0 (< 0 for z)
+        for a, b, strict in ((z, dz, True), (x + tx * z, dx + tx * dz, False), (tx * z - x, tx * dz - dx, False),
+                             (y + ty * z, dy + ty * dz, False), (ty * z - y, ty * dz - dy, False)):  # fmt: skip
+            lo, hi = _bounded(a, b, strict, lo, hi, n)
+        runs = np.stack([lo, np.maximum(lo, hi)], axis=-1).astype(np.intp)
+        return runs
 
     def probabilities_of(self, view, mask: np.ndarray | None = None) -> np.ndarray:
         """u = v / W of every voxel for a view (a direction, an Eye), 0 outside ``mask``: float64 [x, y, z]."""
@@ -281,6 +311,25 @@ class ViewScorer:
     def setting_differences(self, result: Result) -> list[str]:
         """What this scorer does otherwise than ``result`` was evaluated (see the module function)."""
         return setting_differences(self.facts, result)
+
+
+def _bounded(a: np.ndarray, b: float, strict: bool, lo: np.ndarray, hi: np.ndarray, n: int):
+    """(lo, hi) narrowed to the columns k in [0, n] where a + b k <= 0 (< 0 when ``strict``)."""
+    if b == 0:
+        outside = a >= 0 if strict else a > 0
+        return lo, np.where(outside, 0.0, hi)
+    with np.errstate(over="ignore", invalid="ignore"):
+        root = np.clip(-a / b, -1.0, n + 1.0)
+    if b > 0:  # k <= root (k < root)
+        return lo, np.minimum(hi, np.ceil(root) if strict else np.floor(root) + 1)
+    return np.maximum(lo, np.floor(root) + 1 if strict else np.ceil(root)), hi  # k >= root (k > root)
+
+
+def columns_mask(columns: np.ndarray, axis: int, shape) -> np.ndarray:
+    """The bool [x, y, z] volume of ``frame_columns``' runs along the slices across ``axis``."""
+    k = np.arange(shape[max(a for a in range(3) if a != axis)])
+    mask = (k >= columns[..., :1]) & (k < columns[..., 1:])
+    return np.moveaxis(mask, 0, axis)
 
 
 def _in_frame(camera: Camera, points: np.ndarray) -> np.ndarray:

@@ -110,8 +110,6 @@ def _sweep(log_transmit, inverse, n2, reverse, block, floors, weights, exponents
     """
     count, n1, width = log_transmit.shape
     size = n1 * width
-    rows, columns, sample_weight, bounds = samples
-    atom_rows, atom_columns, places, layers = atoms
     # Each view's previous and current slice (visibility times transmittance) framed by ones: a row above,
     # two below, and a value before; a row's padding frames it left and right. Voxel q of a slice is at
     # ``start + q``. Outside the slice counts as visible.
@@ -140,17 +138,160 @@ def _sweep(log_transmit, inverse, n2, reverse, block, floors, weights, exponents
             slice_sigma, slice_u_log_u = _attenuate(visible, transmit[which[k]], iw, current[start : start + size])
             for i in range(n1):  # the padding after each row: back to 1 (visible)
                 current[start + i * width + n2 : start + (i + 1) * width] = _ONE
-            _add(layer[k], visible, iw, block)
             sigma[v] += slice_sigma
             u_log_u[v] += slice_u_log_u
-            for q in range(bounds[s], bounds[s + 1]):
-                sample_mass[v, q] = visible[rows[q] * width + columns[q]] * sample_weight[q]
-            last_of_layer = s % block == 0 if reverse else (s + 1) % block == 0 or s == count - 1
-            if last_of_layer:
-                at = layers[s // block : s // block + 2]
-                _add_atoms(layer[k], n2, block, atom_rows[at[0] : at[1]], atom_columns[at[0] : at[1]],
-                           places[at[0] : at[1]], atom_mass[v])  # fmt: skip
-                layer[k] = 0.0
+            _tally(s, count, reverse, block, n2, width, visible, iw, layer[k], samples, atoms, atom_mass[v],
+                   sample_mass[v], 0, n1)  # fmt: skip
+
+
+@_jit(inline="always")
+def _tally(s, count, reverse, block, n2, width, visible, inverse, layer, samples, atoms, atom_mass, sample_mass,
+           first_row, end_row):  # fmt: skip
+    """What both sweeps take from rows ``first_row:end_row`` of slice ``s`` of one view, beside sigma and u log u:
+    u into the layer of blocks (its atoms' masses added once the layer's last slice is in) and at the samples."""
+    rows, columns, sample_weight, bounds = samples
+    atom_rows, atom_columns, places, layers = atoms
+    if len(places):  # NOTE: none asked for (one atom for the volume: its mass is sigma), none summed
+        _add(layer, visible, inverse, block, first_row, end_row)
+    for q in range(bounds[s], bounds[s + 1]):
+        if first_row <= rows[q] < end_row:
+            sample_mass[q] = visible[rows[q] * width + columns[q]] * sample_weight[q]
+    last_of_layer = s % block == 0 if reverse else (s + 1) % block == 0 or s == count - 1
+    if last_of_layer and len(places):
+        at = layers[s // block : s // block + 2]
+        _add_atoms(layer, n2, block, atom_rows[at[0] : at[1]], atom_columns[at[0] : at[1]], places[at[0] : at[1]],
+                   atom_mass)  # fmt: skip
+        layer[:] = 0.0
+
+
+@_jit()
+def _perspective_part(log_transmit, inverse, n2, reverse, block, eye, exponent, ratio, frame, samples, atoms,
+                      part, ghosts, state, atom_mass, sums, sample_mass, seen):  # fmt: skip
+    """Sweep one perspective view through steps ``part[0]:part[1]`` of the slices of the padded fields, over rows
+    ``part[2]:part[3]`` of each, as ``_sweep`` does one orthographic view (the same frame of ones, the same sums):
+    each voxel looks back toward the camera at ``eye`` (index coordinates: the sweep axis', then the slice's two
+    axes') and lets through t^(exponent * its own step length / the axis' spacing).
+
+    The look-back offset of a voxel along each of the slice's axes depends on that axis' index alone
+    (``core.visibility.PerspectiveGeometry``): per row one pair of rows of the previous slice is read, and
+    along the row the columns read come in a few runs of one shift each, swept as contiguous loops.
+
+    Only rows ``part[4]:part[5]`` count in the sums. ``ghosts`` (steps, rows, width), with the point rows
+    ``part[6]:part[7]`` it stands for: a previous slice's rows that another part computes, copied in before each
+    look-back (taken from ``ghosts[step - 1]``), or, when ``part[8]``, copied out of each slice (to
+    ``ghosts[step]``). ``state`` = (framed previous and current slice, visibility, layer of blocks): carried
+    from one call to the next. ``frame`` (count, n1, 2): the columns [lo, hi) of each row that the camera's
+    frame holds (empty: all); the others take no part in the sums (their visibility still carries on).
+    ``sums`` (3,): sigma, u log u, and the kept voxels in frame. ``seen`` (count, n1, n2): each voxel's
+    visibility, when not empty.
+    """
+    count, n1, width = log_transmit.shape
+    size, start = n1 * width, width + 1
+    first_step, end_step, first_row, end_row, first_sum, end_sum, first_ghost, end_ghost, gives = part
+    framed, visible, layer = state
+    low1, weight1, across1 = np.empty(n1, np.intp), np.empty(n1, np.float32), np.empty(n1, np.float32)
+    low2, weight2, across2 = np.empty(n2, np.intp), np.empty(n2, np.float32), np.empty(n2, np.float32)
+    run_start, run_shift = np.empty(n2 + 1, np.intp), np.empty(n2, np.intp)
+    factor = np.float32(exponent) * _LOG2E
+    for step in range(first_step, end_step):
+        s = count - 1 - step if reverse else step
+        gap = abs(eye[0] - s)
+        _lerp_points(eye[1], gap, ratio[0], low1, weight1, across1)
+        _lerp_points(eye[2], gap, ratio[1], low2, weight2, across2)
+        runs = _runs(low2, run_start, run_shift)
+        previous, current = framed[(step + 1) % 2], framed[step % 2]
+        if step and not gives:
+            for g in range(first_ghost, end_ghost):
+                previous[start + g * width : start + (g + 1) * width] = ghosts[step - 1, g - first_ghost]
+        lt, iw = log_transmit[s].reshape(size), inverse[s].reshape(size)
+        slice_sigma, slice_u_log_u, kept = np.float32(0.0), np.float32(0.0), 0
+        for i in range(first_row, end_row):
+            at = i * width
+            row = visible[at : at + n2]
+            if step:
+                above = previous[low1[i] * width :]
+                for r in range(runs):
+                    lo, hi = run_start[r], run_start[r + 1]
+                    _look_back_run(above[lo + run_shift[r] :], width, weight1[i], weight2[lo:hi], row[lo:hi])
+            lo, hi = (0, n2) if frame.shape[0] == 0 else (frame[s, i, 0], frame[s, i, 1])
+            if not first_sum <= i < end_sum:
+                lo = hi = 0
+            row_sigma, row_u_log_u = _attenuate_row(row, lt[at : at + n2], iw[at : at + n2], factor, across1[i],
+                                                    across2, lo, hi, current[start + at : start + at + n2])  # fmt: skip
+            slice_sigma += row_sigma
+            slice_u_log_u += row_u_log_u
+            if frame.shape[0]:
+                kept += _count_kept(iw[at + lo : at + hi])
+            if seen.shape[0] and first_sum <= i < end_sum:
+                seen[s, i] = row
+        if gives:
+            for g in range(first_ghost, end_ghost):
+                ghosts[step, g - first_ghost] = current[start + g * width : start + (g + 1) * width]
+        sums[0] += slice_sigma
+        sums[1] += slice_u_log_u
+        sums[2] += kept
+        _tally(s, count, reverse, block, n2, width, visible, iw, layer, samples, atoms, atom_mass, sample_mass,
+               first_sum, end_sum)  # fmt: skip
+
+
+@_jit(inline="always")
+def _lerp_points(eye, gap, ratio, low, weight, across):
+    """Where each voxel of a row looks back (as ``numpy_backend._lerp_points``, whose lower index in the frame of
+    ones is ``low``: rows there are at ``low * width``, columns at ``low``), and (ratio * offset)^2 for its step."""
+    n = len(low)
+    for k in range(n):
+        offset = (eye - k) / gap
+        at = min(max(k + offset + 1.0, 0.0), n + 1.0)
+        low[k] = min(int(math.floor(at)), n)
+        weight[k] = np.float32(at - low[k])
+        across[k] = np.float32((ratio * offset) ** 2)
+
+
+@_jit(inline="always")
+def _runs(low, run_start, run_shift):
+    """Split a row into runs of columns that look back by one shift (``low`` - column): their count, and each
+    one's first column and shift."""
+    runs = 0
+    for k in range(len(low)):
+        shift = low[k] - k
+        if runs == 0 or shift != run_shift[runs - 1]:
+            run_start[runs] = k
+            run_shift[runs] = shift
+            runs += 1
+    run_start[runs] = len(low)
+    return runs
+
+
+@_jit(inline="always")
+def _look_back_run(previous, width, w1, w2, out):
+    """The bilinear look-back of a run of voxels of one row: rows first, as numpy's perspective pass."""
+    for q in range(len(out)):
+        a = previous[q] + w1 * (previous[q + width] - previous[q])
+        b = previous[q + 1] + w1 * (previous[q + width + 1] - previous[q + 1])
+        out[q] = a + w2[q] * (b - a)
+
+
+@_jit(inline="always")
+def _attenuate_row(visible, log_transmit, inverse, factor, across, across2, lo, hi, out):
+    """As ``_attenuate`` for one row of a perspective view, whose step lengths differ voxel by voxel; only the
+    voxels ``lo:hi`` count in the sums."""
+    sigma, u_log_u = np.float32(0.0), np.float32(0.0)
+    for q in range(len(visible)):
+        u = visible[q] * inverse[q] if lo <= q < hi else np.float32(0.0)
+        sigma += u
+        u_log_u += u * _log2(u)
+        t = visible[q] * _exp2(factor * np.sqrt(_ONE + across + across2[q]) * log_transmit[q])
+        out[q] = t if t >= _FLUSH_BELOW else np.float32(0.0)
+    return sigma, u_log_u
+
+
+@_jit(inline="always")
+def _count_kept(inverse):
+    kept = 0
+    for q in range(len(inverse)):
+        if inverse[q] > 0:
+            kept += 1
+    return kept
 
 
 # NOTE: each loop below writes one array: with more, LLVM gives up the SIMD loop (its checks that the arrays do
@@ -205,10 +346,10 @@ def _distinct(values):
 
 
 @_jit(inline="always")
-def _add(layer, visible, inverse, block):
-    """Add u = v / W of each row of a flat slice into its row of blocks in ``layer`` (b1, width)."""
+def _add(layer, visible, inverse, block, first_row, end_row):
+    """Add u = v / W of rows ``first_row:end_row`` of a flat slice into their rows of blocks in ``layer`` (b1, width)."""
     width = layer.shape[1]
-    for i in range(len(visible) // width):
+    for i in range(first_row, end_row):
         row, first = layer[i // block], i * width
         seen, weight = visible[first : first + width], inverse[first : first + width]
         for j in range(width):
@@ -298,6 +439,72 @@ def sweep(log_transmit, inverse, n2, reverse, block, floors, weights, exponents,
     runs = np.array_split(np.arange(len(exponents)), min(threads, len(exponents)))
     _on_cores(lambda mine: _sweep(log_transmit, inverse, n2, reverse, block, floors, weights, exponents, samples,
                                   atoms, mine, atom_mass, sigma, u_log_u, sample_mass), runs)  # fmt: skip
+
+
+def perspective_sweep(log_transmit, inverse, n2, reverse, block, eye, exponent, ratio, frame, samples, atoms,
+                      atom_mass, sums, sample_mass, seen, threads):  # fmt: skip
+    """``_perspective_part`` of one whole view (``frame`` and ``seen`` None: all in frame, no visibility kept), in
+    two parts of its rows on two cores where ``threads`` > 1 (``_row_parts``)."""
+    count, n1, width = log_transmit.shape
+    frame = _NO_FRAME if frame is None else frame
+    seen = _NO_VISIBILITY if seen is None else seen
+    parts, ghosts, rounds = _row_parts(eye, count, n1, width, threads)
+    states = [(np.ones((2, (n1 + 3) * width + 2), np.float32), np.ones(n1 * width, np.float32),
+               np.zeros((-(-n1 // block), width), np.float32)) for _ in parts]  # fmt: skip
+    tallies = [(np.zeros_like(atom_mass), np.zeros(3)) for _ in parts]
+
+    def work(k, steps):
+        part = np.array([*steps, *parts[k]], dtype=np.intp)
+        _perspective_part(log_transmit, inverse, n2, reverse, block, eye, exponent, ratio, frame, samples, atoms,
+                          part, ghosts, states[k], tallies[k][0], tallies[k][1], sample_mass, seen)  # fmt: skip
+
+    # The part that reads the other's rows (``ghosts``) runs a round behind it.
+    lags = [1, 0] if ghosts.shape[1] else [0] * len(parts)
+    with ThreadPoolExecutor(1) as pool:
+        for r in range(len(rounds) + max(lags)):
+            jobs = [(k, rounds[r - lag]) for k, lag in enumerate(lags) if 0 <= r - lag < len(rounds)]
+            pending = [pool.submit(work, *job) for job in jobs[1:]]
+            work(*jobs[0])
+            for future in pending:
+                future.result()
+    for mass, total in tallies:
+        atom_mass += mass
+        sums += total
+
+
+def _row_parts(eye, count: int, n1: int, width: int, threads: int):
+    """How one perspective view's rows are split between two cores: (parts, ghosts, rounds of steps).
+
+    Each part is (rows computed, rows summed, the rows ``ghosts`` stands for, whether it gives them), as
+    ``_perspective_part`` takes them. A voxel looks back toward the camera's row ``eye[1]``: where the camera
+    is level with some row the two sides of it read nothing of each other but the two rows about it, which
+    both compute; otherwise the half nearer the camera reads nothing of the other, and the other reads a few of
+    its rows, copied across (``ghosts``) a round behind it (the rounds: runs of about a twelfth of the steps).
+    """
+    whole = [(0, n1, 0, n1, 0, 0, 0)]
+    none = np.zeros((0, 0, width), np.float32)
+    if threads < 2 or n1 < 8 or count < 2:
+        return whole, none, [(0, count)]
+    if 0.0 <= eye[1] <= n1 - 1:
+        m = min(int(math.floor(eye[1])), n1 - 2)
+        return [(0, m + 2, 0, m + 1, 0, 0, 0), (m, n1, m + 1, n1, 0, 0, 0)], none, [(0, count)]
+    c = n1 // 2
+    near, far = ((c, n1), (0, c)) if eye[1] > n1 - 1 else ((0, c), (c, n1))
+    # The rows the far half reads: the widest look-back is the second slice's, the nearest that looks back.
+    gap = np.abs(eye[0] - np.arange(count)).min() + 1.0
+    rows = np.arange(far[0], far[1], dtype=np.float64)
+    low = np.minimum(np.floor(np.clip(rows + (eye[1] - rows) / gap + 1.0, 0.0, n1 + 1.0)), n1).astype(np.intp)
+    first, end = max(near[0], int(low.min()) - 1), min(near[1], int(low.max()) + 1)
+    if end - first > n1 // 4:  # a camera this near: too many rows to copy across
+        return whole, none, [(0, count)]
+    ghosts = np.ones((count, max(0, end - first), width), np.float32)
+    size = -(-count // 12)
+    rounds = [(lo, min(lo + size, count)) for lo in range(0, count, size)]
+    return [(*far, *far, first, end, 0), (*near, *near, first, end, 1)], ghosts, rounds
+
+
+_NO_FRAME = np.zeros((0, 0, 2), dtype=np.intp)
+_NO_VISIBILITY = np.zeros((0, 0, 0), dtype=np.float32)
 
 
 def js_matrix_steps(probabilities: np.ndarray, threads: int, parts: int = 16):

@@ -136,6 +136,18 @@ class _AxisLayout:
         """One atom for the whole volume (views scored without a JS matrix): no sums per block."""
         return self.layer_shape == (1, 1, 1)
 
+    @property
+    def no_samples(self) -> tuple:
+        """``sample_arrays`` of no samples."""
+        none = np.zeros(0, np.intp)
+        return none, none, np.zeros(0, np.float32), np.zeros(len(self.log_transmit) + 1, np.intp)
+
+    @property
+    def no_atoms(self) -> tuple:
+        """``atom_arrays`` of no atoms."""
+        none = np.zeros(0, np.intp)
+        return none, none, none, np.zeros(self.layer_shape[0] + 1, np.intp)
+
     def _padded(self, field: np.ndarray) -> np.ndarray:
         n1, n2 = self.slice_shape
         out = np.zeros((field.shape[self.axis], n1, self.width), dtype=np.float32)
@@ -167,8 +179,7 @@ class _AxisLayout:
         ``sample_order`` sorts the samples by slice, so that each slice's fill a contiguous range. The same, whole,
         in ``sample_arrays``: (row, column, 1/W, bounds of each slice's range).
         """
-        none = np.zeros(0, np.intp)
-        self.sample_arrays = (none, none, np.zeros(0, np.float32), np.zeros(shape[self.axis] + 1, np.intp))
+        self.sample_arrays = self.no_samples
         if samples is None or inverse_weight is None:
             return []
         coords = np.unravel_index(samples, shape)
@@ -541,6 +552,14 @@ class NumpyBackend(VisibilityBackend):
 
     def visibility(self, direction) -> np.ndarray:
         view = self._view(direction)
+        if self.kernels is not None and isinstance(view, PerspectiveGeometry) and self._inverse is not None:
+            layout = self._layout(view.axis)
+            seen = np.empty((layout.log_transmit.shape[0], *layout.slice_shape), dtype=np.float32)
+            try:
+                self._compiled_perspective(view, None, seen=seen)
+                return np.moveaxis(seen, 0, view.axis)
+            except Exception as error:  # noqa: BLE001 - as in ``_summaries``
+                self._kernels_failed(error)
         layout, sweep = self._sweep([view], ahead=self.threads > 1)
         n1, n2 = layout.slice_shape
         out = np.empty((layout.log_transmit.shape[0], n1, n2), dtype=np.float32)
@@ -557,9 +576,11 @@ class NumpyBackend(VisibilityBackend):
         if self._inverse is None:
             raise RuntimeError("open() the backend with inverse_weight to get summaries")
         samples = None if self._samples is None else len(self._samples)
-        if self.kernels is not None and isinstance(views[0], _View):
+        if self.kernels is not None:
             try:
-                return self._compiled_summaries(views, samples)
+                if isinstance(views[0], _View):
+                    return self._compiled_summaries(views, samples)
+                return [self._compiled_perspective(views[0], samples)[0]]
             except Exception as error:  # noqa: BLE001 - numba's own errors: numpy's passes still work
                 self._kernels_failed(error)
         layout, sweep = self._sweep(views, ahead)
@@ -580,6 +601,36 @@ class NumpyBackend(VisibilityBackend):
             *sums, sample_mass, self.threads,
         )  # fmt: skip
         return view_summaries(layout, sums[1], sums[2], sums[0], sample_mass if samples is not None else None)
+
+    def summary_in_frame(self, eye: Eye, columns: np.ndarray) -> tuple[ViewSummary, int] | None:
+        """(the sums over the voxels in a camera's frame, the kept voxels there) of a perspective view, on the
+        compiled kernels; None without them. ``columns`` (slices, rows, 2): the frame's columns [lo, hi) of each
+        row of the slices across the view's sweep axis (``core.scoring.frame_columns``). Its atom masses are
+        not summed."""
+        if self.kernels is None or self._inverse is None:
+            return None
+        try:
+            return self._compiled_perspective(self._view(eye), None, frame=np.ascontiguousarray(columns, np.intp))
+        except Exception as error:  # noqa: BLE001 - as in ``_summaries``
+            self._kernels_failed(error)
+            return None
+
+    def _compiled_perspective(self, view: PerspectiveGeometry, samples: int | None, frame=None, seen=None):
+        """(the summary, the kept voxels in ``frame``) of one perspective view on ``cpu_kernels.perspective_sweep``;
+        ``frame``: see there; ``seen``: the view's visibility goes there (count, n1, n2), in the layout's order."""
+        kernels, layout = self.kernels, self._layout(view.axis)
+        atom_mass = np.zeros((1, len(layout.atom_index)), dtype=np.float32)
+        sums, sample_mass = np.zeros(3), np.zeros((1, samples or 0))
+        eye = np.array([view.eye[view.axis], *(view.eye[a] for a in view.others)])
+        framed = frame is not None  # the masses of a part of the view are not asked for
+        kernels.perspective_sweep(
+            layout.log_transmit, layout.inverse, layout.slice_shape[1], view.reverse, layout.block, eye,
+            view.exponent, np.array(view.ratio), frame, layout.no_samples if framed else layout.sample_arrays,
+            layout.no_atoms if framed or layout.one_atom else layout.atom_arrays, atom_mass[0], sums, sample_mass[0],
+            seen, self.threads,
+        )  # fmt: skip
+        summaries = view_summaries(layout, sums[:1], sums[1:2], atom_mass, sample_mass if samples is not None else None)
+        return summaries[0], int(sums[2])
 
     def js_matrix_steps(self, probabilities: np.ndarray):
         kernels = self.kernels
