@@ -255,23 +255,22 @@ class ViewScorer:
         (in front of the camera, within its four sides) holds on one side of a bound: a run of columns.
         """
         first, second = (a for a in range(3) if a != axis)
-        centres = [np.asarray(o, dtype=np.float64) + np.arange(n) * s
-                   for o, n, s in zip(self.scored.origin, self.scored.shape, self.scored.spacing, strict=True)]  # fmt: skip
+        grid = self.scored
+        centres = [float(o) + np.arange(n) * s for o, n, s in zip(grid.origin, grid.shape, grid.spacing, strict=True)]
         linear, shift = camera.to_camera[:3, :3], camera.to_camera[:3, 3]
         # Each camera coordinate c at (slice, row, column k) is offset[c][slice, row] + slope[c] * k.
         offset = [linear[c, axis] * centres[axis][:, None] + linear[c, first] * centres[first][None, :]
                   + linear[c, second] * centres[second][0] + shift[c] for c in range(3)]  # fmt: skip
-        slope = [linear[c, second] * self.scored.spacing[second] for c in range(3)]
+        slope = [linear[c, second] * grid.spacing[second] for c in range(3)]
         (x, y, z), (dx, dy, dz) = offset, slope
         tx, ty = camera.tangents
-        n = self.scored.shape[second]
+        n = grid.shape[second]
         lo, hi = np.zeros(x.shape), np.full(x.shape, float(n))
         # z < 0 and |x| <= -z tx, |y| <= -z ty: offset + slope * k <= 0 (< 0 for z)
         for a, b, strict in ((z, dz, True), (x + tx * z, dx + tx * dz, False), (tx * z - x, tx * dz - dx, False),
                              (y + ty * z, dy + ty * dz, False), (ty * z - y, ty * dz - dy, False)):  # fmt: skip
             lo, hi = _bounded(a, b, strict, lo, hi, n)
-        runs = np.stack([lo, np.maximum(lo, hi)], axis=-1).astype(np.intp)
-        return runs
+        return np.stack([lo, np.maximum(lo, hi)], axis=-1).astype(np.intp)
 
     def probabilities_of(self, view, mask: np.ndarray | None = None) -> np.ndarray:
         """u = v / W of every voxel for a view (a direction, an Eye), 0 outside ``mask``: float64 [x, y, z]."""

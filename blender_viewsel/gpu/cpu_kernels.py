@@ -347,7 +347,8 @@ def _distinct(values):
 
 @_jit(inline="always")
 def _add(layer, visible, inverse, block, first_row, end_row):
-    """Add u = v / W of rows ``first_row:end_row`` of a flat slice into their rows of blocks in ``layer`` (b1, width)."""
+    """Add u = v / W of rows ``first_row:end_row`` of a flat slice into their rows of blocks in ``layer``
+    (b1, width)."""
     width = layer.shape[1]
     for i in range(first_row, end_row):
         row, first = layer[i // block], i * width

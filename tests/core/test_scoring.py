@@ -106,7 +106,7 @@ def test_voxels_outside_a_narrow_frame_count_as_unseen(volume):
         u = scorer.probabilities_of(Eye.at(position, volume.center), mask)
     assert 0 < cut.framed < 1 and whole.framed == 1.0
     assert cut.entropy < whole.entropy
-    assert cut.entropy == pytest.approx(_entropy(u), abs=1e-9)
+    assert cut.entropy == pytest.approx(_entropy(u), abs=1e-5)  # the compiled kernels sum the frame in float32
 
 
 def _entropy(u):

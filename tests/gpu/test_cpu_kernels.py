@@ -43,16 +43,17 @@ def summaries(backend: NumpyBackend, directions) -> list:
     return [found[i] for i in range(len(directions))]
 
 
-def assert_same(got, want) -> None:
+def assert_same(got, want, rtol: float = 2e-5) -> None:
+    """Entropies within 1e-5; sums and masses within ``rtol``."""
     for g, w in zip(got, want, strict=True):
         assert g.sigma == pytest.approx(w.sigma, rel=2e-6)
         assert g.u_log_u == pytest.approx(w.u_log_u, rel=2e-6, abs=1e-6)
         assert g.entropy == pytest.approx(w.entropy, abs=1e-5)
-        np.testing.assert_allclose(g.atom_mass, w.atom_mass, rtol=2e-5, atol=1e-6 * max(1.0, w.atom_mass.max()))
+        np.testing.assert_allclose(g.atom_mass, w.atom_mass, rtol=rtol, atol=1e-6 * max(1.0, w.atom_mass.max()))
         if w.sample_mass is None:
             assert g.sample_mass is None
         else:
-            np.testing.assert_allclose(g.sample_mass, w.sample_mass, rtol=2e-5, atol=1e-9)
+            np.testing.assert_allclose(g.sample_mass, w.sample_mass, rtol=rtol, atol=1e-9)
 
 
 @pytest.mark.parametrize(
@@ -105,12 +106,80 @@ def test_dense_opaque_and_empty_volumes_stay_finite():
         assert_same(got, want)
 
 
-def test_perspective_views_run_on_numpy_passes_unchanged():
-    opacity, inverse = make_volume((16, 16, 16), seed=2)
-    compiled, passes = both(VolumeFields(opacity, SPACING, inverse, 2))
-    eyes = [Eye((0.3, -0.5, 0.8), 30.0), Eye((1, 0, 0), 12.0)]
-    for got, want in zip(compiled.summaries(eyes), passes.summaries(eyes), strict=True):
-        assert got.sigma == want.sigma and np.array_equal(got.atom_mass, want.atom_mass)
+# Far and near, along an axis and off it, on every side; the camera level with some row of the slices (the two
+# cores' halves then overlap) and beside all of them (one half reads a few rows of the other's).
+EYES = [Eye((0.3, -0.5, 0.8), 30.0), Eye((1, 0, 0), 12.0), Eye((0.6, -0.55, 0.58), 40.0), Eye((-0.6, 0.55, 0.58), 25.0),
+        Eye((0.5, 0.6, -0.6), 30.0), Eye((0.7, 0.7, 0.1), 30.0), Eye((0.0, -1.0, 0.05), 400.0)]  # fmt: skip
+NEAR = [Eye((0.2, 0.1, 1.0), 16.0), Eye((-0.9, 0.4, 0.3), 21.0), Eye((0.6, 0.6, 0.6), 30.0)]
+
+
+def eyes_beyond(shape, spacing) -> list[Eye]:
+    """``EYES`` and ``NEAR``, moved out as far as a box larger than 32 units across needs."""
+    reach = 0.5 * np.linalg.norm(np.multiply(shape, spacing))
+    return [Eye(e.direction, e.distance * max(1.0, reach / 16.0)) for e in EYES + NEAR]
+
+
+@pytest.mark.parametrize(
+    ("shape", "block", "samples", "spacing"),
+    [((17, 23, 30), 1, 0, SPACING), ((17, 23, 30), 3, 200, SPACING), ((9, 31, 12), 4, 50, (1.0, 1.0, 1.0)),
+     ((24, 33, 30), 2, 900, (0.5, 2.0, 1.0)), ((40, 33, 37), 40, 100, (1.0, 1.0, 1.0)), ((5, 6, 7), 9, 20, SPACING)],
+)  # fmt: skip
+@pytest.mark.parametrize("threads", [1, 2])
+def test_perspective_summaries_match_numpy_passes(shape, block, samples, spacing, threads):
+    opacity, inverse = make_volume(shape, seed=block)
+    picked = random_samples(shape, samples, seed=block) if samples else None
+    compiled, passes = both(VolumeFields(opacity, spacing, inverse, block, picked), threads)
+    eyes = eyes_beyond(shape, spacing)
+    # NOTE: masses within 1e-4 (as the GL backends'): each step's length is float32 here, float64 there.
+    assert_same(summaries(compiled, eyes), summaries(passes, eyes), rtol=1e-4)
+    assert compiled.failure is None
+
+
+def test_a_view_split_between_cores_is_split_both_ways():
+    """The two ways ``_row_parts`` splits a view: about the camera's row (overlapping) and beside it (copied)."""
+    from blender_viewsel.gpu import cpu_kernels
+
+    backend = NumpyBackend(2)
+    opacity, inverse = make_volume((24, 33, 30), seed=3)
+    backend.open(VolumeFields(opacity, SPACING, inverse, 2))
+    kinds = set()
+    for eye in eyes_beyond((24, 33, 30), SPACING):
+        view = backend._view(eye)
+        at = np.array([view.eye[view.axis], *(view.eye[a] for a in view.others)])
+        count, n1 = backend.shape[view.axis], backend.shape[view.others[0]]
+        parts, ghosts, _ = cpu_kernels._row_parts(at, count, n1, 40, 2)
+        kinds.add((len(parts), ghosts.shape[1] > 0))
+    assert kinds >= {(2, False), (2, True)}
+
+
+def test_perspective_visibility_matches_numpy_passes():
+    opacity, inverse = make_volume((21, 18, 25), seed=6)
+    compiled, passes = both(VolumeFields(opacity, (0.5, 2.0, 1.0), inverse, 2))
+    for eye in [Eye((0.3, -0.5, 0.8), 60.0), Eye((0.6, 0.6, 0.6), 40.0), Eye((-1, 0.1, 0.0), 15.0)]:
+        got, want = compiled.visibility(eye), passes.visibility(eye)
+        assert got.shape == want.shape == (21, 18, 25)
+        assert np.abs(got - want).max() <= 1e-5, eye
+    assert compiled.failure is None
+
+
+def test_a_cameras_frame_summed_in_the_sweep_matches_numpy_passes_on_the_mask():
+    """A camera whose frame cuts part of the volume away (and one near it), anisotropic spacing: the kernels sum
+    the frame's voxels in the sweep; numpy's passes mask a whole visibility volume."""
+    from blender_viewsel.core import scoring
+    from blender_viewsel.core.settings import Settings
+    from blender_viewsel.core.transfer_function import parse_transfer_function
+    from blender_viewsel.core.volume import VolumeData
+
+    data = VolumeData(np.random.default_rng(2).random((26, 20, 31)).astype(np.float32), spacing=(0.8, 1.5, 1.0))
+    tf = parse_transfer_function("0.4:0,1:0.7")
+    compiled, passes = (run(scoring.ViewScorer.prepare(data, tf, Settings(), NumpyBackend(2, c))) for c in (1, 0))
+    cut = 0
+    for position, fov in [((40.0, -10.0, 30.0), 12.0), ((3.0, 4.0, 40.0), 25.0), ((-30.0, 20.0, 8.0), 60.0)]:
+        camera = scoring.Camera.looking_at(np.add(data.center, position), data.center, np.radians(fov), 1.5)
+        got, want = compiled.score(camera), passes.score(camera)
+        assert got.entropy == pytest.approx(want.entropy, abs=1e-5) and got.framed == want.framed
+        cut += got.framed < 1
+    assert cut >= 2 and compiled.backend.failure is None
 
 
 def test_two_threads_may_run_the_kernels_at_once():
