@@ -30,9 +30,10 @@ import functools
 import itertools
 import math
 import os
+import threading
 from collections import OrderedDict, deque
 from collections.abc import Iterable, Iterator
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -460,6 +461,118 @@ def _kernels_and_why():
     return cpu_kernels, None
 
 
+_LOADING: list[Future] = []
+_LOADING_LOCK = threading.Lock()
+
+
+def load_kernels_in_background() -> Future:
+    """Start loading the compiled kernels (numba, and each kernel from its cache) on a thread of their own, once
+    a process; the future is done when they are loaded (or are not to be had). The first score after a
+    volume is opened then finds them loaded, and a run's reading and preparing overlap numba's start."""
+    with _LOADING_LOCK:
+        if not _LOADING:
+            _LOADING.append(Future())
+            threading.Thread(target=_load_kernels, args=(_LOADING[0],), name="viewsel kernels", daemon=True).start()
+        return _LOADING[0]
+
+
+def _load_kernels(done: Future) -> None:
+    """Import the kernels and run each once on a small volume, on the paths (and so the types) a run takes."""
+    try:
+        if compiled_kernels() is not None:
+            from ..core.progress import run
+
+            opacity = np.linspace(0.0, 0.5, 8 * 9 * 10, dtype=np.float32).reshape(8, 9, 10)
+            with NumpyBackend(threads=2) as backend:
+                backend.open(VolumeFields(opacity, inverse_weight=np.ones_like(opacity), block=2, samples=np.arange(4)))
+                summaries = [backend.summary((0.3, 0.2, 0.9)), backend.summary(Eye((0.3, 0.2, 0.9), 40.0))]
+                eye = Eye((0.9, 0.2, 0.3), 30.0)  # swept along x: slices of 9 rows
+                backend.summary_in_frame(eye, np.tile([0, 5], (8, 9, 1)))
+                backend.visibility(eye)
+                run(backend.js_matrix_steps(np.array([s.atom_mass for s in summaries], dtype=np.float32)))
+    except Exception:  # noqa: BLE001, S110 - a kernel that fails fails again where it is used, and says so there
+        pass
+    done.set_result(None)
+
+
+class _Layouts:
+    """A backend's ``_AxisLayout`` per axis: built on first use, or ahead on a thread of their own (``lay_out_ahead``)
+    while they fit in ``LAYOUT_CACHE_BYTES``; the least recently used dropped when another would not fit."""
+
+    def __init__(self, backend: NumpyBackend | None):
+        self.backend, self.closed = backend, False
+        self.built: OrderedDict[int, _AxisLayout] = OrderedDict()
+        self.building: dict[int, Future] = {}
+        self.lock = threading.Lock()
+
+    def __len__(self) -> int:
+        return len(self.built)
+
+    def get(self, axis: int) -> _AxisLayout:
+        with self.lock:
+            if axis in self.built:
+                self.built.move_to_end(axis)
+                return self.built[axis]
+            pending, mine = self.building.get(axis), axis not in self.building
+            if mine:
+                pending = self.building[axis] = Future()
+        if not mine:
+            return pending.result()
+        try:
+            layout = self._build(axis)
+        except BaseException as error:
+            with self.lock:
+                del self.building[axis]
+            pending.set_exception(error)
+            raise
+        pending.set_result(layout)
+        return layout
+
+    def _build(self, axis: int) -> _AxisLayout:
+        b = self.backend
+        layout = _AxisLayout(b._log_transmit, b._inverse, axis, b.block, b._samples, b._atoms, b.kernels is not None)
+        with self.lock:
+            while self.built and sum(k.nbytes for k in self.built.values()) + layout.nbytes > LAYOUT_CACHE_BYTES:
+                self.built.popitem(last=False)
+            self.built[axis] = layout
+            del self.building[axis]
+        return layout
+
+    def lay_out_ahead(self) -> None:
+        """Build the three layouts on a thread, each while it fits beside those built (a volume opened to be scored
+        view by view: the first view finds its axis laid out, or being laid out)."""
+        threading.Thread(target=self._ahead, name="viewsel layouts", daemon=True).start()
+
+    def _ahead(self) -> None:
+        if self.backend.compiled:
+            load_kernels_in_background().result()  # NOTE: whether the layout keeps 1/W whole depends on them
+        for axis in range(3):
+            with self.lock:
+                held = sum(k.nbytes for k in self.built.values())
+                if (
+                    self.closed
+                    or axis in self.built
+                    or axis in self.building
+                    or held + self._bytes(axis) > LAYOUT_CACHE_BYTES
+                ):
+                    continue
+            try:
+                self.get(axis)
+            except Exception:  # noqa: BLE001, S110 - built again on first use, where the error is raised
+                return
+
+    def _bytes(self, axis: int) -> int:
+        """About the bytes of the layout of ``axis``: two padded fields."""
+        shape = self.backend.shape
+        n1, n2 = (shape[a] for a in range(3) if a != axis)
+        return 2 * 4 * shape[axis] * n1 * (n2 + 2 + self.backend.block)
+
+    def close(self) -> None:
+        with self.lock:
+            self.closed = True
+            self.built.clear()
+
+
 class NumpyBackend(VisibilityBackend):
     """CPU reference; also the fallback when no GPU backend can start.
 
@@ -475,7 +588,9 @@ class NumpyBackend(VisibilityBackend):
     def __init__(self, threads: int | None = None, compiled: bool = True):
         self.threads = max(1, threads or os.cpu_count() or 1)  # 1: no second thread for the transmittance
         self.compiled = compiled
-        self._layouts: OrderedDict[int, _AxisLayout] = OrderedDict()
+        self._layouts = _Layouts(None)
+        if compiled:
+            load_kernels_in_background()
 
     @property
     def kernels(self):
@@ -504,27 +619,20 @@ class NumpyBackend(VisibilityBackend):
             self._log_transmit = np.log1p(-np.clip(fields.opacity, 0.0, 1.0, dtype=np.float32))
         inverse = fields.inverse_weight
         self._inverse = None if inverse is None else np.asarray(inverse, dtype=np.float32)
-        self._layouts = OrderedDict()
+        self._layouts.close()
+        self._layouts = _Layouts(self)
+        self._layouts.lay_out_ahead()
 
     def close(self) -> None:
-        self._layouts = OrderedDict()
+        self._layouts.close()
+        self._layouts = _Layouts(None)
         self._log_transmit = None
         self._inverse = None
         self._samples = None
         self._atoms = None
 
     def _layout(self, axis: int) -> _AxisLayout:
-        # NOTE: built on first use (a single view should not pay for three permuted copies), and the
-        # least recently used dropped when three would not fit: ``sweep_order`` sweeps one axis at a time.
-        if axis in self._layouts:
-            self._layouts.move_to_end(axis)
-            return self._layouts[axis]
-        whole = self.kernels is not None
-        layout = _AxisLayout(self._log_transmit, self._inverse, axis, self.block, self._samples, self._atoms, whole)
-        while self._layouts and sum(k.nbytes for k in self._layouts.values()) + layout.nbytes > LAYOUT_CACHE_BYTES:
-            self._layouts.popitem(last=False)
-        self._layouts[axis] = layout
-        return layout
+        return self._layouts.get(axis)
 
     def _slice_values(self, axis: int) -> int:
         """Values in one view's padded slice across ``axis`` (as ``_AxisLayout`` pads it)."""
@@ -609,8 +717,12 @@ class NumpyBackend(VisibilityBackend):
         not summed."""
         if self.kernels is None or self._inverse is None:
             return None
+        view = self._view(eye)
+        layout = self._layout(view.axis)
+        if columns.shape != (layout.log_transmit.shape[0], layout.slice_shape[0], 2):
+            raise ValueError(f"a frame's columns for slices across axis {view.axis} are {columns.shape}")
         try:
-            return self._compiled_perspective(self._view(eye), None, frame=np.ascontiguousarray(columns, np.intp))
+            return self._compiled_perspective(view, None, frame=np.ascontiguousarray(columns, np.intp))
         except Exception as error:  # noqa: BLE001 - as in ``_summaries``
             self._kernels_failed(error)
             return None
@@ -623,11 +735,12 @@ class NumpyBackend(VisibilityBackend):
         sums, sample_mass = np.zeros(3), np.zeros((1, samples or 0))
         eye = np.array([view.eye[view.axis], *(view.eye[a] for a in view.others)])
         framed = frame is not None  # the masses of a part of the view are not asked for
+        picked = layout.no_samples if framed or samples is None else layout.sample_arrays
+        atoms = layout.no_atoms if framed or layout.one_atom else layout.atom_arrays
         kernels.perspective_sweep(
             layout.log_transmit, layout.inverse, layout.slice_shape[1], view.reverse, layout.block, eye,
-            view.exponent, np.array(view.ratio), frame, layout.no_samples if framed else layout.sample_arrays,
-            layout.no_atoms if framed or layout.one_atom else layout.atom_arrays, atom_mass[0], sums, sample_mass[0],
-            seen, self.threads,
+            view.exponent, np.array(view.ratio), frame, picked, atoms, atom_mass[0], sums, sample_mass[0], seen,
+            self.threads,
         )  # fmt: skip
         summaries = view_summaries(layout, sums[:1], sums[1:2], atom_mass, sample_mass if samples is not None else None)
         return summaries[0], int(sums[2])
