@@ -12,6 +12,7 @@ NOTE: no ``from __future__ import annotations``: bpy reads the property annotati
 
 import time
 import traceback
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import bpy
@@ -40,6 +41,7 @@ PROP_STARTS_SCENE = "viewsel_starts_scene"  # on that collection: the scene it b
 PROP_GAIN = "viewsel_refined_gain"  # on a refined representative's camera: bits over its sample
 LIVE_TICK = 0.25  # seconds between looks at the view in Live mode
 LIVE_SETTLE = 0.4  # seconds the view stays still before Live scores it
+LIVE_POLL = 0.02  # seconds between looks at a Live score in flight
 
 
 def _on_active_start(self, context):
@@ -83,9 +85,13 @@ class ViewselExplore(OnEveryScene, bpy.types.PropertyGroup):
         super().register()
         if not bpy.app.timers.is_registered(live_tick):
             bpy.app.timers.register(live_tick, first_interval=LIVE_TICK, persistent=True)
+        if prepare_after_load not in bpy.app.handlers.load_post:
+            bpy.app.handlers.load_post.append(prepare_after_load)
 
     @classmethod
     def unregister(cls):
+        if prepare_after_load in bpy.app.handlers.load_post:
+            bpy.app.handlers.load_post.remove(prepare_after_load)
         if bpy.app.timers.is_registered(live_tick):
             bpy.app.timers.unregister(live_tick)
         LIVE.forget()
@@ -95,14 +101,28 @@ class ViewselExplore(OnEveryScene, bpy.types.PropertyGroup):
 
 # ----------------------------------------------------------------------------- the volume, prepared once
 
-_HELD: dict = {}  # "key" -> what the scorer depends on, "scorer" -> the ViewScorer
+_HELD: dict = {}  # "key" -> what the scorer depends on, "scorer" -> a Future of the ViewScorer, "cpu" -> on numpy
+_WORKER: list = []  # the one thread Explore's CPU work runs on, made on first use
+
+
+def worker() -> ThreadPoolExecutor:
+    """The thread that prepares the volume for scoring and runs Live's scores on the CPU backend (whose kernels
+    let go of Python's lock: Blender's main thread goes on drawing)."""
+    if not _WORKER:
+        _WORKER.append(ThreadPoolExecutor(1, thread_name_prefix="viewsel explore"))
+    return _WORKER[0]
 
 
 def release_scorer() -> None:
     scorer = _HELD.pop("scorer", None)
     _HELD.clear()
     if scorer is not None:
-        scorer.close()
+        scorer.add_done_callback(_close_scorer)  # now, or once the worker has finished preparing it
+
+
+def _close_scorer(future: Future) -> None:
+    if not future.cancelled() and future.exception() is None:
+        future.result().close()
 
 
 def scored_object(scene, view_layer=None):
@@ -124,9 +144,22 @@ def stored_result_of(scene, obj):
 
 def scorer_for(scene, obj, explore: ExploreOptions = ExploreOptions()) -> scoring.ViewScorer:
     """A scorer of ``obj`` with the panel's settings, prepared again only when what it depends on changed."""
-    from ..core.formats import read_importance
+    prepared = prepared_scorer(scene, obj, explore)
+    try:
+        return prepared.result()
+    except BaseException:
+        if _HELD.get("scorer") is prepared:  # tried again next time (the file may have been put back)
+            release_scorer()
+        raise
+
+
+def prepared_scorer(scene, obj, explore: ExploreOptions = ExploreOptions(), ahead: bool = False) -> Future | None:
+    """``scorer_for`` as a Future: on the numpy backend the volume is read and prepared on the worker thread (what
+    Blender knows of it is read here), on a GPU backend here and now (its context is this thread's). ``ahead``:
+    only on the worker (None, and nothing done, where it would be here)."""
+    from ..core.formats import read_importance, read_volume
     from ..core.progress import run
-    from ..gpu import select_backend
+    from ..gpu import NumpyBackend, select_backend
 
     props = scene.viewsel
     tf = material.transfer_function(obj)
@@ -137,12 +170,48 @@ def scorer_for(scene, obj, explore: ExploreOptions = ExploreOptions()) -> scorin
     if _HELD.get("key") == key:
         return _HELD["scorer"]
     release_scorer()
-    data = volume.read_object_volume(obj)
-    importance = read_importance(bpy.path.abspath(props.importance_path), data) if props.importance_path else None
+    source, grid = volume.object_volume_file(obj)
+    importance = bpy.path.abspath(props.importance_path) if props.importance_path else None
     backend, _ = select_backend(backend_name, log=lambda message: None)
-    scorer = run(scoring.ViewScorer.prepare(data, tf, settings, backend, importance, explore))
-    _HELD.update(key=key, scorer=scorer)
-    return scorer
+
+    def prepare() -> scoring.ViewScorer:
+        data = read_volume(source, grid=grid)
+        weights = read_importance(importance, data) if importance else None
+        return run(scoring.ViewScorer.prepare(data, tf, settings, backend, weights, explore))
+
+    cpu = isinstance(backend, NumpyBackend)
+    if ahead and not cpu:
+        backend.close()
+        return None
+    prepared = worker().submit(prepare) if cpu else _done(prepare)
+    _HELD.update(key=key, scorer=prepared, cpu=cpu)
+    return prepared
+
+
+def _done(work) -> Future:
+    """A Future of ``work()``, run here and now."""
+    future = Future()
+    try:
+        future.set_result(work())
+    except BaseException as error:  # noqa: BLE001 - raised where the result is asked for
+        future.set_exception(error)
+    return future
+
+
+@bpy.app.handlers.persistent
+def prepare_after_load(*args) -> None:
+    """A file opened: prepare its stored result's volume for scoring on the worker thread, so that the first Score
+    View (or Live score) finds it ready. Nothing when there is no result, or its volume cannot be read now."""
+    scene = bpy.context.scene
+    if scene is None or not scene.viewsel.result_json:
+        return
+    obj = scene.viewsel.result_object
+    if obj is None or scene.objects.get(obj.name) is None:
+        return
+    try:
+        prepared_scorer(scene, obj, ahead=True)
+    except USER_ERRORS:
+        release_scorer()  # said when the user scores
 
 
 def _stamp(path: str):
@@ -238,12 +307,34 @@ class Scored:
 def score_view(scene, where: Looking, view_layer=None, distance: bool = True) -> Scored:
     """Score what is being looked at; against the stored result when it scored this volume (``distance``: with
     the JS to the nearest sample, one sweep more)."""
+    work, _ = score_job(scene, where, view_layer, distance)
+    return work()
+
+
+def score_job(scene, where: Looking, view_layer=None, distance: bool = True):
+    """``score_view`` in two: what it needs from Blender, read here (the main thread), and (the work, a function of
+    no arguments returning the ``Scored``; whether the work may run off the main thread)."""
     obj = scored_object(scene, view_layer)
     result = stored_result_of(scene, obj)
-    scorer = scorer_for(scene, obj)
+    prepared = prepared_scorer(scene, obj)
     # A camera a script placed a moment ago has its matrix_world once the view layer is updated (cheap when current).
     (view_layer or bpy.context.view_layer).update()
     view, what = seen_view(scene, obj, where)
+
+    def work() -> Scored:
+        try:
+            scorer = prepared.result()
+        except BaseException:
+            if _HELD.get("scorer") is prepared:
+                _HELD.clear()  # NOTE: not release_scorer(): this may run off the main thread; nothing to close
+            raise
+        return scored_view(scorer, view, what, result, distance)
+
+    return work, _HELD.get("cpu", False)
+
+
+def scored_view(scorer, view, what: str, result, distance: bool) -> Scored:
+    """The ``Scored`` of ``view`` (``what``: its name) on ``scorer``, against ``result`` (None: no comparison)."""
     score = scorer.score(view)
     if result is None:
         return Scored(f"{scoring.describe(score)} ({what}; Evaluate Views to compare)", False, score, None)
@@ -265,31 +356,92 @@ def show_score(scene, scored: Scored) -> None:
 
 
 class LiveScore:
-    """Live mode: each tick compares the view with the last tick's, and scores it once it has stayed still."""
+    """Live mode: each tick compares the view with the last tick's, and scores it once it has stayed still.
 
-    def __init__(self):
+    On the CPU backend the score runs on the worker thread and its result is shown from a timer (``timers``:
+    ``bpy.app.timers``, or a stand-in); a view that moves meanwhile cancels it (a score that has begun runs to its
+    end, a fraction of a second, and is dropped). On a GPU backend it runs in the tick.
+    """
+
+    def __init__(self, timers=None):
+        self.timers = timers
+        self.flight: Future | None = None  # the score in flight
+        self.flight_scene = None  # its scene's name
+        self._poll = self.poll  # NOTE: one bound method, so that the timers know it again
         self.forget()
 
     def forget(self) -> None:
         self.seen = None  # the view's signature at the last tick
         self.moved = 0.0  # when it last changed
         self.done = None  # the signature last scored
+        self.cancel()
+
+    def cancel(self) -> None:
+        """Drop the score in flight, if any."""
+        if self.flight is not None:
+            self.flight.cancel()
+        self.flight = None
 
     def tick(self, scene, where: Looking, now: float, view_layer=None) -> bool:
-        """One look at the view (cheap when nothing changed); True when it scored."""
+        """One look at the view (cheap when nothing changed); True when it scored it, or began to."""
         signature = _signature(scene, where)
         if signature != self.seen:
             self.seen, self.moved = signature, now
+            self.cancel()  # a score of a view no longer looked at
             return False
-        if signature == self.done or now - self.moved < LIVE_SETTLE:
+        if signature == self.done or now - self.moved < LIVE_SETTLE or self.flight is not None:
             return False
         self.done = signature
         try:
-            show_score(scene, score_view(scene, where, view_layer, distance=False))
+            work, cpu = score_job(scene, where, view_layer, distance=False)
         except USER_ERRORS as error:
-            scene.viewsel_explore.score_text = str(user_error(error))
-            scene.viewsel_explore.score_stale = False
+            show_error(scene, error)
+            return True
+        if not cpu:
+            _show_outcome(scene, _done(work))
+            return True
+        self.flight, self.flight_scene = worker().submit(work), scene.name
+        timers = self.timers or bpy.app.timers
+        if not timers.is_registered(self._poll):
+            timers.register(self._poll, first_interval=LIVE_POLL)
         return True
+
+    def poll(self) -> float | None:
+        """The timer of a score in flight: shows it once done (None: the timer ends), else looks again soon."""
+        flight = self.flight
+        if flight is None:
+            return None
+        if not flight.done():
+            return LIVE_POLL
+        self.flight = None
+        scene = bpy.data.scenes.get(self.flight_scene)
+        try:
+            if scene is not None:
+                _show_outcome(scene, flight)
+                redraw_viewports()
+        except Exception:  # noqa: BLE001 - as in ``live_tick``
+            traceback.print_exc()
+        return None
+
+
+def _show_outcome(scene, outcome: Future) -> None:
+    """Show a finished score, or the user error it ended in."""
+    try:
+        show_score(scene, outcome.result())
+    except USER_ERRORS as error:
+        show_error(scene, error)
+
+
+def show_error(scene, error) -> None:
+    scene.viewsel_explore.score_text = str(user_error(error))
+    scene.viewsel_explore.score_stale = False
+
+
+def redraw_viewports() -> None:
+    for window in bpy.context.window_manager.windows:
+        for area in window.screen.areas:
+            if area.type == "VIEW_3D":
+                area.tag_redraw()
 
 
 LIVE = LiveScore()
@@ -316,9 +468,7 @@ def live_tick():
                 continue
             where = _window_view(window)
             if where is not None and LIVE.tick(scene, where, time.monotonic(), window.view_layer):
-                for area in window.screen.areas:
-                    if area.type == "VIEW_3D":
-                        area.tag_redraw()
+                redraw_viewports()
             break  # one live view at a time
     except Exception:  # noqa: BLE001 - see the docstring
         traceback.print_exc()

@@ -338,11 +338,18 @@ def read_object_volume(obj):
     """The VolumeData of a volume object, read from its .vdb (the grid the material shows)."""
     from ..core.formats import read_volume
 
+    path, grid = object_volume_file(obj)
+    return read_volume(path, grid=grid)
+
+
+def object_volume_file(obj) -> tuple[Path, str | None]:
+    """(the .vdb file of a volume object, checked on disk; the grid its material shows): what reading it takes from
+    Blender, so that the file can be read off the main thread."""
     if not obj.data.filepath:
         raise ViewselError(f"volume {obj.name!r} has no .vdb file set")
     path = Path(vdb_path(obj))
     _check_on_disk(path, f"the .vdb file of volume {obj.name!r}")
-    return read_volume(path, grid=obj.get(PROP_GRID) or None)
+    return path, obj.get(PROP_GRID) or None
 
 
 def is_sequence(obj) -> bool:

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import json
 import re
+import threading
+import time
 from types import SimpleNamespace
 
 import numpy as np
@@ -88,12 +90,19 @@ def test_a_score_after_the_settings_changed_says_it_is_stale(scored):
     assert scored_view.stale and "stale: bins changed since Evaluate Views" in scored_view.text
 
 
-def test_repeated_scores_reuse_the_prepared_volume(scored, monkeypatch):
-    from blender_viewsel.scene import explore, volume
+def _count_reads(monkeypatch) -> list:
+    """The volume files read from now on (Explore reads them on its worker thread)."""
+    from blender_viewsel.core import formats
 
-    reads = []
-    read = volume.read_object_volume
-    monkeypatch.setattr(volume, "read_object_volume", lambda obj: reads.append(obj.name) or read(obj))
+    reads, read = [], formats.read_volume
+    monkeypatch.setattr(formats, "read_volume", lambda path, **kw: reads.append(str(path)) or read(path, **kw))
+    return reads
+
+
+def test_repeated_scores_reuse_the_prepared_volume(scored, monkeypatch):
+    from blender_viewsel.scene import explore
+
+    reads = _count_reads(monkeypatch)
     explore.release_scorer()
     where = _viewport()
     for lens in (30.0, 40.0, 50.0):
@@ -105,22 +114,107 @@ def test_repeated_scores_reuse_the_prepared_volume(scored, monkeypatch):
     assert len(reads) == 2
 
 
-def test_live_scores_once_the_view_has_stopped_moving(scored, monkeypatch):
+class StandInTimers:
+    """``bpy.app.timers`` as Live uses it, run by hand: timers do not run in background mode."""
+
+    def __init__(self):
+        self.functions = []
+
+    def register(self, function, first_interval=0.0, persistent=False):
+        self.functions.append(function)
+
+    def is_registered(self, function) -> bool:
+        return function in self.functions
+
+    def run(self, limit: float = 20.0) -> int:
+        """Call each registered function, after the interval it asks for, until it returns None; how many calls."""
+        calls, end = 0, time.monotonic() + limit
+        while self.functions:
+            assert time.monotonic() < end, "a timer never ended"
+            for function in list(self.functions):
+                calls += 1
+                again = function()
+                if again is None:
+                    self.functions.remove(function)
+                else:
+                    time.sleep(again)
+        return calls
+
+
+def _threads_of_scores(monkeypatch, gate: threading.Event | None = None) -> list:
+    """The threads scores run on from now on (each waiting for ``gate``, when given)."""
     from blender_viewsel.scene import explore
 
-    scores = []
-    real = explore.score_view
-    monkeypatch.setattr(explore, "score_view", lambda *a, **k: scores.append(1) or real(*a, **k))
-    live, where, scene = explore.LiveScore(), _viewport(), bpy.context.scene
+    threads, real = [], explore.scored_view
+
+    def recorded(*args, **kwargs):
+        threads.append(threading.current_thread())
+        if gate is not None:
+            assert gate.wait(20.0)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(explore, "scored_view", recorded)
+    return threads
+
+
+def test_live_scores_once_the_view_has_stopped_moving_off_the_main_thread(scored, monkeypatch):
+    from blender_viewsel.scene import explore
+
+    threads = _threads_of_scores(monkeypatch)
+    timers = StandInTimers()
+    live, where, scene = explore.LiveScore(timers), _viewport(), bpy.context.scene
     assert not live.tick(scene, where, 0.0)  # first look: the view is new
     assert not live.tick(scene, where, 0.1)  # still, but not for long enough
-    assert live.tick(scene, where, 0.1 + explore.LIVE_SETTLE)
-    assert not live.tick(scene, where, 5.0) and len(scores) == 1  # unchanged: nothing to do
+    assert live.tick(scene, where, 0.1 + explore.LIVE_SETTLE)  # begun on the worker, shown from a timer
+    assert timers.run() >= 1 and len(threads) == 1 and threads[0] is not threading.main_thread()
+    assert re.match(r"\d+\.\d\d bits .*: better than ", scene.viewsel_explore.score_text)
+    first = scene.viewsel_explore.score_text
+    assert not live.tick(scene, where, 5.0) and len(threads) == 1  # unchanged: nothing to do
     where.space.lens = 20.0  # the view moves
     assert not live.tick(scene, where, 5.1)
     assert not live.tick(scene, where, 5.2)
-    assert live.tick(scene, where, 5.2 + explore.LIVE_SETTLE) and len(scores) == 2
-    assert re.match(r"\d+\.\d\d bits .*: better than ", scene.viewsel_explore.score_text)
+    assert live.tick(scene, where, 5.2 + explore.LIVE_SETTLE)
+    timers.run()
+    assert len(threads) == 2 and scene.viewsel_explore.score_text != first
+    assert scene.viewsel_explore.score_text == explore.score_view(scene, where, distance=False).text
+
+
+def test_a_view_that_moves_cancels_the_live_score_in_flight(scored, monkeypatch):
+    from blender_viewsel.scene import explore
+
+    gate = threading.Event()
+    threads = _threads_of_scores(monkeypatch, gate)
+    timers = StandInTimers()
+    live, where, scene = explore.LiveScore(timers), _viewport(), bpy.context.scene
+    scene.viewsel_explore.score_text = "before"
+    live.tick(scene, where, 0.0)
+    assert live.tick(scene, where, explore.LIVE_SETTLE)
+    end = time.monotonic() + 20.0
+    while not threads and time.monotonic() < end:  # the volume is prepared first, on the same thread
+        time.sleep(0.01)
+    where.space.lens = 80.0  # moved while the score runs: it is dropped
+    assert not live.tick(scene, where, 1.0) and live.flight is None
+    gate.set()
+    timers.run()
+    assert scene.viewsel_explore.score_text == "before" and len(threads) == 1
+    assert live.tick(scene, where, 1.1 + explore.LIVE_SETTLE)  # the new view, once still
+    timers.run()
+    assert scene.viewsel_explore.score_text == explore.score_view(scene, where, distance=False).text != "before"
+
+
+def test_opening_a_file_prepares_its_volume_for_scoring_off_the_main_thread(scored, monkeypatch):
+    from blender_viewsel.scene import explore
+
+    obj, _ = scored
+    bpy.ops.wm.save_mainfile()
+    explore.release_scorer()
+    reads = _count_reads(monkeypatch)
+    bpy.ops.wm.open_mainfile(filepath=bpy.data.filepath)  # the load_post handler prepares it
+    held = explore._HELD["scorer"]
+    assert held.result(timeout=60).kept > 0 and len(reads) == 1
+    threads = _threads_of_scores(monkeypatch)
+    explore.score_view(bpy.context.scene, _viewport())
+    assert len(reads) == 1 and explore._HELD["scorer"] is held and len(threads) == 1
 
 
 def test_live_is_off_by_default_and_its_timer_is_registered_with_the_add_on():
