@@ -6,10 +6,12 @@
    (downsampled). Each is one ``python -m blender_viewsel evaluate`` process, timed from its start to its
    exit (the best of ``--repeat``), with its peak RSS and the split the Result records. The floor is one
    read and write pass over the same number of float32 voxels (``np.multiply(a, 1.0001, out=b)``, the best
-   of 20), measured here: a run of 128 views is compared with 128 such passes. Each volume runs on the
+   of 20, over a 256^3 buffer and scaled: from memory, not a cache), measured here: a run of 128 views is
+   compared with 128 such passes (targets: the dense field within 10x its floor). Each volume runs on the
    compiled kernels (numba, loaded from their cache) and on numpy's own passes (``VIEWSEL_COMPILED=0``: the
-   figures before the kernels); the dense one also with an empty kernel cache (its first compile).
-2. The dense field at 256^3 (target: under 15 s within 2 GiB).
+   figures before the kernels); the dense one also with an empty kernel cache (its first compile). Then the
+   parts of numba's start, each in a fresh process.
+2. The dense field at 256^3 (targets: within 6x its floor, and 2 GiB).
 3. One view of the dense 256^3 field, on a backend already opened (target: under 50 ms).
 4. The default JS matrix against the exact one (single-voxel atoms), with the error the run estimates, on
    the bonsai at 256^3 (1.9 M kept voxels), the dense field at 128^3 and the tooth: on every ``every``-th
@@ -74,16 +76,21 @@ def volume(name: str, size: int) -> VolumeData:
     return tooth.with_data(ndimage.zoom(tooth.data, zoom, order=1, prefilter=False).astype(np.float32))
 
 
+FLOOR_VOXELS = 256**3  # NOTE: the floor's pass runs over at least this many (64 MiB, past the caches), scaled
+
+
 def memory_floor(voxels: int) -> float:
-    """Seconds of one read and write pass over ``voxels`` float32 values: the best of 20."""
-    a = np.random.default_rng(0).random(voxels, dtype=np.float32)
+    """Seconds of one read and write pass over ``voxels`` float32 values, from memory: the best of 20 passes over
+    at least ``FLOOR_VOXELS`` values, scaled to ``voxels`` (a smaller buffer would sit in a cache)."""
+    count = max(voxels, FLOOR_VOXELS)
+    a = np.random.default_rng(0).random(count, dtype=np.float32)
     b = np.empty_like(a)
     best = np.inf
     for _ in range(20):
         start = time.perf_counter()
         np.multiply(a, np.float32(1.0001), out=b)
         best = min(best, time.perf_counter() - start)
-    return best
+    return best * voxels / count
 
 
 def cli_run(path: Path, tf: str, repeat: int, package: Path = ROOT, env: dict | None = None) -> dict:
@@ -138,7 +145,7 @@ def print_runs(rows: dict, floor: float, size: int) -> None:
 
 
 def single_view(size: int) -> tuple[float, float]:
-    """(ms of the first view, with its axis's layout; ms of the next, best of 5) on the dense field."""
+    """(ms of the first view, right after the backend is opened; ms of the next, best of 5) on the dense field."""
     data = volume("dense", size)
     tf = parse_transfer_function(VOLUMES["dense"][0])
     opacity, inverse = prepare_fields(data, tf, Settings())
@@ -155,6 +162,35 @@ def single_view(size: int) -> tuple[float, float]:
             backend.summary(direction)
             best = min(best, time.perf_counter() - start)
     return first * 1e3, best * 1e3
+
+
+_START = """
+import json, time
+start = time.perf_counter()
+import numpy
+import blender_viewsel.gpu.numpy_backend as numpy_backend
+package = time.perf_counter()
+import numba
+imported = time.perf_counter()
+import blender_viewsel.gpu.cpu_kernels
+module = time.perf_counter()
+numpy_backend.load_kernels_in_background().result()
+print(json.dumps({"package": package - start, "numba": imported - package, "module": module - imported,
+                  "kernels": time.perf_counter() - module}))
+"""
+
+
+def numba_start(repeat: int) -> dict:
+    """Seconds of each part of numba's start in a fresh process (the best of ``repeat``): importing numba, the
+    kernels' module (numba's typing of its decorators), and loading each kernel from the cache (``cpu_kernels``'
+    first calls), beside the package's own imports with numpy."""
+    best: dict = {}
+    for _ in range(repeat):
+        done = subprocess.run([sys.executable, "-c", _START], cwd=ROOT, env=_environment(None), capture_output=True,
+                              text=True, check=True)  # fmt: skip
+        for key, seconds in json.loads(done.stdout.splitlines()[-1]).items():
+            best[key] = min(best.get(key, np.inf), seconds)
+    return best
 
 
 def masses_for(opacity, inverse, spacing, plan, directions) -> ViewMasses:
@@ -231,13 +267,23 @@ def main() -> None:
                 rows[f"{name} (compare)"] = cli_run(paths[name], VOLUMES[name][0], args.repeat, args.compare)
         with tempfile.TemporaryDirectory() as cache:
             rows["dense compile"] = cli_run(paths["dense"], VOLUMES["dense"][0], 1, env={"NUMBA_CACHE_DIR": cache})
-        print_runs(rows, memory_floor(args.size**3), args.size)
+        floor = memory_floor(args.size**3)
+        print_runs(rows, floor, args.size)
         print("  (numpy: on numpy's own passes, VIEWSEL_COMPILED=0; compile: with an empty kernel cache)")
+        print(f"  dense {args.size}^3: {rows['dense']['wall'] / (VIEWS * floor):.1f} x its floor (target 10 at 128^3)")
+        start = numba_start(args.repeat)
+        print(f"  numba's start in a fresh process: import {start['numba']:.2f} s, the kernels' module "
+              f"{start['module']:.2f} s, loading the kernels from the cache {start['kernels']:.2f} s (the package "
+              f"and numpy: {start['package']:.2f} s); a run loads them on a thread of its own, beside its reading "
+              "and preparing")  # fmt: skip
         if args.dense_size:
             path = Path(folder) / "dense-large.npy"
             np.save(path, volume("dense", args.dense_size).data)
-            large = cli_run(path, VOLUMES["dense"][0], 1)
-            print_runs({"dense": large}, memory_floor(args.dense_size**3), args.dense_size)
+            large = cli_run(path, VOLUMES["dense"][0], min(args.repeat, 3))
+            large_floor = memory_floor(args.dense_size**3)
+            print_runs({"dense": large}, large_floor, args.dense_size)
+            print(f"  dense {args.dense_size}^3: {large['wall'] / (VIEWS * large_floor):.1f} x its floor (target 6 at "
+                  "256^3)")  # fmt: skip
             print(f"  dense {args.dense_size}^3: {large['wall']:.1f} s (target < 15 s), "
                   f"peak {large['peak_mib']:.0f} MiB (target < 2048)")  # fmt: skip
             path.unlink()

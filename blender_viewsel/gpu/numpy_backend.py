@@ -538,12 +538,21 @@ class _Layouts:
             del self.building[axis]
         return layout
 
-    def lay_out_ahead(self) -> None:
+    def lay_out_ahead(self) -> Future:
         """Build the three layouts on a thread, each while it fits beside those built (a volume opened to be scored
-        view by view: the first view finds its axis laid out, or being laid out)."""
-        threading.Thread(target=self._ahead, name="viewsel layouts", daemon=True).start()
+        view by view: the first view finds its axis laid out, or being laid out); the future is done when the
+        thread is."""
+        done = Future()
+        threading.Thread(target=self._ahead, args=(done,), name="viewsel layouts", daemon=True).start()
+        return done
 
-    def _ahead(self) -> None:
+    def _ahead(self, done: Future) -> None:
+        try:
+            self._build_ahead()
+        finally:
+            done.set_result(None)
+
+    def _build_ahead(self) -> None:
         if self.backend.compiled:
             load_kernels_in_background().result()  # NOTE: whether the layout keeps 1/W whole depends on them
         for axis in range(3):
@@ -621,7 +630,7 @@ class NumpyBackend(VisibilityBackend):
         self._inverse = None if inverse is None else np.asarray(inverse, dtype=np.float32)
         self._layouts.close()
         self._layouts = _Layouts(self)
-        self._layouts.lay_out_ahead()
+        self.laid_out = self._layouts.lay_out_ahead()  # done when the kernels are loaded and the layouts built
 
     def close(self) -> None:
         self._layouts.close()
