@@ -234,6 +234,10 @@ def evaluate(
     from .core.pipeline import size_note
 
     settings.check(sphere.count)
+    if backend in ("auto", "numpy"):  # numba's start on a thread of its own, beside the reading and preparing
+        from .gpu.numpy_backend import load_kernels_in_background
+
+        load_kernels_in_background()
     data = _volume(volume, reading)
     weights = _importance(importance, data, reading)
     if (note := size_note(data.shape, settings)) is not None:
