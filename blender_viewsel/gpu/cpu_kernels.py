@@ -9,6 +9,12 @@ the GIL), each sweeping its views slice by slice so that a slice of the fields i
 pair loop deals out chunks of atoms the same way. Python threads rather than numba's own pool: two runs at
 once (a Dask worker's tasks, a second script thread) are then safe.
 
+A perspective view (a camera at a finite distance) runs on its own kernel over the same padded fields and the
+same frame of ones, sharing the orthographic sweep's arithmetic and its tally of samples and atoms: each voxel
+looks back by its own offset and lets through its own step length, in the same one pass a slice. A view is
+one run, so its rows are split between two cores (``_row_parts``), and it can sum only the voxels inside a
+camera's frame.
+
 log2 and exp2 are computed here from the float's bits, so that the loops stay SIMD (LLVM has no vector libm
 to call): within 2e-7 relative, against float32 rounding of 6e-8.
 

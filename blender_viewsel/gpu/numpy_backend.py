@@ -18,10 +18,11 @@ What makes it fast in numpy is few calls, each over long contiguous runs:
 The batches run one after the other; a view alone, or a batch whose views share a step length little, has
 its transmittance computed on a second thread, ahead of its sweep.
 
-Where numba is installed, orthographic views and the JS matrix run instead on the compiled kernels of
-``cpu_kernels`` (one pass a slice, on every core), over the same layouts; these numpy passes stay the
-reference they are tested against, and what runs without numba, for perspective views and for whole
-visibility volumes.
+Where numba is installed, summaries, perspective visibility volumes and the JS matrix run instead on the
+compiled kernels of ``cpu_kernels`` (one pass a slice, on every core), over the same layouts; these numpy
+passes stay the reference they are tested against, and what runs without numba and for orthographic
+visibility volumes. The kernels load once a process, on a thread of their own, when the first backend is
+made; opening a volume lays out its three axes on another.
 """
 
 from __future__ import annotations
@@ -585,9 +586,9 @@ class _Layouts:
 class NumpyBackend(VisibilityBackend):
     """CPU reference; also the fallback when no GPU backend can start.
 
-    Orthographic batches and the JS matrix run on the compiled kernels of ``cpu_kernels`` where numba is
-    installed (``compiled``), on numpy's passes otherwise; perspective views and whole visibility volumes
-    always on numpy's.
+    Summaries, perspective visibility volumes and the JS matrix run on the compiled kernels of ``cpu_kernels``
+    where numba is installed (``compiled``), on numpy's passes otherwise; orthographic visibility volumes always
+    on numpy's.
     """
 
     name = "numpy"

@@ -303,3 +303,39 @@ def test_kernels_compile_once_and_load_from_the_cache(tmp_path):
     assert first["misses"] >= 1 and first["hits"] == 0
     assert second["hits"] >= 1 and second["misses"] == 0
     assert second["entropy"] == first["entropy"]
+
+
+_LOAD = """
+import json
+from blender_viewsel.gpu.numpy_backend import NumpyBackend, compiled_kernels, load_kernels_in_background
+loading = load_kernels_in_background()
+NumpyBackend()  # a backend made while they load: the same loading
+loading.result()
+k = compiled_kernels()
+print(json.dumps({"same": load_kernels_in_background() is loading,
+                  "loaded": [len(kernel.signatures) for kernel in (k._sweep, k._perspective_part, k._pair_sums)]}))
+"""
+
+
+def test_the_kernels_load_once_a_process_on_a_thread_of_their_own():
+    """Each kernel a run calls is loaded (from the cache) by the loading thread, before any volume is opened."""
+    found = _in_a_process(_LOAD)
+    assert found["same"] and all(count >= 1 for count in found["loaded"]), found
+
+
+def test_opening_a_volume_lays_out_its_axes_ahead_while_they_fit(monkeypatch):
+    opacity, inverse = make_volume((14, 12, 10), seed=9)
+    fields = VolumeFields(opacity, SPACING, inverse, 2)
+    backend = NumpyBackend(2)
+    backend.open(fields)
+    backend.laid_out.result(timeout=120)
+    assert len(backend._layouts) == 3
+    one = backend._layout(0).nbytes
+    monkeypatch.setattr(numpy_backend, "LAYOUT_CACHE_BYTES", one + 1)  # room for one
+    backend.open(fields)
+    backend.laid_out.result(timeout=120)
+    assert len(backend._layouts) == 1
+    _, passes = both(fields)
+    assert_same(summaries(backend, VIEWS), summaries(passes, VIEWS))
+    backend.close()
+    assert len(backend._layouts) == 0
