@@ -198,20 +198,31 @@ def _done(work) -> Future:
     return future
 
 
+_TRIED: dict = {}  # "result" -> the stored result last prepared ahead (or tried)
+
+
 @bpy.app.handlers.persistent
 def prepare_after_load(*args) -> None:
-    """A file opened: prepare its stored result's volume for scoring on the worker thread, so that the first Score
-    View (or Live score) finds it ready. Nothing when there is no result, or its volume cannot be read now."""
-    scene = bpy.context.scene
-    if scene is None or not scene.viewsel.result_json:
+    """A file opened: prepare its volume for scoring ahead (``prepare_ahead``)."""
+    _TRIED.clear()
+    prepare_ahead(bpy.context.scene)
+
+
+def prepare_ahead(scene) -> None:
+    """Prepare the volume of the scene's stored result (or, with Live on, the one Score View would score) on the
+    worker thread, once a result, so that the first score finds it ready: when a file opens, and when Live's timer
+    finds a new result (Evaluate Views). Nothing on a GPU backend, or when it cannot be read now (said when the
+    user scores)."""
+    if scene is None or not (scene.viewsel.result_json or scene.viewsel_explore.live):
         return
-    obj = scene.viewsel.result_object
-    if obj is None or scene.objects.get(obj.name) is None:
+    stamp = hash(scene.viewsel.result_json)
+    if _TRIED.get("result") == stamp:
         return
+    _TRIED["result"] = stamp
     try:
-        prepared_scorer(scene, obj, ahead=True)
+        prepared_scorer(scene, scored_object(scene), ahead=True)
     except USER_ERRORS:
-        release_scorer()  # said when the user scores
+        release_scorer()
 
 
 def _stamp(path: str):
@@ -464,7 +475,10 @@ def live_tick():
         for window in bpy.context.window_manager.windows:
             scene = window.scene
             props = getattr(scene, "viewsel_explore", None)
-            if props is None or not props.live:
+            if props is None:
+                continue
+            prepare_ahead(scene)
+            if not props.live:
                 continue
             where = _window_view(window)
             if where is not None and LIVE.tick(scene, where, time.monotonic(), window.view_layer):

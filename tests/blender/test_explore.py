@@ -202,6 +202,22 @@ def test_a_view_that_moves_cancels_the_live_score_in_flight(scored, monkeypatch)
     assert scene.viewsel_explore.score_text == explore.score_view(scene, where, distance=False).text != "before"
 
 
+def test_a_new_result_has_its_volume_prepared_ahead_once(scored, monkeypatch):
+    """What Live's timer does when it finds a result (after Evaluate Views): prepare the volume on the worker."""
+    from blender_viewsel.scene import explore
+
+    explore.release_scorer()
+    explore._TRIED.clear()
+    reads = _count_reads(monkeypatch)
+    scene = bpy.context.scene
+    explore.prepare_ahead(scene)
+    held = explore._HELD["scorer"]
+    explore.prepare_ahead(scene)  # the same result: nothing more
+    assert held.result(timeout=60).kept > 0 and explore._HELD["scorer"] is held
+    explore.score_view(scene, _viewport())
+    assert len(reads) == 1
+
+
 def test_opening_a_file_prepares_its_volume_for_scoring_off_the_main_thread(scored, monkeypatch):
     from blender_viewsel.scene import explore
 
