@@ -720,6 +720,24 @@ class NumpyBackend(VisibilityBackend):
         )  # fmt: skip
         return view_summaries(layout, sums[1], sums[2], sums[0], sample_mass if samples is not None else None)
 
+    def _side_by_side(self, views: list[PerspectiveGeometry]) -> list[ViewSummary]:
+        """The summaries of a few perspective views on the compiled kernels, one view a core (a lone view splits its
+        rows between the cores, which is slower than a view each: ``cpu_kernels._row_parts``)."""
+        if len(views) < 2 or self._inverse is None:
+            return [s for view in views for s in self._summaries([view])]
+        samples = None if self._samples is None else len(self._samples)
+        found = [None] * len(views)
+
+        def one(k: int) -> None:
+            found[k] = self._compiled_perspective(views[k], samples, threads=1)[0]
+
+        try:
+            self.kernels._on_cores(one, list(range(len(views))))
+            return found
+        except Exception as error:  # noqa: BLE001 - as in ``_summaries``
+            self._kernels_failed(error)
+            return [s for view in views for s in self._summaries([view])]
+
     def summary_in_frame(self, eye: Eye, columns: np.ndarray) -> tuple[ViewSummary, int] | None:
         """(the sums over the voxels in a camera's frame, the kept voxels there) of a perspective view, on the
         compiled kernels; None without them. ``columns`` (slices, rows, 2): the frame's columns [lo, hi) of each
@@ -737,9 +755,11 @@ class NumpyBackend(VisibilityBackend):
             self._kernels_failed(error)
             return None
 
-    def _compiled_perspective(self, view: PerspectiveGeometry, samples: int | None, frame=None, seen=None):
-        """(the summary, the kept voxels in ``frame``) of one perspective view on ``cpu_kernels.perspective_sweep``;
-        ``frame``: see there; ``seen``: the view's visibility goes there (count, n1, n2), in the layout's order."""
+    def _compiled_perspective(self, view: PerspectiveGeometry, samples: int | None, frame=None, seen=None,
+                              threads: int | None = None):  # fmt: skip
+        """(the summary, the kept voxels in ``frame``) of one perspective view on ``cpu_kernels.perspective_sweep``
+        (on ``threads`` cores, the backend's by default); ``frame``: see there; ``seen``: the view's visibility goes
+        there (count, n1, n2), in the layout's order."""
         kernels, layout = self.kernels, self._layout(view.axis)
         atom_mass = np.zeros((1, len(layout.atom_index)), dtype=np.float32)
         sums, sample_mass = np.zeros(3), np.zeros((1, samples or 0))
@@ -750,7 +770,7 @@ class NumpyBackend(VisibilityBackend):
         kernels.perspective_sweep(
             layout.log_transmit, layout.inverse, layout.slice_shape[1], view.reverse, layout.block, eye,
             view.exponent, np.array(view.ratio), frame, picked, atoms, atom_mass[0], sums, sample_mass[0], seen,
-            self.threads,
+            threads or self.threads,
         )  # fmt: skip
         summaries = view_summaries(layout, sums[:1], sums[1:2], atom_mass, sample_mass if samples is not None else None)
         return summaries[0], int(sums[2])
@@ -771,6 +791,11 @@ class NumpyBackend(VisibilityBackend):
         views = [self._view(d) for d in directions]
         for perspective, run in itertools.groupby(views, key=lambda v: isinstance(v, PerspectiveGeometry)):
             if perspective:  # each alone: no two share their look-backs
+                run = list(run)
+                if self.kernels is not None and self.threads > 1:
+                    for start in range(0, len(run), self.threads):
+                        yield from self._side_by_side(run[start : start + self.threads])
+                    continue
                 for view in run:
                     yield from self._summaries([view])
                 continue

@@ -130,8 +130,10 @@ def test_perspective_summaries_match_numpy_passes(shape, block, samples, spacing
     picked = random_samples(shape, samples, seed=block) if samples else None
     compiled, passes = both(VolumeFields(opacity, spacing, inverse, block, picked), threads)
     eyes = eyes_beyond(shape, spacing)
+    want = summaries(passes, eyes)
     # NOTE: masses within 1e-4 (as the GL backends'): each step's length is float32 here, float64 there.
-    assert_same(summaries(compiled, eyes), summaries(passes, eyes), rtol=1e-4)
+    assert_same(summaries(compiled, eyes), want, rtol=1e-4)  # a view a core
+    assert_same([compiled.summary(eye) for eye in eyes], want, rtol=1e-4)  # a view's rows split between the cores
     assert compiled.failure is None
 
 
