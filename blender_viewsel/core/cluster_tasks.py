@@ -197,8 +197,8 @@ def _start_backend(name: str, threads: int | None) -> VisibilityBackend:
             threads = max(1, cores() // get_worker().state.nthreads)
         except (ImportError, ValueError):  # not on a worker (a task called directly)
             threads = None
-    if name == "numpy":
-        return NumpyBackend(threads)
+    if name == "numpy":  # NOTE: a task's views lie mostly across one axis: its layouts are built as needed
+        return NumpyBackend(threads, ahead=False)
     return select_backend(name, log=lambda message: None)[0]
 
 

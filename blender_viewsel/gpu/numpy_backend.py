@@ -462,6 +462,8 @@ def _kernels_and_why():
     return cpu_kernels, None
 
 
+_DONE = Future()
+_DONE.set_result(None)
 _LOADING: list[Future] = []
 _LOADING_LOCK = threading.Lock()
 
@@ -484,7 +486,7 @@ def _load_kernels(done: Future) -> None:
             from ..core.progress import run
 
             opacity = np.linspace(0.0, 0.5, 8 * 9 * 10, dtype=np.float32).reshape(8, 9, 10)
-            with NumpyBackend(threads=2) as backend:
+            with NumpyBackend(threads=2, ahead=False) as backend:
                 backend.open(VolumeFields(opacity, inverse_weight=np.ones_like(opacity), block=2, samples=np.arange(4)))
                 summaries = [backend.summary((0.3, 0.2, 0.9)), backend.summary(Eye((0.3, 0.2, 0.9), 40.0))]
                 eye = Eye((0.9, 0.2, 0.3), 30.0)  # swept along x: slices of 9 rows
@@ -595,9 +597,10 @@ class NumpyBackend(VisibilityBackend):
     supports_samples = True  # reports u at single voxels (``samples``) beside the block sums
     supports_perspective = True
 
-    def __init__(self, threads: int | None = None, compiled: bool = True):
+    def __init__(self, threads: int | None = None, compiled: bool = True, ahead: bool = True):
+        """``ahead``: lay out a volume's three axes on a thread as it is opened (else each on first use)."""
         self.threads = max(1, threads or os.cpu_count() or 1)  # 1: no second thread for the transmittance
-        self.compiled = compiled
+        self.compiled, self.ahead = compiled, ahead
         self._layouts = _Layouts(None)
         if compiled:
             load_kernels_in_background()
@@ -631,7 +634,8 @@ class NumpyBackend(VisibilityBackend):
         self._inverse = None if inverse is None else np.asarray(inverse, dtype=np.float32)
         self._layouts.close()
         self._layouts = _Layouts(self)
-        self.laid_out = self._layouts.lay_out_ahead()  # done when the kernels are loaded and the layouts built
+        # done when the kernels are loaded and the layouts built
+        self.laid_out = self._layouts.lay_out_ahead() if self.ahead else _DONE
 
     def close(self) -> None:
         self._layouts.close()
