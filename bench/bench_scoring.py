@@ -52,14 +52,16 @@ from blender_viewsel.gpu.numpy_backend import NumpyBackend  # noqa: E402
 DIRECTION = np.array([0.62, -0.55, 0.56]) / np.linalg.norm([0.62, -0.55, 0.56])
 
 
-def timed(call, repeat: int) -> tuple[float, float]:
-    """(best, median) milliseconds of ``repeat`` calls."""
-    times = []
+def timed(call, repeat: int) -> tuple[float, float, float]:
+    """(best, median) milliseconds of ``repeat`` calls, and the least processor time one took (on all threads: on
+    a machine whose cores are taken by other work, what the call itself costs)."""
+    times, cpu = [], []
     for _ in range(repeat):
-        start = time.perf_counter()
+        start, processor = time.perf_counter(), time.process_time()
         call()
         times.append(1e3 * (time.perf_counter() - start))
-    return min(times), statistics.median(times)
+        cpu.append(1e3 * (time.process_time() - processor))
+    return min(times), statistics.median(times), min(cpu)
 
 
 def cameras(data) -> dict:
@@ -95,6 +97,7 @@ def first_score(name: str, size: int, ready: bool) -> dict:
     scorer.score(camera)
     out["first"] = 1e3 * (time.perf_counter() - start)
     out["later"] = timed(lambda: scorer.score(camera), 5)[0]
+    scorer.close()
     return out
 
 
@@ -122,14 +125,16 @@ def bench_volume(name: str, size: int, repeat: int, floor: float) -> None:
     bench_first(name, size)
     passes = prepared(name, data, compiled=False)
     with scorer, passes:
-        scorer.backend.laid_out.result()
+        for backend in (scorer.backend, passes.backend):  # NOTE: nothing laying out on other threads meanwhile
+            backend.laid_out.result()
         for label, view in cameras(data).items():
             for what, on in (("kernels", scorer), ("numpy's passes", passes)):
-                on.score(view)  # numpy's passes build the sweep axis' layout on first use
-                best, median = timed(lambda view=view, on=on: on.score(view), repeat if on is scorer else 3)
+                on.score(view)
+                best, median, cpu = timed(lambda view=view, on=on: on.score(view), repeat if on is scorer else 3)
                 score = on.score(view)
                 print(f"  {label:<28} {what:<15} {best:7.1f} ms best, {median:7.1f} median ({best / floor:5.1f} x "
-                      f"floor); {score.entropy:.4f} bits, {100 * score.framed:.0f}% in frame")  # fmt: skip
+                      f"floor; processor {cpu:6.1f} ms); {score.entropy:.4f} bits, {100 * score.framed:.0f}% in "
+                      "frame")  # fmt: skip
 
 
 def bench_refine() -> None:
@@ -154,14 +159,14 @@ def bench_refine() -> None:
             seen = scoring.explore_of(result)
             with run(scoring.ViewScorer.prepare(tooth, tf, Settings(), backend, explore=seen)) as scorer:
                 backend.laid_out.result()
-                start = time.perf_counter()
+                start, processor = time.perf_counter(), time.process_time()
                 refined = run(refine.refine_representatives(scorer, result))
-                seconds = time.perf_counter() - start
+                seconds, cpu = time.perf_counter() - start, time.process_time() - processor
             calls = sum(r.evaluations for r in refined)
             gain = sum(r.gain for r in refined)
             print(f"  {explore.projection:<12} {what:<15} {seconds:6.2f} s for {calls} views scored "
-                  f"({1e3 * seconds / calls:5.1f} ms each, {1e3 * seconds / calls / floor:5.1f} x floor); "
-                  f"{gain:.4f} bits gained")  # fmt: skip
+                  f"({1e3 * seconds / calls:5.1f} ms each, {1e3 * seconds / calls / floor:5.1f} x floor; processor "
+                  f"{cpu:.2f} s); {gain:.4f} bits gained")  # fmt: skip
 
 
 def main() -> None:
