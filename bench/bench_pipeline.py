@@ -289,8 +289,9 @@ def main() -> None:
             path.unlink()
     if args.dense_size:
         first, warm = single_view(args.dense_size)
-        print(f"one view of the dense {args.dense_size}^3 field: {warm:.0f} ms (first, with its axis layout and "
-              f"the kernels' load: {first:.0f} ms; target < 50 ms)")  # fmt: skip
+        print(f"one view of the dense {args.dense_size}^3 field: {warm:.0f} ms (the first, right after the backend "
+              f"is opened in this process, with the kernels' load and the layouts being built: {first:.0f} ms; target "
+              "< 50 ms)")  # fmt: skip
     if not args.no_accuracy:
         print("JS accuracy: the default plan (and twice its budget) against single-voxel atoms")
         bonsai = read_volume(ROOT / "data" / "bonsai.nrrd")
