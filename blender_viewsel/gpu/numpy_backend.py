@@ -585,6 +585,17 @@ class _Layouts:
             self.built.clear()
 
 
+def _cores_free(threads: int) -> bool:
+    """Whether the machine's load (the last minute's average) leaves a core free beside one view's sweep: a view's
+    rows split between cores run in rounds, each waiting for the slower part, so where other work holds the
+    cores the split is slower than one core (on the bench's shared 2-core machine, 12 ms against 8 at 128^3)."""
+    try:
+        load = os.getloadavg()[0]
+    except OSError:  # no load average here (Windows): as on an idle machine
+        return True
+    return load < max(1, min(threads, os.cpu_count() or 1) - 1)
+
+
 class NumpyBackend(VisibilityBackend):
     """CPU reference; also the fallback when no GPU backend can start.
 
@@ -762,8 +773,10 @@ class NumpyBackend(VisibilityBackend):
     def _compiled_perspective(self, view: PerspectiveGeometry, samples: int | None, frame=None, seen=None,
                               threads: int | None = None):  # fmt: skip
         """(the summary, the kept voxels in ``frame``) of one perspective view on ``cpu_kernels.perspective_sweep``
-        (on ``threads`` cores, the backend's by default); ``frame``: see there; ``seen``: the view's visibility goes
-        there (count, n1, n2), in the layout's order."""
+        (on ``threads`` cores; by default the backend's while a core is free, else one); ``frame``: see there;
+        ``seen``: the view's visibility goes there (count, n1, n2), in the layout's order."""
+        if threads is None:
+            threads = self.threads if _cores_free(self.threads) else 1
         kernels, layout = self.kernels, self._layout(view.axis)
         atom_mass = np.zeros((1, len(layout.atom_index)), dtype=np.float32)
         sums, sample_mass = np.zeros(3), np.zeros((1, samples or 0))
@@ -774,7 +787,7 @@ class NumpyBackend(VisibilityBackend):
         kernels.perspective_sweep(
             layout.log_transmit, layout.inverse, layout.slice_shape[1], view.reverse, layout.block, eye,
             view.exponent, np.array(view.ratio), frame, picked, atoms, atom_mass[0], sums, sample_mass[0], seen,
-            threads or self.threads,
+            threads,
         )  # fmt: skip
         summaries = view_summaries(layout, sums[:1], sums[1:2], atom_mass, sample_mass if samples is not None else None)
         return summaries[0], int(sums[2])

@@ -133,7 +133,10 @@ def test_perspective_summaries_match_numpy_passes(shape, block, samples, spacing
     want = summaries(passes, eyes)
     # NOTE: masses within 1e-4 (as the GL backends'): each step's length is float32 here, float64 there.
     assert_same(summaries(compiled, eyes), want, rtol=1e-4)  # a view a core
-    assert_same([compiled.summary(eye) for eye in eyes], want, rtol=1e-4)  # a view's rows split between the cores
+    split = [compiled._compiled_perspective(compiled._view(eye), None if picked is None else len(picked),
+                                            threads=threads)[0] for eye in eyes]  # fmt: skip
+    assert_same(split, want, rtol=1e-4)  # on two threads: a view's rows split between them
+    assert_same([compiled.summary(eye) for eye in eyes], want, rtol=1e-4)
     assert compiled.failure is None
 
 
