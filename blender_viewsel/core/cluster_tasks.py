@@ -301,9 +301,9 @@ def survey(job: Job, source: StepSource) -> list[StepFacts]:
     backend = CACHE.backend(job)
     facts = []
     for volume in source.read():
-        scored = scored_copy(volume, job.settings, backend)
-        extremes = (float(volume.data.min()), float(volume.data.max()))
-        facts.append(StepFacts(VolumeFacts.of(volume), None if scored is volume else VolumeFacts.of(scored), extremes))
+        scored, original = scored_copy(volume, job.settings, backend), volume.original()
+        facts.append(StepFacts(VolumeFacts.of(original), None if scored is original else VolumeFacts.of(scored),
+                               volume.extremes()))  # fmt: skip
     return facts
 
 

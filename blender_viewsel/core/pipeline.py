@@ -225,8 +225,8 @@ class SingleVolume(FieldProvider):
             if importance is not None and scored is not volume:
                 importance = downsample(importance, max(scored.shape))
         self.importance = importance
-        value_range = tf.resolved_range(volume.data) if value_range is None else value_range
-        super().__init__([volume], [scored], tf, settings, value_range)
+        value_range = (tf.value_range or volume.extremes()) if value_range is None else value_range
+        super().__init__([volume.original()], [scored], tf, settings, value_range)
         self._fields: tuple[np.ndarray, np.ndarray] | None = None
 
     def fields(self) -> Iterator[tuple[np.ndarray, np.ndarray]]:

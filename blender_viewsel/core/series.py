@@ -21,7 +21,7 @@ from pathlib import Path
 
 from . import formats
 from .errors import ViewselError
-from .formats import ReadOptions, check_file, read_volume, volume_extension
+from .formats import ReadOptions, read_volume, volume_extension
 from .paths import file_status, os_error, user_path
 from .volume import VolumeData
 
@@ -153,6 +153,8 @@ def is_series(path, grid: str | None = None) -> bool:
     """Whether ``path`` alone names a time series (see the module docstring)."""
     path = user_path(path)
     status = file_status(path)
+    if formats.is_store(path):  # a Zarr store or a folder of slices: one volume, or a series along its time axis
+        return _step_count_4d(path) is not None
     if status is not None and stat.S_ISDIR(status.st_mode):
         return True
     if formats.is_series_file(path):
@@ -215,17 +217,16 @@ def series_files(paths) -> list[StepFile]:
         return [StepFile(f) for f in sorted(paths, key=lambda p: natural_key(str(p)))]
     path = paths[0]
     status = file_status(path)
-    if status is not None and stat.S_ISDIR(status.st_mode):
+    if status is not None and stat.S_ISDIR(status.st_mode) and not formats.is_store(path):
         return [StepFile(f) for f in _folder_files(path)]
     if formats.is_series_file(path):
         return [StepFile(path, whole=True)]
     if _pattern(path) is not None and status is None:
         return [StepFile(f) for f in sequence_files(path)]
-    check_file(path)
     count = formats.time_steps(path)  # this one file is to be a series: its header's errors are the answer
     if count is not None:
         return [StepFile(path, i) for i in range(count)]
-    if _split_number(path) is not None:
+    if _split_number(path) is not None and not formats.is_store(path):
         return [StepFile(f) for f in sequence_files(path)]
     raise ViewselError(
         "one 3D volume is not a time series; give several files, a folder, a sequence or a 4D file", path
@@ -239,10 +240,14 @@ def read_series(
     shape=None,
     dtype=None,
     nan_as_zero: bool = False,
+    channel: int | None = None,
+    level: int | None = None,
+    max_resolution: int | None = None,
 ) -> list[VolumeData]:
-    """Read a time series (see ``series_files`` for what ``paths`` may be)."""
+    """Read a time series (see ``series_files`` for what ``paths`` may be); ``max_resolution``: each step's copy
+    downsampled as it is read, where its format can (``formats.read_volume``)."""
     files = series_files(paths)
-    options = ReadOptions(grid=grid, shape=shape, dtype=dtype, nan_as_zero=nan_as_zero)
+    options = ReadOptions(grid, shape, dtype, nan_as_zero, channel, level, max_resolution)
     steps = [volume for step_file in files for volume in step_file.read(options)]
     return check_steps(steps, files[0].path)
 

@@ -183,6 +183,14 @@ class ReadingOptions(Options):
     shape: str | None = option(None, "Raw Shape", "X,Y,Z of a .raw file", automatic="")
     dtype: str | None = option(None, "Raw Type", "element type of a .raw file (uint8, <u2, float32, ...)", automatic="")
     nan_as_zero: bool = option(False, "NaN as Empty", "treat NaN/Inf voxels as empty")
+    channel: int | None = option(
+        None, "Channel", "channel of an OME-Zarr or TIFF with several", minimum=0, automatic=-1,
+        automatic_means="the first",
+    )  # fmt: skip
+    level: int | None = option(
+        None, "Pyramid Level", "pyramid level of an OME-Zarr (0: the finest)", minimum=0, automatic=-1,
+        automatic_means="the coarsest at least --max-resolution, else the finest",
+    )  # fmt: skip
 
 
 ENGINE_CHOICES = (

@@ -68,7 +68,8 @@ def series_value_range(steps: list[VolumeData], tf: TransferFunction) -> tuple[f
     """One value range for every step: the transfer function's, else the series' min and max."""
     if tf.value_range is not None:
         return tf.value_range
-    return min(float(s.data.min()) for s in steps), max(float(s.data.max()) for s in steps)
+    extremes = [s.extremes() for s in steps]  # a copy downsampled as it was read: its full volume's
+    return min(lo for lo, _ in extremes), max(hi for _, hi in extremes)
 
 
 def change_threshold(settings: Settings, options: SeriesOptions) -> float:
@@ -101,7 +102,7 @@ class VolumeSeries(FieldProvider):
         """``scored`` and ``value_range`` where they were found elsewhere already (by the workers of a cluster)."""
         scored = [scored_copy(s, settings, backend) for s in steps] if scored is None else scored
         value_range = series_value_range(steps, tf) if value_range is None else value_range
-        super().__init__(steps, scored, tf, settings, value_range)
+        super().__init__([s.original() for s in steps], scored, tf, settings, value_range)
         self.options = options
 
     def fields(self) -> Iterator[tuple[np.ndarray, np.ndarray]]:

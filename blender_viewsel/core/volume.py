@@ -12,6 +12,17 @@ from .errors import ViewselError
 
 
 @dataclass(frozen=True)
+class FullSize:
+    """The full-resolution volume a copy was made from as it was read (``chunked.block_mean``), never held whole:
+    its grid, and its values' min and max (the transfer function's range)."""
+
+    shape: tuple[int, int, int]
+    spacing: tuple[float, float, float]
+    origin: tuple[float, float, float]
+    extremes: tuple[float, float]
+
+
+@dataclass(frozen=True)
 class VolumeData:
     """A scalar field on a regular grid.
 
@@ -29,6 +40,7 @@ class VolumeData:
     origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
     notes: tuple[str, ...] = field(default=())
     empty: np.ndarray | None = None  # bool [x, y, z]: voxels with no value (NaN/Inf read with --nan-as-zero)
+    full: FullSize | None = None  # set on a copy downsampled as it was read: the volume it stands for
 
     def __post_init__(self):
         if self.data.ndim != 3:
@@ -58,31 +70,47 @@ class VolumeData:
     def with_data(self, data: np.ndarray, **changes) -> VolumeData:
         return replace(self, data=data, **changes)
 
+    def original(self) -> VolumeData:
+        """The volume as the file holds it: itself, or for a copy downsampled as it was read, a stand-in of the full
+        grid with no voxels (one zero, broadcast), for what a Result says of the volume."""
+        if self.full is None:
+            return self
+        data = np.broadcast_to(np.zeros((), dtype=np.float32), self.full.shape)
+        return VolumeData(data, self.full.spacing, self.name, self.source, self.step, self.full.origin, self.notes)
+
+    def extremes(self) -> tuple[float, float]:
+        """The values' min and max: of the full-resolution volume for a copy downsampled as it was read."""
+        if self.full is not None:
+            return self.full.extremes
+        return float(self.data.min()), float(self.data.max())
+
 
 def downsample(volume: VolumeData, max_resolution: int) -> VolumeData:
-    """Resample so that the longest axis has at most ``max_resolution`` voxels.
+    """Resample so that the longest axis has at most ``max_resolution`` voxels, as a block mean (``chunked``).
 
-    Linear resampling over the same physical extent; spacing grows to match.
+    Over the same physical extent; spacing grows to match; voxels with no value (``empty``) take no part.
     Returns the volume itself when it is already small enough.
     """
-    from scipy import ndimage
+    from . import chunked
 
     if max_resolution < 2:
         raise ViewselError(f"--max-resolution must be at least 2, got {max_resolution}")
-    longest = max(volume.shape)
-    if longest <= max_resolution:
+    if max(volume.shape) <= max_resolution:
         return volume
-    factor = max_resolution / longest
-    new_shape = tuple(max(1, round(n * factor)) for n in volume.shape)
-    zoom = [m / n for m, n in zip(new_shape, volume.shape, strict=True)]
-    data = ndimage.zoom(volume.data, zoom, order=1, mode="nearest", grid_mode=True, prefilter=False)
+    shape = chunked.downsampled_shape(volume.shape, max_resolution)
+    sums, _ = chunked.block_mean(chunked.array_volume(volume.data, volume.empty), shape, True, None)
     empty = None
     if volume.empty is not None:
-        empty = ndimage.zoom(volume.empty.astype(np.float32), zoom, order=1, mode="nearest", grid_mode=True) > 0.5
+        empty = np.isnan(sums)
+        sums[empty] = float(np.nanmin(sums)) if not empty.all() else 0.0
+        empty = empty if empty.any() else None
+    return downsampled(volume, sums.astype(np.float32), empty, "")
+
+
+def downsampled(volume: VolumeData, data: np.ndarray, empty: np.ndarray | None, how: str) -> VolumeData:
+    """``volume``'s copy on the coarser grid of ``data`` (same extent; spacing and origin to match), noted."""
     spacing = tuple(s * n / m for s, n, m in zip(volume.spacing, volume.shape, data.shape, strict=True))
     half = 0.5 * np.asarray(volume.spacing)
     origin = tuple(np.asarray(volume.origin) - half + 0.5 * np.asarray(spacing))
-    note = f"scored a downsampled copy: {'x'.join(map(str, volume.shape))} -> {'x'.join(map(str, data.shape))}"
-    return replace(
-        volume, data=data.astype(np.float32), spacing=spacing, origin=origin, notes=volume.notes + (note,), empty=empty
-    )
+    note = f"scored a downsampled copy: {'x'.join(map(str, volume.shape))} -> {'x'.join(map(str, data.shape))}{how}"
+    return replace(volume, data=data, spacing=spacing, origin=origin, notes=volume.notes + (note,), empty=empty)

@@ -16,27 +16,35 @@ in ``FORMATS``; the import dialog's filter, the command line's help and series d
 from __future__ import annotations
 
 import os
+import stat
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from .. import chunked
 from ..errors import ViewselError
-from ..paths import os_error
-from ..volume import VolumeData
-from . import netcdf, nifti, npy, nrrd, raw, vdb
+from ..paths import file_status, os_error
+from ..volume import FullSize, VolumeData, downsampled
+from . import netcdf, nifti, npy, nrrd, ome_zarr, raw, tiff, vdb
 from .common import (
     OPTION_MARK,
     Format,
     ReadOptions,
+    check_chunked_read,
+    check_dense_read,
     check_file,
     describe_error,
     finish_volume,
     library_messages,
     option_error,
+    shape_text,
     user_path,
 )
 
-FORMATS: tuple[Format, ...] = (vdb.FORMAT, npy.FORMAT, nrrd.FORMAT, nifti.FORMAT, raw.FORMAT, netcdf.FORMAT)
+FORMATS: tuple[Format, ...] = (
+    vdb.FORMAT, npy.FORMAT, nrrd.FORMAT, nifti.FORMAT, raw.FORMAT, netcdf.FORMAT, ome_zarr.FORMAT, tiff.FORMAT,
+)  # fmt: skip
 
 # What read_volume reads: the formats that hold one volume (or one step of a 4D file) per read.
 SUPPORTED_EXTENSIONS = tuple(ext for f in FORMATS if f.read is not None for ext in f.extensions)
@@ -60,6 +68,20 @@ def format_of(path) -> Format | None:
     return None if match is None else match[0]
 
 
+def store_format(path) -> Format | None:
+    """The format of a folder that holds one volume (a Zarr store, a folder of TIFF slices), or None."""
+    path = Path(os.fspath(path))
+    status = file_status(path)
+    if status is None or not stat.S_ISDIR(status.st_mode):
+        return None
+    return next((f for f in FORMATS if f.store is not None and f.store(path)), None)
+
+
+def is_store(path) -> bool:
+    """Whether ``path`` is a folder that holds one volume (or one time series along an axis), not a series of files."""
+    return store_format(path) is not None
+
+
 def volume_extension(path: Path) -> str:
     """The format's extension that ``path`` ends with (lower case), else its last suffix."""
     match = _match(path)
@@ -73,6 +95,11 @@ def is_series_file(path) -> bool:
 
 
 def _volume_format(path: Path) -> Format:
+    """The format that reads ``path`` (a store folder, or a file checked to be one), or the error saying none does."""
+    store = store_format(path)
+    if store is not None:
+        return store
+    check_file(path)
     fmt = format_of(path)
     if fmt is None or fmt.read is None:
         ext = volume_extension(path)
@@ -94,27 +121,37 @@ def read_volume(
     shape=None,
     dtype=None,
     nan_as_zero: bool = False,
+    channel: int | None = None,
+    level: int | None = None,
+    max_resolution: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> VolumeData:
-    """Read one volume (or one step of a 4D time series) from ``path``.
+    """Read one volume (or one step of a 4D time series) from ``path``: a file, or a folder store (OME-Zarr, slices).
 
-    ``grid`` picks a VDB grid, ``step`` a frame of a 4D file, ``shape``/``dtype`` describe a .raw file.
+    ``grid`` picks a VDB grid, ``step`` a frame of a 4D file, ``shape``/``dtype`` describe a .raw file,
+    ``channel`` and ``level`` a Zarr's or TIFF's channel and pyramid level. ``max_resolution``: a format read
+    in chunks gives its copy downsampled to that longest axis as it reads (``chunked.block_mean``), never
+    holding the full volume; its ``full`` says what it stands for; ``progress(done, total)`` is told per box.
     NaN/Inf voxels are an error unless ``nan_as_zero``, which sets them to the lowest finite value.
     """
     path = user_path(path)
-    check_file(path)
     if step is not None and (not isinstance(step, (int, np.integer)) or isinstance(step, bool) or step < 0):
         raise option_error("step", f"{OPTION_MARK} must be a non-negative integer, got {step!r}", path)
     fmt = _volume_format(path)
     notes: list[str] = []
+    options = ReadOptions(grid, shape, dtype, nan_as_zero, channel, level, max_resolution)
     try:
         with library_messages(notes, fmt.library):
-            frame = fmt.read(path, step, ReadOptions(grid, shape, dtype, nan_as_zero), notes)
+            frame = fmt.read(path, step, options, notes)
+            data, full = frame.data, None
+            if isinstance(data, chunked.ChunkedVolume):
+                data, full = _read_chunks(data, frame, path, options, progress)
     except OSError as error:  # the file went away, or cannot be opened, between the check and the read
         raise os_error(error, path, "cannot read") from None
-    data, empty = finish_volume(frame.data, path, nan_as_zero, notes)
-    return VolumeData(
-        empty=empty,
-        data=data,
+    data, empty = finish_volume(data, path, nan_as_zero, notes)
+    volume = VolumeData(
+        empty=None if full else empty,
+        data=data if full is None else np.broadcast_to(np.zeros((), np.float32), full.shape),
         spacing=frame.spacing,
         name=_stem(path),
         source=str(path),
@@ -122,12 +159,39 @@ def read_volume(
         origin=tuple(float(o) for o in frame.origin),
         notes=tuple(notes),
     )
+    if full is None:
+        return volume
+    copy = downsampled(volume, data, empty, " (a block mean, read chunk by chunk)")
+    return copy.with_data(copy.data, full=full)
+
+
+def _read_chunks(volume: chunked.ChunkedVolume, frame, path: Path, options: ReadOptions, progress):
+    """(the array, None) of a chunked volume read whole, or (its block mean, its ``FullSize``) at --max-resolution."""
+    limit = options.max_resolution
+    if limit is None or max(volume.shape) <= limit:
+        check_dense_read(volume.shape, volume.dtype.itemsize, path, chunked=True)
+        return volume.dense(), None
+    check_chunked_read(volume.shape, limit, path)
+
+    def refuse(count: int, box) -> Exception:
+        where = " ".join(f"{axis} {a}..{b - 1}" for axis, (a, b) in zip("xyz", box, strict=True))
+        return option_error(
+            "nan_as_zero",
+            f"{count} voxels are NaN or Inf (in the box {where}); {OPTION_MARK} treats them as empty",
+            path,
+        )
+
+    sums, extremes = chunked.block_mean(
+        volume, chunked.downsampled_shape(volume.shape, limit), options.nan_as_zero, refuse, progress
+    )
+    if extremes.low > extremes.high:
+        raise ViewselError(f"every voxel of the {shape_text(volume.shape)} volume is NaN or Inf", path)
+    return sums, FullSize(volume.shape, frame.spacing, tuple(frame.origin), (extremes.low, extremes.high))
 
 
 def time_steps(path) -> int | None:
     """The length of a volume file's time axis, from its header only; None when it holds one 3D volume."""
     path = user_path(path)
-    check_file(path)
     fmt = _volume_format(path)
     if fmt.time_steps is None:
         return None
@@ -150,10 +214,18 @@ def count_steps(path) -> int:
 
 
 def read_importance(path, like: VolumeData, **kw) -> VolumeData:
-    """Read a per-voxel importance volume matching ``like``'s shape; values must be >= 0."""
+    """Read a per-voxel importance volume matching ``like``'s shape; values must be >= 0.
+
+    For a copy ``like`` downsampled as it was read, the importance is read to the same copy of the same full grid.
+    """
+    if like.full is not None:
+        kw = kw | {"max_resolution": max(like.shape)}
     volume = read_volume(path, **kw)
-    if volume.shape != like.shape:
-        raise ViewselError(f"importance volume has shape {volume.shape}, but the volume has shape {like.shape}", path)
+    full = like.original().shape
+    if volume.original().shape != full or volume.shape != like.shape:
+        raise ViewselError(
+            f"importance volume has shape {volume.original().shape}, but the volume has shape {full}", path
+        )
     negative = int(np.count_nonzero(volume.data < 0))
     if negative:
         raise ViewselError(f"importance must be >= 0, but {negative} voxels are negative", path)
@@ -167,6 +239,7 @@ def _either(names: list[str]) -> str:
 def volume_help() -> str:
     """The command line's help for its volume argument."""
     files = ", ".join(f"{f.name} {' '.join(f.extensions)}" for f in FORMATS if f.read is not None)
+    files += "; a folder: an OME-Zarr store or numbered TIFF slices (one volume)"
     four_d = _either([f.name for f in FORMATS if f.time_steps is not None])
     whole = _either([f"{f.name} ({' '.join(f.extensions)})" for f in FORMATS if f.read_series is not None])
     series = f"several files, a folder, a numbered sequence, a 4D {four_d} file, or a {whole} file"

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..chunked import ChunkedVolume, chunked_bytes
 from ..errors import ViewselError
 from ..options import OPTION_MARK, OptionError
 from ..paths import check_file, user_path  # noqa: F401 -- every format module takes them from here
@@ -35,13 +36,16 @@ class ReadOptions:
     shape: object = None
     dtype: object = None
     nan_as_zero: bool = False
+    channel: int | None = None  # of a Zarr or TIFF with channels (None: the first)
+    level: int | None = None  # of an OME-Zarr pyramid (None: the finest, or the coarsest at least max_resolution)
+    max_resolution: int | None = None  # a reader that can gives a ``ChunkedVolume``, downsampled as it is read
 
 
 @dataclass(frozen=True)
 class Frame:
     """One 3D array as a format's reader found it, before the checks every volume passes."""
 
-    data: np.ndarray
+    data: np.ndarray | ChunkedVolume  # a ChunkedVolume is read densely or downsampled by the registry
     spacing: tuple[float, float, float] = (1.0, 1.0, 1.0)
     origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
     step: int | None = None  # the step taken from a 4D file; None for a 3D one
@@ -70,6 +74,8 @@ class Format:
     read: Reader | None = None
     time_steps: StepCounter | None = None
     read_series: SeriesReader | None = None
+    store: Callable[[Path], bool] | None = None  # whether a folder is one volume of this format (a Zarr store)
+    chunked: bool = False  # its reader downsamples as it reads at --max-resolution (``ChunkedVolume``)
 
 
 def option_error(name: str, message: str, path) -> OptionError:
@@ -138,24 +144,45 @@ def available_memory() -> int | None:
         return None
 
 
-def check_dense_read(shape, held_bytes: int, path: Path, what: str = "the volume") -> None:
+def check_dense_read(shape, held_bytes: int, path: Path, what: str = "the volume", chunked: bool = False) -> None:
     """Refuse, before reading, a volume whose dense float32 copy cannot fit; ``held_bytes`` per voxel are
     what the reader holds besides it (the array as the file stores it).
 
-    NOTE: every reader makes the whole array before --max-resolution can shrink it, so that option
-    cannot help here: the message says what can.
+    ``chunked``: the format is read chunk by chunk at --max-resolution, and the message says what that costs;
+    otherwise (a VDB grid, a NetCDF variable) the file is read whole first, and the message says so.
     """
     voxels = math.prod(int(n) for n in shape)
-    if voxels > MAX_DENSE_VOXELS:
+    if voxels > MAX_DENSE_VOXELS and not chunked:
         raise ViewselError(f"{what} spans {shape_text(shape)} voxels, too many to read densely", path)
     needed = voxels * (held_bytes + 4 + 1)  # and the float32 copy and its NaN mask
     free = available_memory()
+    if voxels <= MAX_DENSE_VOXELS and (free is None or needed <= free):
+        return
+    have = f"{needed / 2**30:.1f} GiB to read, {free / 2**30:.1f} GiB free" if free is not None else "too many voxels"
+    if chunked:
+        edge = next((e for e in (512, 384, 256, 192, 128, 64) if free is None or chunked_bytes(shape, e) < free), 64)
+        advice = (
+            f"{OPTION_MARK} {edge} reads it chunk by chunk into a copy {edge} voxels long, in about "
+            f"{chunked_bytes(shape, edge) / 2**20:.0f} MiB (the copy scored plus a few chunks)"
+        )
+    else:
+        advice = (
+            f"{OPTION_MARK} cannot help, as this file is read whole before it is downsampled: crop it or resample it"
+        )
+    raise option_error(
+        "max_resolution", f"{what} spans {shape_text(shape)} voxels: {have}, too large to read densely; {advice}", path
+    )
+
+
+def check_chunked_read(shape, max_resolution: int, path: Path) -> None:
+    """Refuse, before reading, a copy at ``max_resolution`` whose making would not fit in free memory."""
+    needed, free = chunked_bytes(shape, max_resolution), available_memory()
     if free is not None and needed > free:
         raise option_error(
             "max_resolution",
-            f"{what} spans {shape_text(shape)} voxels: {needed / 2**30:.1f} GiB to read, {free / 2**30:.1f} GiB "
-            f"free, too large to read densely; {OPTION_MARK} cannot help, as a file is read whole before it is "
-            "downsampled: crop it or resample it to coarser voxels first",
+            f"a copy of {shape_text(shape)} voxels at {OPTION_MARK} {max_resolution} needs about "
+            f"{needed / 2**20:.0f} MiB (the copy plus a few chunks), {free / 2**20:.0f} MiB is free: "
+            "give a smaller one",
             path,
         )
 
@@ -190,6 +217,17 @@ def library_messages(notes: list[str], library: str):
             log.handlers, log.propagate = handlers, propagate
     for message in dict.fromkeys(" ".join(m.split()) for m in said if m.strip()):
         notes.append(f"{library}: {message}")
+
+
+def pick_channel(options: ReadOptions, count: int, path: Path, notes: list[str]) -> int:
+    """The channel to read of ``count`` (``options.channel``, else the first, said in a note when there are more)."""
+    index = 0 if options.channel is None else int(options.channel)
+    if not 0 <= index < max(count, 1):
+        have = f"{count} channels (0..{count - 1})" if count > 1 else "one channel"
+        raise option_error("channel", f"{OPTION_MARK} {index} is out of range: the file has {have}", path)
+    if count > 1 and options.channel is None:
+        notes.append(f"channel 0 of {count} read; --channel (Channel) picks another")
+    return index
 
 
 def step_index(shape: tuple[int, ...], step: int | None, path: Path, axis: int = 3) -> int | None:
@@ -279,6 +317,27 @@ def clean_spacing(values, path: Path, notes: list[str]) -> tuple[float, float, f
     if any(v is None for v in out):
         notes.append(f"voxel spacing missing or invalid in {path.name}; using 1 on those axes")
     return tuple(1.0 if v is None else v for v in out)
+
+
+# Metres per unit of length, by the names OME (NGFF's UDUNITS names, OME-XML's symbols) and ImageJ use.
+LENGTH_UNITS = {
+    "kilometer": 1e3, "km": 1e3, "meter": 1.0, "m": 1.0, "centimeter": 1e-2, "cm": 1e-2, "millimeter": 1e-3,
+    "mm": 1e-3, "micrometer": 1e-6, "micron": 1e-6, "µm": 1e-6, "μm": 1e-6, "um": 1e-6, "nanometer": 1e-9,
+    "nm": 1e-9, "angstrom": 1e-10, "å": 1e-10, "picometer": 1e-12, "pm": 1e-12,
+}  # fmt: skip
+
+
+def physical_spacing(values, units, path: Path, notes: list[str]) -> tuple[float, float, float]:
+    """Spacing from the pixel sizes along x, y, z (None where not given) and their length units (None: unknown),
+    all in the unit of the first axis that names one; a note says which."""
+    sizes = [None if v is None else float(v) for v in values]
+    known = [None if u is None else LENGTH_UNITS.get(str(u).strip().lower()) for u in units]
+    unit = next((u for u, m in zip(units, known, strict=True) if m is not None), None)
+    if unit is not None:
+        base = LENGTH_UNITS[str(unit).strip().lower()]
+        sizes = [s if s is None or m is None else s * m / base for s, m in zip(sizes, known, strict=True)]
+        notes.append(f"spacing in {unit} (the file's pixel sizes)")
+    return clean_spacing([1.0 if s is None else s for s in sizes], path, notes)
 
 
 def is_axis_aligned(matrix: np.ndarray) -> bool:

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..chunked import array_volume
 from ..errors import ViewselError
 from .common import Format, Frame, ReadOptions, as_numeric, check_dense_read, describe_error, pick_step
 
@@ -21,6 +22,8 @@ def read(path: Path, step: int | None, options: ReadOptions, notes: list[str]) -
         raise ViewselError("expected one array, not an archive", path)
     as_numeric(data, path)
     frame, step_used = pick_step(data, step, path, axis=None)
+    if options.max_resolution is not None and frame.ndim == 3:
+        return Frame(array_volume(frame), step=step_used)  # read slab by slab from the memory map
     # A wider float stays as it is, so that finish_volume can tell values beyond float32 from NaN or Inf.
     wide = frame.dtype.kind == "f" and frame.dtype.itemsize > 4
     check_dense_read(frame.shape, frame.dtype.itemsize if wide else 0, path)  # the file itself is only mapped
@@ -35,4 +38,5 @@ def time_steps(path: Path) -> int | None:
     return shape[-1] if len(shape) == 4 else None
 
 
-FORMAT = Format(name="NumPy", extensions=(".npy",), library="numpy", read=read, time_steps=time_steps)
+FORMAT = Format(name="NumPy", extensions=(".npy",), library="numpy", read=read, time_steps=time_steps,
+                chunked=True)  # fmt: skip

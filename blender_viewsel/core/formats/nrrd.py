@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..chunked import ChunkedVolume, file_volume, step_of
 from ..errors import ViewselError
 from ..paths import not_a_file
 from .common import (
@@ -27,6 +28,7 @@ from .common import (
     describe_error,
     is_axis_aligned,
     pick_step,
+    step_index,
 )
 
 _SPATIAL_KINDS = ("domain", "space", "none", "???", "")
@@ -77,8 +79,8 @@ def _data_bytes(header, offset: int, itemsize: int, path: Path) -> tuple[float, 
     return size, ""
 
 
-def _check_header(header, offset: int, path: Path) -> None:
-    """Refuse a header whose sizes the file cannot hold, or whose dense copy cannot fit, before reading."""
+def _check_header(header, offset: int, path: Path, dense: bool = True) -> None:
+    """Refuse a header whose sizes the file cannot hold, or (``dense``) whose dense copy cannot fit, before reading."""
     import nrrd as pynrrd
 
     try:
@@ -91,32 +93,78 @@ def _check_header(header, offset: int, path: Path) -> None:
     check_claimed_size(sizes, dtype, available, path, packed)
     time_axis = _axes(header, len(sizes), path)[2]
     spatial = [n for axis, n in enumerate(sizes) if axis != time_axis]
-    check_dense_read(spatial, dtype.itemsize * (sizes[time_axis] if time_axis is not None else 1), path)
+    if dense:
+        check_dense_read(
+            spatial, dtype.itemsize * (sizes[time_axis] if time_axis is not None else 1), path, chunked=True
+        )
 
 
-def _read(path: Path):
-    """(data, header), the header checked against the file before pynrrd reads the data."""
+def _chunked(header, offset: int, path: Path, step: int | None):
+    """The step's volume read in z-slabs (``chunked.file_volume``), or None where the layout does not allow it:
+    an encoding other than raw or gzip, skipped lines or bytes, or a time axis other than the slowest."""
+    import nrrd as pynrrd
+
+    encoding = str(header.get("encoding", "raw")).lower()
+    sizes = [int(n) for n in header["sizes"]]
+    if encoding not in ("raw", "gzip", "gz") or header.get("line skip") or header.get("byte skip"):
+        return None
+    time_axis = _axes(header, len(sizes), path)[2]
+    if time_axis not in (None, 3):
+        return None
+    index = step_index(tuple(sizes), step, path)
+    dtype = pynrrd.reader._determine_datatype(header)
+    name = header.get("datafile", header.get("data file"))
+    where = path if name is None else (Path(name) if Path(name).is_absolute() else path.parent / name)
+    start = 0 if name is not None else offset
+    frame = math.prod(sizes[:3]) * dtype.itemsize * (index or 0)
+    if encoding == "raw":
+        return file_volume(where, start + frame, dtype, sizes[:3]), index
+    volume = file_volume(where, start, dtype, [sizes[0], sizes[1], sizes[2] * (sizes[3] if index is not None else 1)],
+                         gzip=True)  # fmt: skip
+    return step_of(volume, sizes[2], index or 0), index
+
+
+def _read(path: Path, options: ReadOptions, step: int | None):
+    """(data, header, step used or None), the header checked against the file before pynrrd reads the data;
+    data is a ``ChunkedVolume`` of the step at --max-resolution where the layout allows."""
     import nrrd as pynrrd
 
     try:
         with open(path, "rb") as handle:
             header = pynrrd.read_header(handle)
-            _check_header(header, handle.tell(), path)
+            offset = handle.tell()
+            chunked = options.max_resolution is not None and _header_ok(header)
+            _check_header(header, offset, path, dense=not chunked)
+            found = _chunked(header, offset, path, step) if chunked else None
+            if found is not None:
+                return found[0], header, found[1]
             # index_order="F" (pynrrd's default) gives data[x, y, z] with x the fastest axis on disk.
-            return pynrrd.read_data(header, handle, str(path), index_order="F"), header
+            return pynrrd.read_data(header, handle, str(path), index_order="F"), header, False
     except ViewselError:
         raise
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
         raise ViewselError(f"cannot read as NRRD ({describe_error(e)})", path) from None
 
 
+def _header_ok(header) -> bool:
+    try:
+        [int(n) for n in header["sizes"]]
+        import nrrd as pynrrd
+
+        return pynrrd.reader._determine_datatype(header).kind in "biuf"
+    except Exception:  # noqa: BLE001 -- a header pynrrd cannot make sense of: read_data says why
+        return False
+
+
 def read(path: Path, step: int | None, options: ReadOptions, notes: list[str]) -> Frame:
-    data, header = _read(path)
-    as_numeric(data, path)
-    ndim = data.ndim
+    data, header, taken = _read(path, options, step)
+    chunked = isinstance(data, ChunkedVolume)
+    if not chunked:
+        as_numeric(data, path)
+    ndim = len(header["sizes"]) if chunked else data.ndim
     _kinds, directions, time_axis = _axes(header, ndim, path)
+    frame, step_used = (data, taken) if chunked else pick_step(data, step, path, axis=time_axis)
     spacings = header.get("spacings")
-    frame, step_used = pick_step(data, step, path, axis=time_axis)
     axes = [a for a in range(ndim) if a != time_axis]
 
     spacing = (1.0, 1.0, 1.0)
@@ -148,4 +196,5 @@ def time_steps(path: Path) -> int | None:
     return sizes[axis] if axis is not None else None
 
 
-FORMAT = Format(name="NRRD", extensions=(".nrrd", ".nhdr"), library="nrrd", read=read, time_steps=time_steps)
+FORMAT = Format(name="NRRD", extensions=(".nrrd", ".nhdr"), library="nrrd", read=read, time_steps=time_steps,
+                chunked=True)  # fmt: skip

@@ -7,8 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..chunked import ChunkedVolume, array_volume
 from ..errors import ViewselError
-from .common import OPTION_MARK, Format, Frame, ReadOptions, check_dense_read, describe_error, option_error, pick_step
+from .common import OPTION_MARK, Format, Frame, ReadOptions, check_dense_read, describe_error, option_error, step_index
 
 
 def _parse_shape(shape, path: Path) -> tuple[int, int, int]:
@@ -26,7 +27,7 @@ def _parse_shape(shape, path: Path) -> tuple[int, int, int]:
     return dims
 
 
-def _read_raw(path: Path, shape, dtype) -> np.ndarray:
+def _read_raw(path: Path, shape, dtype, chunked: bool) -> np.ndarray | ChunkedVolume:
     if shape is None:
         raise option_error(
             "shape", f"a .raw file needs {OPTION_MARK}: X,Y,Z, x fastest on disk (e.g. 256,256,128)", path
@@ -52,7 +53,9 @@ def _read_raw(path: Path, shape, dtype) -> np.ndarray:
             f"needs {expected} bytes",
             path,
         )
-    check_dense_read(dims, dt.itemsize, path)
+    if chunked:  # read slab by slab from a memory map, downsampled as it is read
+        return array_volume(np.memmap(path, dtype=dt, mode="r", shape=dims, order="F"))
+    check_dense_read(dims, dt.itemsize, path, chunked=True)
     try:
         flat = np.fromfile(path, dtype=dt)
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
@@ -62,9 +65,9 @@ def _read_raw(path: Path, shape, dtype) -> np.ndarray:
 
 
 def read(path: Path, step: int | None, options: ReadOptions, notes: list[str]) -> Frame:
-    data, step_used = pick_step(_read_raw(path, options.shape, options.dtype), step, path, axis=None)
-    return Frame(data, step=step_used)
+    data = _read_raw(path, options.shape, options.dtype, options.max_resolution is not None)
+    return Frame(data, step=step_index(tuple(data.shape), step, path))  # one 3D volume: step 0 or none
 
 
 # One volume per file: a .raw series is a sequence of files.
-FORMAT = Format(name="raw", extensions=(".raw",), library="numpy", read=read)
+FORMAT = Format(name="raw", extensions=(".raw",), library="numpy", read=read, chunked=True)
