@@ -107,8 +107,10 @@ def run_script(main: Callable[[list[str]], int | None]) -> None:
 # ----------------------------------------------------------------------------- scoring: files and arrays
 
 
-def read_volume(path, reading: ReadingOptions = ReadingOptions()) -> VolumeData:
-    """One volume from a file: the file itself, or one step (``reading.step``) of a 4D file or NetCDF variable."""
+def read_volume(path, reading: ReadingOptions = ReadingOptions(), max_resolution: int | None = None) -> VolumeData:
+    """One volume from a file or a folder store (OME-Zarr, TIFF slices): the volume itself, or one step
+    (``reading.step``) of a 4D file or NetCDF variable. ``max_resolution``: where the format is read in chunks
+    (all but .vdb and NetCDF), the copy downsampled to that longest axis as it is read, never the full volume."""
     from .core import series
     from .core.formats import is_series_file
     from .core.formats import read_volume as read_file
@@ -120,7 +122,7 @@ def read_volume(path, reading: ReadingOptions = ReadingOptions()) -> VolumeData:
         if not 0 <= reading.step < len(steps):
             raise ViewselError(f"--step {reading.step} is out of range: the series has steps 0..{len(steps) - 1}", path)
         return steps[reading.step]
-    return read_file(path, step=reading.step, **keywords)
+    return read_file(path, step=reading.step, max_resolution=max_resolution, **keywords)
 
 
 def _read_keywords(reading: ReadingOptions) -> dict:
@@ -160,7 +162,7 @@ def view_sphere(views=None):
     return from_directions(np.asarray(views, dtype=np.float64))
 
 
-def _volume(source, reading: ReadingOptions) -> VolumeData:
+def _volume(source, reading: ReadingOptions, max_resolution: int | None = None) -> VolumeData:
     """A file's volume, an array as a volume (unit spacing), or a ``VolumeData`` as it is."""
     import numpy as np
 
@@ -171,7 +173,7 @@ def _volume(source, reading: ReadingOptions) -> VolumeData:
 
         data, empty = finish_volume(source, "the array", reading.nan_as_zero, [])
         return VolumeData(empty=empty, data=data, spacing=(1.0, 1.0, 1.0), name="array", source="array")
-    return read_volume(source, reading)
+    return read_volume(source, reading, max_resolution)
 
 
 def _importance(importance, volume: VolumeData, reading: ReadingOptions):
@@ -235,7 +237,7 @@ def evaluate(
     from .core.pipeline import size_note
 
     settings.check(sphere.count)
-    data = _volume(volume, reading)
+    data = _volume(volume, reading, settings.max_resolution)
     weights = _importance(importance, data, reading)
     if (note := size_note(data.shape, settings)) is not None:
         log(f"note: {note}")
@@ -254,7 +256,7 @@ def _evaluate_on_cluster(volume, tf, sphere, settings, explore, importance, read
         raise ViewselError(f"{what} scores one volume on this machine; it is not available on a cluster")
     if not isinstance(volume, (str, Path)) or not isinstance(importance, (str, Path, type(None))):
         raise ViewselError("on a cluster the workers read the volume (and its importance) themselves: give files")
-    read = functools.partial(read_volume, volume, reading)
+    read = functools.partial(read_volume, volume, reading, settings.max_resolution)
     weigh = functools.partial(read_importance, importance, **_read_keywords(reading)) if importance else None
     with _connected(cluster, backend, log) as connection:
         return drain(on_cluster.evaluate_volume(connection, read, tf, sphere, settings, backend, weigh), progress)
@@ -299,14 +301,14 @@ def evaluate_series(
     series.check_values()
     listed = list(sources) if isinstance(sources, (list, tuple)) else [sources]
     if cluster:
-        found = on_cluster.series_sources(listed, **_read_keywords(reading))
+        found = on_cluster.series_sources(listed, **_read_keywords(reading), max_resolution=settings.max_resolution)
         with _connected(cluster, backend, log) as connection:
             run = on_cluster.evaluate_series(connection, found, tf, sphere, settings, series, backend)
             return drain(run, progress)
     if listed and all(isinstance(s, VolumeData) for s in listed):
         volumes = steps_of.check_steps(listed)
     else:
-        volumes = steps_of.read_series(listed, **_read_keywords(reading))
+        volumes = steps_of.read_series(listed, **_read_keywords(reading), max_resolution=settings.max_resolution)
     return drain(timevarying_evaluate(volumes, tf, sphere, _backend(backend, log), settings, series), progress)
 
 
@@ -339,7 +341,8 @@ def evaluate_batch(
     files = batch.batch_files(folder)
     check_output(str(out), "--out", files, folder=True)
     with _connected(cluster, backend, log) as connection:
-        run = batch.evaluate_batch(files, str(out), tf, sphere, settings, asdict(reading), backend, connection,
+        reading_keywords = asdict(reading) | {"max_resolution": settings.max_resolution}
+        run = batch.evaluate_batch(files, str(out), tf, sphere, settings, reading_keywords, backend, connection,
                                    timings, log)  # fmt: skip
         return drain(run, progress)
 

@@ -9,6 +9,8 @@ byte), added ``settings.js_error``, and estimates the merging loss of an approxi
 (on the tooth at its default budget the old estimate missed the exact JS by 4.1e-3 bits, the new one by
 3.8e-3): where the recording's JS was not exact, the numbers read from it (likelihood, instability) may
 move by that much, and the atom count with the lattice of samples, and the JS note is new.
+Issue 27 made the copy scored at --max-resolution a block mean (it was a linear resampling, which skips
+most voxels past a factor of two): ``tooth_small`` and ``tooth_importance`` were recorded again then.
 """
 
 from __future__ import annotations

@@ -134,7 +134,9 @@ def pages_volume(pages: _Pages, path: Path, step: int | None, options: ReadOptio
 
     def read(box) -> np.ndarray:
         (x0, x1), (y0, y1), (z0, z1) = box
-        stack = np.stack([page_of(k)[y0:y1, x0:x1] for k in range(z0, z1)])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)  # see _read_file
+            stack = np.stack([page_of(k)[y0:y1, x0:x1] for k in range(z0, z1)])
         return stack.transpose(2, 1, 0)  # (z, y, x) as read -> [x, y, z]
 
     return ChunkedVolume((x, y, depth), pages.dtype, (x, y, 1), read), (used if time else None)

@@ -31,7 +31,7 @@ def test_directory(tmp_path):
 
 
 def test_unknown_extension_lists_supported(tmp_path):
-    p = tmp_path / "volume.tif"
+    p = tmp_path / "volume.xyz"
     p.write_bytes(b"\0" * 10)
     err = expect_error(p, "unknown volume format")
     for ext in SUPPORTED_EXTENSIONS:
@@ -201,14 +201,18 @@ def test_every_format_declares_itself():
 
 
 def test_derived_lists_and_strings():
-    assert SUPPORTED_EXTENSIONS == (".vdb", ".npy", ".nrrd", ".nhdr", ".nii", ".nii.gz", ".raw")
-    assert formats.FILE_FILTER == "*.vdb;*.npy;*.nrrd;*.nhdr;*.nii;*.nii.gz;*.raw"
+    assert SUPPORTED_EXTENSIONS == (
+        ".vdb", ".npy", ".nrrd", ".nhdr", ".nii", ".nii.gz", ".raw", ".zarr", ".ome.zarr", ".ome.tif", ".ome.tiff",
+        ".tif", ".tiff",
+    )  # fmt: skip
+    assert formats.FILE_FILTER.startswith("*.vdb;*.npy;*.nrrd;*.nhdr;*.nii;*.nii.gz;*.raw;*.zarr;")
     assert formats.is_series_file("t.nc") and formats.is_series_file("T.NETCDF")
     assert not formats.is_series_file("t.npy")
     text = formats.volume_help()
     for fmt in formats.FORMATS:
         assert fmt.name in text and all(ext in text for ext in fmt.extensions)
-    assert "4D NumPy, NRRD or NIfTI file" in text
+    assert "4D NumPy, NRRD, NIfTI, OME-Zarr or TIFF file" in text
+    assert "a folder: an OME-Zarr store or numbered TIFF slices (one volume)" in text
 
 
 def test_the_command_line_help_and_readme_name_every_format(capsys):
