@@ -15,6 +15,7 @@ Every chunk of the level read must be on disk: a store that leaves out chunks of
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -156,18 +157,21 @@ def _level(image: _Image, options: ReadOptions, path: Path, notes: list[str]) ->
     return chosen
 
 
-def _check_chunks(array, level: int, path: Path) -> None:
-    """Refuse a level whose chunks are not all on disk, before any is read (``nchunks_initialized`` lists them)."""
-    try:
-        present, expected = int(array.nchunks_initialized), int(array.nchunks)
-    except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
-        raise ViewselError(f"the chunks of level {level} cannot be listed ({describe_error(e)})", path) from None
-    if present < expected:
-        raise ViewselError(
-            f"level {level} ({shape_text(array.shape)}) holds {present} of its {expected} chunks on disk: chunks are "
-            "missing (a store written without its empty chunks must be written with write_empty_chunks=True)",
-            path,
-        )
+def _check_chunks(array, folder: Path, level: int, path: Path) -> None:
+    """Refuse a level whose chunks are not all on disk, before any is read: the chunk files under its folder
+    (listed, so bounded by what is on disk, whatever the metadata claim) against the count its grid needs."""
+    grid = tuple(getattr(array, "shards", None) or array.chunks)
+    expected = math.prod(-(-int(n) // int(c)) for n, c in zip(array.shape, grid, strict=True))
+    present = 0
+    for _root, _dirs, names in os.walk(folder):
+        present += sum(1 for name in names if name not in _MARKERS)
+        if present >= expected:
+            return
+    raise ViewselError(
+        f"level {level} ({shape_text(array.shape)}) holds {present} of its {expected} chunks on disk: chunks are "
+        "missing (a store written without its empty chunks must be written with write_empty_chunks=True)",
+        path,
+    )
 
 
 def read(path: Path, step: int | None, options: ReadOptions, notes: list[str]) -> Frame:
@@ -182,7 +186,7 @@ def read(path: Path, step: int | None, options: ReadOptions, notes: list[str]) -
     steps = shape[time] if time is not None else 1
     used = step_index((1, 1, 1, steps), step, path) if steps > 1 else step_index((1, 1, 1), step, path)
     chosen = pick_channel(options, shape[channel] if channel is not None else 1, path, notes)
-    _check_chunks(array, index, path)
+    _check_chunks(array, path / level.path, index, path)
     fixed = [0] * (len(shape) - 3)
     if time is not None:
         fixed[time] = used or 0
