@@ -139,7 +139,7 @@ def _roles(image: _Image, path: Path) -> tuple[int | None, int | None]:
     return time, channel
 
 
-def _level(image: _Image, options: ReadOptions, path: Path, notes: list[str]) -> int:
+def _level(image: _Image, options: ReadOptions, path: Path) -> int:
     count = len(image.levels)
     if options.level is not None:
         if not 0 <= options.level < count:
@@ -148,13 +148,7 @@ def _level(image: _Image, options: ReadOptions, path: Path, notes: list[str]) ->
     if options.max_resolution is None:
         return 0
     big_enough = [i for i, lv in enumerate(image.levels) if max(lv.array.shape[-3:]) >= options.max_resolution]
-    chosen = big_enough[-1] if big_enough else 0
-    if chosen:
-        shape = shape_text(image.levels[chosen].array.shape[-3:][::-1])
-        notes.append(
-            f"pyramid level {chosen} of {count} read ({shape}), the coarsest at least {options.max_resolution}"
-        )
-    return chosen
+    return big_enough[-1] if big_enough else 0
 
 
 def _check_chunks(array, folder: Path, level: int, path: Path) -> None:
@@ -177,7 +171,7 @@ def _check_chunks(array, folder: Path, level: int, path: Path) -> None:
 def read(path: Path, step: int | None, options: ReadOptions, notes: list[str]) -> Frame:
     image = _image(path)
     time, channel = _roles(image, path)
-    index = _level(image, options, path, notes)
+    index = _level(image, options, path)
     level = image.levels[index]
     array = level.array
     dtype = np.dtype(array.dtype)
@@ -211,8 +205,10 @@ def read(path: Path, step: int | None, options: ReadOptions, notes: list[str]) -
     units = [image.axes[-1 - i].get("unit") for i in range(3)]
     spacing = physical_spacing([level.scale[-1 - i] for i in range(3)], units, path, notes)
     origin = tuple(level.translation[-1 - i] for i in range(3))
-    if math.prod(shape[:-3]) > 1 or len(image.levels) > 1:
-        notes.append(f"OME-Zarr {image.version or '?'}: level {index} of {len(image.levels)} ({shape_text((x, y, z))})")
+    if len(image.levels) > 1:
+        why = f", the coarsest at least {options.max_resolution}" if options.level is None and index else ""
+        notes.append(f"OME-Zarr {image.version or '?'}: pyramid level {index} of {len(image.levels)} read "
+                     f"({shape_text((x, y, z))}){why}")  # fmt: skip
     return Frame(volume, spacing, origin, used if steps > 1 else None)
 
 
