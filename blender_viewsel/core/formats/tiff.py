@@ -223,10 +223,11 @@ def _tiff_names(folder: Path) -> list[str]:
 def is_slice_folder(folder: Path) -> bool:
     """Whether ``folder`` holds TIFF files whose first is one 2D image: a stack of slices, one volume."""
     names = _tiff_names(folder)
-    if len(names) < 2 or not _SLICE.match(names[0]):
+    first = next((n for n in names if _SLICE.match(n)), None)
+    if len(names) < 2 or first is None:
         return False
     try:
-        with _tifffile().TiffFile(folder / names[0]) as tif:
+        with _tifffile().TiffFile(folder / first) as tif:
             return len(tif.pages) == 1 and set(tif.pages[0].axes) <= {"Y", "X", "S"}
     except Exception:  # noqa: BLE001 -- not a readable TIFF: the folder is not a stack of slices
         return False
@@ -236,7 +237,7 @@ def slice_files(folder: Path) -> list[Path]:
     """The slices of a folder in order; an odd one out (another name pattern) or a gap in the numbers is an error."""
     names = _tiff_names(folder)
     parts = [(n, _SLICE.match(n)) for n in names]
-    first = parts[0][1]
+    first = next(match for _, match in parts if match is not None)
     prefix, suffix = first.group(1), first.group(3).lower()
     numbered: dict[int, str] = {}
     for name, match in parts:
