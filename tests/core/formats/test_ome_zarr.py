@@ -8,13 +8,12 @@ import os
 
 import numpy as np
 import pytest
+from ramps import SHAPE, assert_ramp, expect_error, ramp
+from stores import pyramid, write_ome_zarr
 
 from blender_viewsel.core import series
 from blender_viewsel.core.formats import count_steps, is_store, read_volume
 from blender_viewsel.core.options import OptionError
-
-from ramps import SHAPE, assert_ramp, expect_error, ramp
-from stores import pyramid, write_ome_zarr
 
 VERSIONS = ["0.4", "0.5"]
 ZYX = ramp().transpose(2, 1, 0)  # as NGFF stores it: z, y, x
