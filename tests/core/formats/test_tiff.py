@@ -44,8 +44,8 @@ def test_ome_tiff_physical_sizes_channel_and_time(tmp_path):
 
 def test_imagej_hyperstack_spacing(tmp_path):
     path = tmp_path / "ij.tif"
-    tifffile.imwrite(path, ZYX, imagej=True, resolution=(4.0, 4.0), metadata={"spacing": 2.0, "unit": "um", "axes": "ZYX"},
-                     **GREY)  # fmt: skip
+    meta = {"spacing": 2.0, "unit": "um", "axes": "ZYX"}
+    tifffile.imwrite(path, ZYX, imagej=True, resolution=(4.0, 4.0), metadata=meta, **GREY)
     volume = read_volume(path)
     assert_ramp(volume)
     np.testing.assert_allclose(volume.spacing, (0.25, 0.25, 2.0))
