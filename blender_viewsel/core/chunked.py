@@ -49,9 +49,10 @@ class ChunkedVolume:
     read: Callable[[Box], np.ndarray]
     in_order: bool = False
 
-    def boxes(self, voxels: int = BOX_VOXELS) -> list[Box]:
-        """Boxes covering the volume, each whole chunks and at most ``voxels`` (one chunk if bigger), in C order
-        of the box grid: for slabs along z, z ascending."""
+    def boxes(self, voxels: int | None = None) -> list[Box]:
+        """Boxes covering the volume, each whole chunks and at most ``voxels`` (``BOX_VOXELS``; one chunk if bigger),
+        in C order of the box grid: for slabs along z, z ascending."""
+        voxels = BOX_VOXELS if voxels is None else voxels
         size = [min(c, n) for c, n in zip(self.chunk, self.shape, strict=True)]
         for axis in (2, 1, 0):  # grow along the slowest axis of a slab first, then the others
             while size[axis] < self.shape[axis] and math.prod(size) * 2 <= voxels:

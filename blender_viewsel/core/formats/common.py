@@ -158,12 +158,13 @@ def check_dense_read(shape, held_bytes: int, path: Path, what: str = "the volume
     free = available_memory()
     if voxels <= MAX_DENSE_VOXELS and (free is None or needed <= free):
         return
-    have = f"{needed / 2**30:.1f} GiB to read, {free / 2**30:.1f} GiB free" if free is not None else "too many voxels"
+    have = f"{_bytes(needed)} to read, {_bytes(free)} free" if free is not None else "too many voxels"
     if chunked:
-        edge = next((e for e in (512, 384, 256, 192, 128, 64) if free is None or chunked_bytes(shape, e) < free), 64)
+        edges = [e for e in (1024, 768, 512, 384, 256, 192, 128, 96, 64, 48, 32, 16) if e < max(shape)] or [2]
+        edge = next((e for e in edges if free is None or chunked_bytes(shape, e) < free), edges[-1])
         advice = (
             f"{OPTION_MARK} {edge} reads it chunk by chunk into a copy {edge} voxels long, in about "
-            f"{chunked_bytes(shape, edge) / 2**20:.0f} MiB (the copy scored plus a few chunks)"
+            f"{_bytes(chunked_bytes(shape, edge))} (the copy scored plus a few chunks)"
         )
     else:
         advice = (
@@ -174,6 +175,10 @@ def check_dense_read(shape, held_bytes: int, path: Path, what: str = "the volume
     )
 
 
+def _bytes(count: float) -> str:
+    return f"{count / 2**30:.1f} GiB" if count >= 2**30 else f"{count / 2**20:.1f} MiB"
+
+
 def check_chunked_read(shape, max_resolution: int, path: Path) -> None:
     """Refuse, before reading, a copy at ``max_resolution`` whose making would not fit in free memory."""
     needed, free = chunked_bytes(shape, max_resolution), available_memory()
@@ -181,8 +186,7 @@ def check_chunked_read(shape, max_resolution: int, path: Path) -> None:
         raise option_error(
             "max_resolution",
             f"a copy of {shape_text(shape)} voxels at {OPTION_MARK} {max_resolution} needs about "
-            f"{needed / 2**20:.0f} MiB (the copy plus a few chunks), {free / 2**20:.0f} MiB is free: "
-            "give a smaller one",
+            f"{_bytes(needed)} (the copy plus a few chunks), {_bytes(free)} is free: give a smaller one",
             path,
         )
 

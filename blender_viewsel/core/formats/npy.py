@@ -26,7 +26,9 @@ def read(path: Path, step: int | None, options: ReadOptions, notes: list[str]) -
         return Frame(array_volume(frame), step=step_used)  # read slab by slab from the memory map
     # A wider float stays as it is, so that finish_volume can tell values beyond float32 from NaN or Inf.
     wide = frame.dtype.kind == "f" and frame.dtype.itemsize > 4
-    check_dense_read(frame.shape, frame.dtype.itemsize if wide else 0, path)  # the file itself is only mapped
+    check_dense_read(
+        frame.shape, frame.dtype.itemsize if wide else 0, path, chunked=True
+    )  # the file itself is only mapped
     try:
         return Frame(np.array(frame, dtype=None if wide else np.float32), step=step_used)
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
