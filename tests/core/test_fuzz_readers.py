@@ -114,6 +114,7 @@ def _valid_npy(seed: int) -> bytes:
 @given(st.one_of(npy_files(), st.integers(0, 2).flatmap(lambda s: damaged(_valid_npy(s))), st.binary(max_size=256)))
 def test_npy(content):
     read_cleanly("fuzz.npy", content)
+    read_cleanly("fuzz.npy", content, max_resolution=2)  # read slab by slab from the memory map
     read_cleanly("fuzz.npy", content, count_steps)
 
 
@@ -161,6 +162,7 @@ def payloads() -> st.SearchStrategy[bytes]:
 @given(nrrd_headers(), payloads())
 def test_nrrd_attached(header, payload):
     read_cleanly("fuzz.nrrd", header.encode() + payload)
+    read_cleanly("fuzz.nrrd", header.encode() + payload, max_resolution=2)  # raw or gzip: read in slabs
 
 
 @FUZZ
@@ -194,6 +196,7 @@ def _valid_nrrd(encoding: str) -> bytes:
 @given(st.sampled_from(["raw", "gzip", "ascii"]).flatmap(lambda e: damaged(_valid_nrrd(e))))
 def test_nrrd_damaged(content):
     read_cleanly("fuzz.nrrd", content)
+    read_cleanly("fuzz.nrrd", content, max_resolution=2)
 
 
 # ----------------------------------------------------------------------------- .nii and .nii.gz
@@ -241,6 +244,7 @@ def nifti_files(draw) -> bytes:
 def test_nifti(content):
     name = "fuzz.nii.gz" if content[:2] == b"\x1f\x8b" else "fuzz.nii"
     read_cleanly(name, content)
+    read_cleanly(name, content, max_resolution=2)  # a memory map or the gzip stream, in slabs
     read_cleanly(name, content, count_steps)
 
 
@@ -257,6 +261,7 @@ _RAW_TYPES = ["uint8", "<u2", ">i4", "float32", "float64", "complex64", "(2,3", 
 )
 def test_raw(shape, dtype, size):
     read_cleanly("fuzz.raw", bytes(size), shape=shape, dtype=dtype)
+    read_cleanly("fuzz.raw", bytes(size), shape=shape, dtype=dtype, max_resolution=2)
 
 
 # ----------------------------------------------------------------------------- .vdb
@@ -317,3 +322,131 @@ def _valid_netcdf() -> bytes:
 @given(st.one_of(st.builds(lambda: _valid_netcdf()).flatmap(damaged), st.binary(max_size=512)))
 def test_netcdf(content):
     read_cleanly("fuzz.nc", content, series.read_series)
+
+
+# ----------------------------------------------------------------------------- TIFF stacks
+
+
+@cache
+def _valid_tiff(kind: int) -> bytes:
+    import tifffile
+
+    data = small_array(kind, [np.uint16, np.float32, np.uint8][kind], shape=(5, 4, 6))  # z, y, x
+
+    def save(path):
+        if kind == 1:
+            tifffile.imwrite(path, data, metadata={"axes": "ZYX", "PhysicalSizeX": 0.5}, photometric="minisblack")
+        elif kind == 2:
+            with tifffile.TiffWriter(path) as tif:  # pages of mixed sizes
+                for plane in (data[0], data[1], data[2, :3]):
+                    tif.write(plane, photometric="minisblack")
+        else:
+            tifffile.imwrite(path, data, photometric="minisblack", compression="zlib" if kind == 0 else None)
+
+    return saved_bytes(save, ".ome.tif" if kind == 1 else ".tif")
+
+
+@FUZZ
+@given(st.one_of(st.integers(0, 2).flatmap(lambda k: damaged(_valid_tiff(k))), st.binary(max_size=512)))
+def test_tiff(content):
+    read_cleanly("fuzz.tif", content)
+    read_cleanly("fuzz.tif", content, max_resolution=2)
+    read_cleanly("fuzz.tif", content, count_steps)
+
+
+# ----------------------------------------------------------------------------- folder stores (OME-Zarr, slices)
+
+
+def read_store_cleanly(files: dict[str, bytes], name: str, **kw) -> None:
+    """Write ``files`` (relative path -> bytes) as the folder ``name`` and read it as ``read_cleanly`` does."""
+    with tempfile.TemporaryDirectory() as top:
+        store = Path(top) / name
+        for relative, content in files.items():
+            (store / relative).parent.mkdir(parents=True, exist_ok=True)
+            (store / relative).write_bytes(content)
+        store.mkdir(exist_ok=True)
+        tracemalloc.start()
+        try:
+            read_volume(store, **kw)
+        except ViewselError as error:
+            assert "\n" not in str(error)
+            assert name in str(error), str(error)
+        finally:
+            peak = tracemalloc.get_traced_memory()[1]
+            tracemalloc.stop()
+        assert peak < MEMORY_LIMIT, f"{peak / 2**20:.0f} MiB for a store of {sum(map(len, files.values()))} bytes"
+
+
+def _folder_bytes(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@cache
+def _valid_zarr(version: str) -> tuple[tuple[str, bytes], ...]:
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parent / "formats"))
+    from stores import pyramid, write_ome_zarr
+
+    with tempfile.TemporaryDirectory() as top:
+        data = small_array(3, np.uint16, shape=(4, 6, 8))  # z, y, x
+        store = write_ome_zarr(Path(top) / "v.zarr", pyramid(data, 2), version=version, chunks=(2, 3, 4))
+        return tuple(_folder_bytes(store).items())
+
+
+@st.composite
+def zarr_stores(draw) -> dict[str, bytes]:
+    files = dict(_valid_zarr(draw(st.sampled_from(["0.4", "0.5"]))))
+    names = sorted(files)
+    for name in draw(st.lists(st.sampled_from(names), unique=True, max_size=3)):
+        action = draw(st.sampled_from(["damage", "drop", "claim"]))
+        if action == "drop":
+            files.pop(name)
+        elif action == "claim" and name.endswith((".zarray", "zarr.json")):  # metadata claiming other sizes
+            text = files[name].decode()
+            for old in ("[4, 6, 8]", "[2, 3, 4]"):
+                text = text.replace(old, str(draw(st.lists(sizes(), min_size=1, max_size=4))))
+            files[name] = text.encode()
+        else:
+            files[name] = draw(damaged(files[name]))
+    return files
+
+
+@FUZZ
+@given(zarr_stores(), st.sampled_from([None, 2, 5]))
+def test_ome_zarr(files, max_resolution):
+    read_store_cleanly(files, "fuzz.zarr", max_resolution=max_resolution)
+
+
+@cache
+def _valid_slices() -> tuple[tuple[str, bytes], ...]:
+    import tifffile
+
+    data = small_array(4, np.uint8, shape=(5, 4, 6))
+    files = {}
+    for k, plane in enumerate(data):
+        files[f"s_{k:03d}.tif"] = saved_bytes(lambda p, plane=plane: tifffile.imwrite(p, plane), ".tif")
+    return tuple(files.items())
+
+
+@st.composite
+def slice_folders(draw) -> dict[str, bytes]:
+    files = dict(_valid_slices())
+    names = sorted(files)
+    for name in draw(st.lists(st.sampled_from(names), unique=True, max_size=2)):
+        action = draw(st.sampled_from(["damage", "drop", "rename", "resize"]))
+        if action == "drop":  # a gap, or at the ends a shorter stack
+            files.pop(name)
+        elif action == "rename":  # an odd one out
+            files["odd_" + name] = files.pop(name)
+        elif action == "resize":
+            files[name] = _valid_tiff(2)
+        else:
+            files[name] = draw(damaged(files[name]))
+    return files
+
+
+@FUZZ
+@given(slice_folders(), st.sampled_from([None, 2]))
+def test_slice_folder(files, max_resolution):
+    read_store_cleanly(files, "fuzz_slices", max_resolution=max_resolution)

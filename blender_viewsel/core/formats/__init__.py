@@ -148,6 +148,10 @@ def read_volume(
                 data, full = _read_chunks(data, frame, path, options, progress)
     except OSError as error:  # the file went away, or cannot be opened, between the check and the read
         raise os_error(error, path, "cannot read") from None
+    except ViewselError as error:
+        if error.path is None:  # a box reader (``chunked``) knows the bytes, not the file: name it
+            raise ViewselError(error.message, path) from None
+        raise
     data, empty = finish_volume(data, path, nan_as_zero, notes)
     volume = VolumeData(
         empty=None if full else empty,
