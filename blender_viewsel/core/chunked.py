@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import zlib
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,9 +78,11 @@ def array_volume(array: np.ndarray, empty: np.ndarray | None = None) -> ChunkedV
     slowest = int(np.argmax(array.strides)) if array.ndim == 3 else 0
     chunk = tuple(1 if axis == slowest else n for axis, n in enumerate(array.shape))
 
+    mapped = isinstance(array, np.memmap)
+
     def read(box: Box) -> np.ndarray:
         where = tuple(slice(a, b) for a, b in box)
-        part = array[where]
+        part = np.array(array[where]) if mapped else array[where]  # a map's pages read here, on the reading thread
         if empty is None or not empty[where].any():
             return part
         part = part.astype(np.float64)
@@ -160,30 +163,42 @@ def block_mean(
     missing = None  # the weight of left-out voxels in each coarse voxel, once there are any
     extremes = Extremes()
     boxes = volume.boxes()
-    for done, box in enumerate(boxes, 1):
-        stored = np.asarray(volume.read(box))
-        if stored.shape != tuple(b - a for a, b in box):
-            raise ViewselError(f"a box of {stored.shape} voxels was read where {box} was asked for")
-        finite = None
-        if stored.dtype.kind == "f" and not np.isfinite(stored).all():
-            finite = np.isfinite(stored)
-            if not nan_as_zero:
-                raise refuse(int(finite.size - np.count_nonzero(finite)), box)
-        extremes.see(stored, finite)
-        part = np.asarray(stored, dtype=work)
-        if finite is not None:
-            part = np.where(finite, part, work(0))
-            if missing is None:
-                missing = np.zeros(shape, dtype=np.float64)
-            _add(missing, (~finite).astype(work), box, weights)
-        _add(sums, part, box, weights)
-        if on_box is not None:
-            on_box(done, len(boxes))
+    # NOTE: the next box is read on a thread while this one is summed (one read in flight, in order): the disk
+    # and the CPU work side by side, and two boxes are held at most.
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="viewsel-read") as reader:
+        pending = reader.submit(volume.read, boxes[0])
+        for done, box in enumerate(boxes, 1):
+            stored = np.asarray(pending.result())
+            if done < len(boxes):
+                pending = reader.submit(volume.read, boxes[done])
+            missing = _add_box(stored, box, sums, missing, extremes, work, weights, nan_as_zero, refuse)
+            if on_box is not None:
+                on_box(done, len(boxes))
     if missing is not None:
         covered = 1.0 - missing
         with np.errstate(invalid="ignore", divide="ignore"):
             sums = np.where(covered > 1e-9, sums / covered, np.nan)
     return sums, extremes
+
+
+def _add_box(stored, box, sums, missing, extremes, work, weights, nan_as_zero, refuse):
+    """Add one box read (``stored``) into the copy's ``sums``; returns the left-out weights (None: none yet)."""
+    if stored.shape != tuple(b - a for a, b in box):
+        raise ViewselError(f"a box of {stored.shape} voxels was read where {box} was asked for")
+    finite = None
+    if stored.dtype.kind == "f" and not np.isfinite(stored).all():
+        finite = np.isfinite(stored)
+        if not nan_as_zero:
+            raise refuse(int(finite.size - np.count_nonzero(finite)), box)
+    extremes.see(stored, finite)
+    part = np.asarray(stored, dtype=work)
+    if finite is not None:
+        part = np.where(finite, part, work(0))
+        if missing is None:
+            missing = np.zeros(sums.shape, dtype=np.float64)
+        _add(missing, (~finite).astype(work), box, weights)
+    _add(sums, part, box, weights)
+    return missing
 
 
 def _add(into: np.ndarray, part: np.ndarray, box: Box, weights) -> None:

@@ -60,9 +60,9 @@ def _tifffile():
     return tifffile
 
 
-def _page_array(page, path: Path, name: str) -> np.ndarray:
+def _page_array(page, path: Path, name: str, out=None) -> np.ndarray:
     try:
-        return page.asarray()
+        return page.asarray(out=out)
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
         raise ViewselError(f"cannot read {name} ({describe_error(e)})", path) from None
 
@@ -93,7 +93,7 @@ def _stack_pages(tif, path: Path) -> _Pages:
     samples = next((n for a, n in zip(plane_axes, shape[-len(plane_axes) :], strict=True) if a == "S"), 0)
     y, x = (shape[len(lead_axes) + plane_axes.index(a)] for a in "YX")
     return _Pages(len(pages), lead, (y, x), np.dtype(series.dtype),
-                  lambda k: _page_array(pages[k], path, f"page {k}"), samples)  # fmt: skip
+                  lambda k, out=None: _page_array(pages[k], path, f"page {k}", out), samples)  # fmt: skip
 
 
 def _axes(pages: _Pages, path: Path) -> tuple[str | None, str | None, str]:
@@ -122,22 +122,25 @@ def pages_volume(pages: _Pages, path: Path, step: int | None, options: ReadOptio
     depth = pages.lead[z]
     y, x = pages.plane
 
-    def page_of(k: int) -> np.ndarray:
+    def page_into(k: int, out: np.ndarray) -> None:
         where = {time: used or 0, channel_axis: chosen, z: k}
         index = int(np.ravel_multi_index([where.get(a, 0) for a in names], list(pages.lead.values())))
-        plane = pages.read(index)
-        if pages.channels_in_page:
-            plane = plane[..., chosen]
+        if not pages.channels_in_page:  # decoded straight into the box
+            pages.read(index, out=out)
+            return
+        plane = pages.read(index)[..., chosen]
         if plane.shape != (y, x):
             raise ViewselError(f"slice {k} is {shape_text(plane.shape)}, not {y}x{x} as the others", path)
-        return plane
+        out[...] = plane
 
     def read(box) -> np.ndarray:
-        (x0, x1), (y0, y1), (z0, z1) = box
+        (x0, x1), (y0, y1), (z0, z1) = box  # whole pages: a box is whole chunks, and a chunk is a page
+        stack = np.empty((z1 - z0, y, x), dtype=pages.dtype)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)  # see _read_file
-            stack = np.stack([page_of(k)[y0:y1, x0:x1] for k in range(z0, z1)])
-        return stack.transpose(2, 1, 0)  # (z, y, x) as read -> [x, y, z]
+            for k in range(z0, z1):
+                page_into(k, stack[k - z0])
+        return stack.transpose(2, 1, 0)[x0:x1, y0:y1]  # (z, y, x) as read -> [x, y, z]
 
     return ChunkedVolume((x, y, depth), pages.dtype, (x, y, 1), read), (used if time else None)
 
@@ -278,9 +281,9 @@ def _slice_pages(folder: Path) -> _Pages:
                 folder,
             )
 
-    def read(k: int) -> np.ndarray:
+    def read(k: int, out=None) -> np.ndarray:
         try:
-            return tifffile.imread(files[k])
+            return tifffile.imread(files[k], out=out)
         except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
             raise ViewselError(f"slice {files[k].name} cannot be read ({describe_error(e)})", folder) from None
 
