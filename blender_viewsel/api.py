@@ -61,6 +61,7 @@ __all__ = [
     "build_scene",
     "import_volume",
     "import_series",
+    "import_plan",
     "store_result",
     "evaluate_object",
     "make_cameras",
@@ -473,9 +474,11 @@ def _scene(scene):
 
 
 @_in_scene
-def import_volume(path, *, reading: ReadingOptions = ReadingOptions()):
-    """Import a volume file into the current scene as an OpenVDB volume object with the add-on's material (a
-    ramp over the file's value range); it becomes the active object. Returns the object.
+def import_volume(path, *, reading: ReadingOptions = ReadingOptions(), max_resolution: int | None = None):
+    """Import a volume file or folder store (OME-Zarr, TIFF slices; a file picked inside one stands for it) into
+    the current scene as an OpenVDB volume object with the add-on's material (a ramp over the file's value
+    range); it becomes the active object. Returns the object. ``max_resolution``: the copy written is downsampled
+    to that longest axis as it is read (a block mean; an OME-Zarr's coarsest level at least that large).
 
     The .vdb is written beside the saved .blend (or in the add-on's folder while the file is unsaved).
     """
@@ -484,7 +487,18 @@ def import_volume(path, *, reading: ReadingOptions = ReadingOptions()):
     from .scene import volume
 
     reading.check_values()
-    return volume.import_volume(bpy.context, str(path), step=reading.step, **_read_keywords(reading))
+    return volume.import_volume(bpy.context, str(path), step=reading.step, max_resolution=max_resolution,
+                                **_read_keywords(reading))  # fmt: skip
+
+
+def import_plan(path, *, reading: ReadingOptions = ReadingOptions(), max_resolution: int | None = None) -> str | None:
+    """What ``import_volume`` would read and write, from the headers alone (its size, level, and the copy
+    written), or None for a format that is read whole to find out (.vdb, NetCDF)."""
+    from .core.formats import read_plan, store_root
+    from .core.paths import user_path
+
+    return read_plan(store_root(user_path(path)), step=reading.step, max_resolution=max_resolution,
+                     **_read_keywords(reading))  # fmt: skip
 
 
 @_in_scene

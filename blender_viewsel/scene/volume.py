@@ -124,17 +124,33 @@ def _free_name(folder: Path, stem: str) -> str:
 def import_volume(context, path: str, *, grid: str | None = None, **read_options) -> bpy.types.Object:
     """Read ``path``, write it as .vdb unless it is one, and link a volume object with the TF material.
 
+    ``path`` may be a file inside a folder store (a Zarr store, a slice folder): the store is read.
+    ``read_options`` are ``formats.read_volume``'s (``max_resolution``: the copy written, made as it is read).
     Everything that can fail (the volume folder, reading, writing) happens before any datablock is
     made, so a failure leaves the file as it was.
     """
-    from ..core.formats import read_volume, vdb
+    from ..core.formats import read_volume
 
-    path = os.fspath(path)
-    converted = not path.lower().endswith(".vdb")
-    if converted:
-        folder, stored = _checked_volume_folder()
+    path = import_source(path)
+    checked = None if path.lower().endswith(".vdb") else _checked_volume_folder()
     volume = read_volume(path, grid=grid, **read_options)
-    if converted:
+    return link_imported(context, path, volume, grid, checked)
+
+
+def import_source(path) -> str:
+    """What Import Volume reads of the path picked: the store it lies in, else the path itself."""
+    from ..core.formats import store_root
+
+    return str(store_root(user_path(os.fspath(path))))
+
+
+def link_imported(context, path: str, volume, grid: str | None, checked=None) -> bpy.types.Object:
+    """Write ``volume`` read from ``path`` as a .vdb in the volume folder (``checked``: ``_checked_volume_folder()``
+    found before the read; a .vdb is kept as it is) and link its object."""
+    from ..core.formats import vdb
+
+    if not path.lower().endswith(".vdb"):
+        folder, stored = checked or _checked_volume_folder()
         _made_volume_folder(folder)
         name = _free_name(folder, volume.name)
         _write_vdb(volume, folder / name)

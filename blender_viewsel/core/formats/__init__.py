@@ -15,6 +15,7 @@ in ``FORMATS``; the import dialog's filter, the command line's help and series d
 
 from __future__ import annotations
 
+import math
 import os
 import stat
 from collections.abc import Callable
@@ -39,6 +40,7 @@ from .common import (
     library_messages,
     option_error,
     shape_text,
+    size_text,
     user_path,
 )
 
@@ -75,6 +77,45 @@ def store_format(path) -> Format | None:
     if status is None or not stat.S_ISDIR(status.st_mode):
         return None
     return next((f for f in FORMATS if f.store is not None and f.store(path)), None)
+
+
+def store_root(path) -> Path:
+    """The folder store a path names or lies in (a file picked inside a Zarr store or a slice folder: a file
+    browser cannot pick a folder), else the path itself."""
+    path = Path(os.fspath(path))
+    found = path if store_format(path) is not None else None
+    for parent in list(path.parents)[:8]:  # a level's chunk lies a few folders deep (v3: 0/c/0/0/0/0)
+        fmt = store_format(parent)
+        if fmt is not None and (fmt is not tiff.FORMAT or parent == path.parent):
+            found = parent
+    return path if found is None else found
+
+
+def read_plan(path, *, max_resolution: int | None = None, **keywords) -> str | None:
+    """What reading ``path`` holds and gives, from its header and metadata alone ("2048x2048x1024 uint16
+    (8.0 GiB), ...: a 256x128x64 copy, a block mean read chunk by chunk"), or None for a format read whole."""
+    path = user_path(path)
+    fmt = _volume_format(path)
+    if not fmt.chunked:
+        return None
+    notes: list[str] = []
+    # NOTE: a limit past any axis: the readers give their ChunkedVolume, and no level is chosen by it.
+    limit = max_resolution or 1 << 62
+    options = ReadOptions(keywords.get("grid"), keywords.get("shape"), keywords.get("dtype"), False,
+                          keywords.get("channel"), keywords.get("level"), limit)  # fmt: skip
+    with library_messages(notes, fmt.library):
+        frame = fmt.read(path, keywords.get("step"), options, notes)
+    volume = frame.data
+    if not isinstance(volume, chunked.ChunkedVolume):
+        return None
+    size = math.prod(volume.shape) * volume.dtype.itemsize
+    said = f"{shape_text(volume.shape)} {volume.dtype} ({size_text(size)})"
+    level = next((n for n in notes if "pyramid level" in n), None)
+    said += f", {level.split(': ', 1)[-1]}" if level else ""
+    if max_resolution is not None and max(volume.shape) > max_resolution:
+        copy = shape_text(chunked.downsampled_shape(volume.shape, max_resolution))
+        return f"{said}: a {copy} copy, a block mean read chunk by chunk"
+    return f"{said}: read whole"
 
 
 def is_store(path) -> bool:

@@ -158,13 +158,13 @@ def check_dense_read(shape, held_bytes: int, path: Path, what: str = "the volume
     free = available_memory()
     if voxels <= MAX_DENSE_VOXELS and (free is None or needed <= free):
         return
-    have = f"{_bytes(needed)} to read, {_bytes(free)} free" if free is not None else "too many voxels"
+    have = f"{size_text(needed)} to read, {size_text(free)} free" if free is not None else "too many voxels"
     if chunked:
         edges = [e for e in (1024, 768, 512, 384, 256, 192, 128, 96, 64, 48, 32, 16) if e < max(shape)] or [2]
         edge = next((e for e in edges if free is None or chunked_bytes(shape, e) < free), edges[-1])
         advice = (
             f"{OPTION_MARK} {edge} reads it chunk by chunk into a copy {edge} voxels long, in about "
-            f"{_bytes(chunked_bytes(shape, edge))} (the copy scored plus a few chunks)"
+            f"{size_text(chunked_bytes(shape, edge))} (the copy scored plus a few chunks)"
         )
     else:
         advice = (
@@ -175,7 +175,8 @@ def check_dense_read(shape, held_bytes: int, path: Path, what: str = "the volume
     )
 
 
-def _bytes(count: float) -> str:
+def size_text(count: float) -> str:
+    """Bytes for people: GiB from 1 GiB, else MiB."""
     return f"{count / 2**30:.1f} GiB" if count >= 2**30 else f"{count / 2**20:.1f} MiB"
 
 
@@ -186,7 +187,7 @@ def check_chunked_read(shape, max_resolution: int, path: Path) -> None:
         raise option_error(
             "max_resolution",
             f"a copy of {shape_text(shape)} voxels at {OPTION_MARK} {max_resolution} needs about "
-            f"{_bytes(needed)} (the copy plus a few chunks), {_bytes(free)} is free: give a smaller one",
+            f"{size_text(needed)} (the copy plus a few chunks), {size_text(free)} is free: give a smaller one",
             path,
         )
 
