@@ -42,6 +42,7 @@ PURE_WHEELS = (
     "typing_extensions==4.16.0",  # pynrrd; nibabel on 3.11
     "packaging==26.4",  # nibabel
     "importlib_resources==7.1.0",  # nibabel on 3.11
+    "tifffile==2026.3.3",  # TIFF stacks; zarr is not shipped (numcodecs is compiled): the reader says how to install it
 )
 # Blender platform -> pip platform tags, oldest first so that pip prefers the most portable wheel.
 PLATFORMS = {

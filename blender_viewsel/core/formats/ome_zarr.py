@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -60,9 +61,25 @@ class _Image:
     version: str
 
 
-def _open(path: Path):
-    import zarr
+ZARR_PIN = "zarr==3.1.3"  # requirements.txt's pin, the same on both Python lines
 
+
+def _zarr(path: Path):
+    """The zarr package, or the one line that says how to install it (the add-on does not ship it: its numcodecs
+    is compiled, for each platform and Python)."""
+    try:
+        import zarr
+    except ModuleNotFoundError:
+        raise ViewselError(
+            f"reading OME-Zarr needs the Python package zarr, which is not installed: {sys.executable} -m pip "
+            f"install {ZARR_PIN}",
+            path,
+        ) from None
+    return zarr
+
+
+def _open(path: Path):
+    zarr = _zarr(path)
     try:
         return zarr.open(str(path), mode="r")
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
@@ -92,9 +109,8 @@ def _axes(raw, ndim: int) -> list[dict]:
 
 def _image(path: Path) -> _Image:
     """The axes and pyramid levels of an OME-Zarr image (or a plain array), from metadata alone."""
-    import zarr
-
     node = _open(path)
+    zarr = _zarr(path)
     if isinstance(node, zarr.Array):
         return _Image(_axes(None, node.ndim), [_Level(node, "", (1.0,) * node.ndim, (0.0,) * node.ndim)], "")
     attrs = dict(node.attrs)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,7 +13,7 @@ from ramps import SHAPE, assert_ramp, expect_error, ramp
 from stores import pyramid, write_ome_zarr
 
 from blender_viewsel.core import series
-from blender_viewsel.core.formats import count_steps, is_store, read_volume
+from blender_viewsel.core.formats import count_steps, is_store, ome_zarr, read_volume
 from blender_viewsel.core.options import OptionError
 
 VERSIONS = ["0.4", "0.5"]
@@ -102,6 +103,9 @@ def test_missing_chunks_are_refused_before_any_is_read(tmp_path, version):
     os.remove(_chunk_files(store)[3])
     err = expect_error(store, r"level 0 \(6x5x4\) holds 17 of its 18 chunks on disk: chunks are missing")
     assert "\n" not in str(err)
+    root = Path(__file__).resolve().parents[3]
+    for requirements in ("requirements.txt", "requirements-py311.txt"):  # the pin said is the one tested
+        assert ome_zarr.ZARR_PIN in (root / requirements).read_text().splitlines()
 
 
 @pytest.mark.parametrize("version", VERSIONS)
@@ -132,3 +136,14 @@ def test_not_a_volume(tmp_path):
     (store / ".zattrs").write_text("{not json")
     expect_error(store, "cannot open as a Zarr store")
     assert SHAPE == (4, 5, 6)
+
+
+def test_without_zarr_one_line_says_what_to_install(tmp_path, hide_module):
+    store = write_ome_zarr(tmp_path / "v.zarr", [ZYX])
+    hide_module("zarr")
+    err = expect_error(store, r"reading OME-Zarr needs the Python package zarr, which is not installed: .* -m pip "
+                              r"install zarr==3\.1\.3")  # fmt: skip
+    assert "\n" not in str(err)
+    root = Path(__file__).resolve().parents[3]
+    for requirements in ("requirements.txt", "requirements-py311.txt"):  # the pin said is the one tested
+        assert ome_zarr.ZARR_PIN in (root / requirements).read_text().splitlines()
