@@ -111,6 +111,7 @@ def test_peak_memory_is_the_copy_and_a_few_boxes(tmp_path, monkeypatch):
     monkeypatch.setattr(chunked, "BOX_VOXELS", 1 << 15)  # 64 KiB boxes of uint16
     for name, keywords in [("big.npy", {}), ("big.raw", {"shape": "256,128,64", "dtype": "uint16"}),
                            ("big.nrrd", {}), ("big.tif", {}), ("big.zarr", {})]:  # fmt: skip
+        read_volume(tmp_path / name, max_resolution=32, **keywords)  # a first read imports its codecs: not counted
         tracemalloc.start()
         copy = read_volume(tmp_path / name, max_resolution=32, **keywords)
         peak = tracemalloc.get_traced_memory()[1]
