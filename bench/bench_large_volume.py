@@ -42,45 +42,49 @@ from blender_viewsel.core.chunked import chunked_bytes, downsampled_shape  # noq
 BLOCK = 64 << 20
 
 
-def _pattern(shape) -> callable:
-    """Page k of a volume with a few bright shells and a dim background (uint16 z, y, x pages)."""
+def _pages(shape, coarse: int = 4):
+    """Page k (uint16, y rows, x columns) of a volume with a few bright spherical shells on a dim background.
+
+    NOTE: cheap on purpose, as the stores are what is measured and the machine may be shared: each page is worked
+    out on a grid ``coarse`` times coarser in x and y, then each value repeated over its ``coarse`` x ``coarse``
+    pixels (every page differs; within a page, blocks of 4 x 4 pixels are alike).
+    """
     x, y, z = shape
-    yy, xx = np.mgrid[0:y, 0:x].astype(np.float32)
+    yy, xx = np.mgrid[0 : y // coarse, 0 : x // coarse].astype(np.float32)
+    yy, xx = (yy + 0.5) * coarse / y, (xx + 0.5) * coarse / x
     centres = [(0.35, 0.4, 0.5, 0.18), (0.65, 0.6, 0.45, 0.12), (0.5, 0.5, 0.5, 0.3)]
+    planes = [(xx - cx) ** 2 + (yy - cy) ** 2 for cx, cy, _, _ in centres]
 
     def page(k: int) -> np.ndarray:
-        out = np.full((y, x), 300, dtype=np.float32)
-        for cx, cy, cz, radius in centres:
-            r = np.sqrt(((xx / x - cx) ** 2 + (yy / y - cy) ** 2) + (k / z - cz) ** 2)
-            out += 3000.0 * np.exp(-(((r - radius) / 0.02) ** 2))
-        return out.astype(np.uint16)
+        small = np.full(planes[0].shape, 300.0, dtype=np.float32)
+        for plane, (_, _, cz, radius) in zip(planes, centres, strict=True):
+            r = np.sqrt(plane + np.float32((k / z - cz) ** 2))
+            small += 3000.0 * np.exp(-(((r - radius) / 0.02) ** 2))
+        return np.repeat(np.repeat(small.astype(np.uint16), coarse, axis=0), coarse, axis=1)
 
     return page
 
 
-def write_tiff(path: Path, shape) -> None:
+def write_stores(tiff: Path, store: Path, shape) -> None:
+    """The BigTIFF stack (page by page) and the OME-Zarr 0.4 store (uncompressed 64x256x256 chunks), in one pass."""
     import tifffile
-
-    page = _pattern(shape)
-    with tifffile.TiffWriter(path, bigtiff=True) as tif:
-        for k in range(shape[2]):
-            tif.write(page(k), contiguous=True, photometric="minisblack")
-
-
-def write_zarr(path: Path, shape) -> None:
     import zarr
 
     x, y, z = shape
-    group = zarr.open_group(str(path), mode="w", zarr_format=2)
+    group = zarr.open_group(str(store), mode="w", zarr_format=2)
     array = group.create_array("0", shape=(z, y, x), chunks=(64, 256, 256), dtype="uint16", compressors=None,
                                config={"write_empty_chunks": True})  # fmt: skip
-    page = _pattern(shape)
-    for k0 in range(0, z, 64):
-        array[k0 : k0 + 64] = np.stack([page(k) for k in range(k0, min(z, k0 + 64))])
     axes = [{"name": n, "type": "space", "unit": "micrometer"} for n in "zyx"]
     scale = [{"type": "scale", "scale": [2.0, 0.5, 0.5]}]
     group.attrs["multiscales"] = [{"version": "0.4", "axes": axes, "datasets": [{"path": "0",
                                    "coordinateTransformations": scale}]}]  # fmt: skip
+    page = _pages(shape)
+    with tifffile.TiffWriter(tiff, bigtiff=True) as tif:
+        for k0 in range(0, z, 64):
+            block = np.stack([page(k) for k in range(k0, min(z, k0 + 64))])
+            for plane in block:
+                tif.write(plane, contiguous=True, photometric="minisblack")
+            array[k0 : k0 + len(block)] = block
 
 
 def files_of(store: Path) -> list[Path]:
@@ -182,12 +186,13 @@ def main() -> None:
     print(f"memory floor (one float32 read+write pass over the full volume, from 256^3): {floor:.1f} s")
     imports = child(_IMPORTS)["peak"]
     print(f"a process that only imports the readers: peak RSS {mib(imports)}")
-    stores = {"TIFF stack": (folder / "stack.tif", write_tiff), "OME-Zarr 0.4": (folder / "store.zarr", write_zarr)}
+    stores = {"TIFF stack": folder / "stack.tif", "OME-Zarr 0.4": folder / "store.zarr"}
     try:
-        for name, (store, write) in stores.items():
-            seconds = _timed(lambda store=store, write=write: write(store, shape))
+        seconds = _timed(lambda: write_stores(*stores.values(), shape))
+        print(f"both stores written in {seconds:.0f} s")
+        for name, store in stores.items():
             size, disk_seconds = disk_read(store)
-            print(f"\n{name}: {mib(size)} on disk, written in {seconds:.0f} s")
+            print(f"\n{name}: {mib(size)} on disk")
             print(f"  disk read (cold, 64 MiB blocks): {disk_seconds:.1f} s = {size / disk_seconds / 1e6:.0f} MB/s")
             drop_cache(store)
             read = child(_READ, str(store), str(edge))
