@@ -127,18 +127,20 @@ def _timed(call) -> float:
     return time.perf_counter() - start
 
 
-_READ = """
-import json, resource, sys, time
+# NOTE: peak RSS is the process's own VmHWM: getrusage's ru_maxrss keeps the parent's peak across fork and exec.
+_HWM = "int(next(l for l in open('/proc/self/status') if l.startswith('VmHWM')).split()[1]) * 1024"
+_READ = f"""
+import json, sys, time
 from blender_viewsel.core.formats import read_volume
 start = time.perf_counter()
 copy = read_volume(sys.argv[1], max_resolution=int(sys.argv[2]))
-print(json.dumps({"seconds": time.perf_counter() - start, "shape": copy.shape, "full": copy.full.shape,
-                  "peak": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
+print(json.dumps({{"seconds": time.perf_counter() - start, "shape": copy.shape, "full": copy.full.shape,
+                  "peak": {_HWM}}}))
 """
-_IMPORTS = """
-import json, resource
+_IMPORTS = f"""
+import json
 import blender_viewsel.core.formats, scipy.sparse, tifffile, zarr
-print(json.dumps({"peak": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
+print(json.dumps({{"peak": {_HWM}}}))
 """
 
 
@@ -148,16 +150,23 @@ def child(code: str, *args: str) -> dict:
 
 
 def evaluate(store: Path, edge: int, out: Path) -> tuple[float, int]:
-    """(seconds, peak RSS bytes) of one cold ``evaluate`` process."""
-    import resource
-
+    """(seconds, peak RSS bytes) of one cold ``evaluate`` process (its VmHWM, polled until it ends)."""
     drop_cache(store)
     argv = [sys.executable, "-m", "blender_viewsel", "evaluate", str(store), "--max-resolution", str(edge),
             "--backend", "numpy", "--quiet", "--no-timings", "--json", str(out)]  # fmt: skip
     start = time.perf_counter()
-    subprocess.run(argv, check=True, cwd=ROOT, capture_output=True)
-    seconds = time.perf_counter() - start
-    return seconds, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024
+    process = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    peak = 0
+    while process.poll() is None:
+        try:
+            with open(f"/proc/{process.pid}/status") as status:
+                peak = max(peak, next(int(line.split()[1]) * 1024 for line in status if line.startswith("VmHWM")))
+        except (OSError, StopIteration):  # it has just ended
+            pass
+        time.sleep(0.1)
+    if process.returncode:
+        raise SystemExit(f"evaluate failed with exit code {process.returncode}")
+    return time.perf_counter() - start, peak
 
 
 def mib(count: float) -> str:
