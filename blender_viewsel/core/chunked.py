@@ -3,8 +3,8 @@
 
 A reader that can read part of a file (a memory map, a gzip stream read in order, TIFF pages, Zarr
 chunks) describes it as a ``ChunkedVolume``; ``block_mean`` then makes the copy scored at
-``--max-resolution`` without ever holding the full volume: it holds the copy's sums (float64) and one
-box, of about ``BOX_VOXELS`` voxels, at a time.
+``--max-resolution`` without ever holding the full volume: it holds the copy's sums (float64) and two
+boxes of about ``BOX_VOXELS`` voxels (the one summed, and the next, read meanwhile).
 
 The block mean is the area-weighted mean over each coarse voxel's footprint: a coarse voxel of the
 n -> m axis covers n/m fine ones, partly covering those at its ends. It is separable, so each box adds
@@ -41,7 +41,6 @@ class ChunkedVolume:
 
     ``chunk`` is the storage's own unit in [x, y, z] (a Zarr chunk; (X, Y, 1) for a file with x fastest);
     boxes are whole multiples of it. ``in_order``: boxes must be read in ``boxes()`` order (a gzip stream).
-    ``describe`` names a box for an error ("chunk 0.3.1 of level 0").
     """
 
     shape: tuple[int, int, int]
@@ -63,13 +62,13 @@ class ChunkedVolume:
 
     def dense(self) -> np.ndarray:
         """The whole volume as stored (float64 where a reader scales the values): for a volume that fits."""
-        first = None
+        whole = None
         for box in self.boxes():
             part = np.asarray(self.read(box))
-            if first is None:
-                first = np.empty(self.shape, dtype=part.dtype)
-            first[tuple(slice(a, b) for a, b in box)] = part
-        return first
+            if whole is None:
+                whole = np.empty(self.shape, dtype=part.dtype)
+            whole[tuple(slice(a, b) for a, b in box)] = part
+        return whole
 
 
 def array_volume(array: np.ndarray, empty: np.ndarray | None = None) -> ChunkedVolume:
