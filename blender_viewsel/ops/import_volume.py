@@ -67,10 +67,10 @@ class VIEWSEL_OT_import_volume(bpy.types.Operator, ImportHelper):
         from dataclasses import asdict
 
         from ..core.formats import read_volume
-        from ..scene.volume import _checked_volume_folder, import_source
+        from ..scene.volume import import_folder, import_source
 
         source = import_source(self.filepath)
-        self._source, self._checked = source, _checked_volume_folder()
+        self._source, self._checked = source, import_folder(source)
         self._stop, self._done, self._outcome = threading.Event(), [0, 1], None
         keywords = {k: v for k, v in asdict(reading).items() if k != "step"}
 

@@ -132,9 +132,14 @@ def import_volume(context, path: str, *, grid: str | None = None, **read_options
     from ..core.formats import read_volume
 
     path = import_source(path)
-    checked = None if path.lower().endswith(".vdb") else _checked_volume_folder()
+    checked = import_folder(path)
     volume = read_volume(path, grid=grid, **read_options)
     return link_imported(context, path, volume, grid, checked)
+
+
+def import_folder(path: str):
+    """``(folder, as stored)`` that importing ``path`` writes its .vdb to, checked before the read; None for a .vdb."""
+    return None if path.lower().endswith(".vdb") else _checked_volume_folder()
 
 
 def import_source(path) -> str:

@@ -167,3 +167,23 @@ def test_on_a_cluster_the_workers_read_their_chunks(tmp_path):
     assert remote.shape == [23, 17, 30] and remote.representatives == local.representatives
     np.testing.assert_allclose([v.entropy for v in remote.views], [v.entropy for v in local.views], rtol=0, atol=1e-9)
     assert any("read chunk by chunk" in note for note in remote.notes)
+
+
+def test_progress_is_told_per_box_and_can_stop_the_read(tmp_path, monkeypatch):
+    np.save(tmp_path / "v.npy", VOLUME)
+    monkeypatch.setattr(chunked, "BOX_VOXELS", 17 * 30 * 2)  # boxes of 2 x slabs of the C-order array: 12
+    told = []
+    read_volume(tmp_path / "v.npy", max_resolution=12, progress=lambda done, total: told.append((done, total)))
+    assert told == [(k, 12) for k in range(1, 13)]
+
+    class Stop(Exception):
+        pass
+
+    def stop(done, total):  # what Import Volume's Esc does on its reading thread
+        told.append(done)
+        raise Stop
+
+    told.clear()
+    with pytest.raises(Stop):
+        read_volume(tmp_path / "v.npy", max_resolution=12, progress=stop)
+    assert told == [1]
