@@ -67,6 +67,28 @@ def _page_array(page, path: Path, name: str, out=None) -> np.ndarray:
         raise ViewselError(f"cannot read {name} ({describe_error(e)})", path) from None
 
 
+# The most bytes one byte of compressed page data unpacks to (LZW's longest string is 4096 bytes; deflate ~1032).
+_UNPACK_RATIO = 4096
+
+
+def check_page_data(page, index: int, size: int, path: Path, name: str = "page") -> None:
+    """Refuse a page whose data lie past the end of its file (``size`` bytes), or whose pixels need more bytes than
+    its data can unpack to: before tifffile allocates what its header claims."""
+    counts, offsets = page.databytecounts, page.dataoffsets
+    if any(o + c > size for o, c in zip(offsets, counts, strict=False)):
+        raise ViewselError(f"{name} {index}'s data lie past the end of the file ({size} bytes): truncated or damaged",
+                           path)  # fmt: skip
+    compressed = getattr(page, "keyframe", page).compression != 1
+    held = sum(counts) * (_UNPACK_RATIO if compressed else 1)
+    needed = math.prod(page.shape) * np.dtype(page.dtype).itemsize
+    if needed > held:
+        raise ViewselError(
+            f"{name} {index} claims {shape_text(page.shape)} pixels ({needed} bytes), but its data hold at most "
+            f"{held}: truncated or damaged",
+            path,
+        )
+
+
 def _stack_pages(tif, path: Path) -> _Pages:
     """The pages of a TIFF file, with the axes its OME or ImageJ metadata give, else a z stack of all its pages."""
     series = tif.series[0]
@@ -90,6 +112,9 @@ def _stack_pages(tif, path: Path) -> _Pages:
         raise ViewselError(
             f"the metadata say {shape_text(shape)} ({axes}), but the file holds {len(pages)} pages", path
         )
+    size = path.stat().st_size
+    for index, page in enumerate(pages):
+        check_page_data(page, index, size, path)
     samples = next((n for a, n in zip(plane_axes, shape[-len(plane_axes) :], strict=True) if a == "S"), 0)
     y, x = (shape[len(lead_axes) + plane_axes.index(a)] for a in "YX")
     return _Pages(len(pages), lead, (y, x), np.dtype(series.dtype),
@@ -268,7 +293,10 @@ def _slice_pages(folder: Path) -> _Pages:
         try:
             with tifffile.TiffFile(file) as tif:
                 page = tif.pages[0]
+                check_page_data(page, 0, file.stat().st_size, folder, f"slice {file.name}, page")
                 found.append((tuple(page.shape), np.dtype(page.dtype), len(tif.pages)))
+        except ViewselError:
+            raise
         except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
             raise ViewselError(f"slice {file.name} cannot be read as TIFF ({describe_error(e)})", folder) from None
     shape, dtype, _ = found[0]

@@ -103,3 +103,16 @@ def test_a_slice_of_another_size(tmp_path):
     files = write_slices(tmp_path / "size", ZYX)
     tifffile.imwrite(files[4], ZYX[4, :3])
     expect_error(tmp_path / "size", r"slice slice_0004.tif is 3x4 float32, but slice_0000.tif is one 5x4 float32 image")
+
+
+def test_page_data_past_the_end_are_refused_before_they_are_read(tmp_path):
+    import struct
+
+    path = tmp_path / "claims.tif"
+    tifffile.imwrite(path, ZYX, **GREY)
+    with tifffile.TiffFile(path) as tif:
+        where = tif.pages[2].tags["StripByteCounts"].valueoffset
+    data = bytearray(path.read_bytes())
+    struct.pack_into("<I", data, where, 10**9)  # page 2 claims a gigabyte of pixel data
+    path.write_bytes(bytes(data))
+    expect_error(path, r"page 2's data lie past the end of the file \(\d+ bytes\): truncated or damaged")
