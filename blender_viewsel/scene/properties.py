@@ -128,6 +128,10 @@ class ViewselViewItem(bpy.types.PropertyGroup):
     )
     region: IntProperty(name="Region", description="The view's region (partition) of the view sphere")
     direction: FloatVectorProperty(name="Direction", size=3, description="Object-space direction toward the camera")
+    adds: FloatProperty(
+        name="Adds", description="A representative's share of what all views see that those ranked before it miss "
+        "(-1: not a representative, or no coverage)", precision=3,
+    )  # fmt: skip
 
 
 class OnEveryScene:
@@ -154,6 +158,15 @@ class ViewselSettings(OnEveryScene, bpy.types.PropertyGroup):
     importance_path: StringProperty(
         name="Importance", subtype="FILE_PATH", description="Optional importance volume on the same grid"
     )
+    tf_override: StringProperty(
+        name="Override",
+        description="Score with this transfer function instead of the material's: V:A,V:A,... over [0, 1] or a "
+        "preset (ramp, tent:0.6, step:0.5, high:0.5); empty: read it from the material",
+    )
+    tf_override_range: StringProperty(
+        name="Override Range",
+        description="LO,HI: the data values the override maps to 0 and 1 (empty: the grid's min and max)",
+    )
     map_colour: EnumProperty(
         name="Colour By",
         items=(("entropy", "Entropy", "Colour faces by view entropy"), ("region", "Region", "Colour by region")),
@@ -162,6 +175,8 @@ class ViewselSettings(OnEveryScene, bpy.types.PropertyGroup):
     stills_dir: StringProperty(name="Folder", subtype="DIR_PATH", default="//viewsel_stills/")
     # -- the last result
     result_json: StringProperty(name="Result", description="The last result (JSON)", options={"HIDDEN"})
+    coverage_text: StringProperty(name="Coverage", description="What the last result's cameras see together",
+                                  options={"HIDDEN"})  # fmt: skip
     result_object: PointerProperty(type=bpy.types.Object, name="Volume", description="The volume that was scored")
     views: CollectionProperty(type=ViewselViewItem)
     active_index: IntProperty(name="Active View", default=-1, update=_on_active_view)

@@ -49,6 +49,18 @@ class VIEWSEL_PT_transfer_function(_ViewselPanel, bpy.types.Panel):
         op = row.operator("viewsel.apply_preset", text="", icon="CHECKMARK")
         op.preset, op.parameter, op.look = props.preset, props.preset_parameter, props.look
         obj = _active_volume(context)
+        col = layout.column(align=True)
+        col.prop(props, "tf_override", text="Override")
+        if props.tf_override.strip():
+            col.prop(props, "tf_override_range", text="Range")
+        if not material.is_own(obj):
+            from ..scene.shader_tree import DEFAULT_MATERIAL, volume_material
+
+            shown = volume_material(obj)
+            name = DEFAULT_MATERIAL if shown is None else f"material {shown.name!r}"
+            how = "with the override" if props.tf_override.strip() else f"as {name} renders it"
+            layout.label(text=f"Scored {how}; {name} is left unchanged", icon="INFO")
+            return
         try:
             ramp, map_range = material.find_nodes(obj)
         except ViewselError as error:
@@ -77,6 +89,7 @@ class VIEWSEL_PT_evaluate(_ViewselPanel, bpy.types.Panel):
         col = layout.column()
         col.prop(props, "sphere")
         col.prop(props, "partitions")
+        col.prop(props, "cover")
         col.prop(props, "representative")
         col.prop(props, "bins")
         col.prop(props, "opacity_threshold")
@@ -104,9 +117,11 @@ class VIEWSEL_PT_results(_ViewselPanel, bpy.types.Panel):
             layout.label(text="No views scored yet")
             return
         header = layout.row(align=True)
-        for text in ("Rank", "Entropy", "Likely", "Unstable", "Region"):
+        for text in ("Rank", "Entropy", "Likely", "Unstable", "Region", "Adds"):
             header.label(text=text)
         layout.template_list("VIEWSEL_UL_views", "", props, "views", props, "active_index", rows=6)
+        if props.coverage_text:
+            layout.label(text=props.coverage_text, icon="OUTLINER_OB_CAMERA")
         row = layout.row(align=True)
         row.prop(props, "look_through_on_click", text="Look Through on Click")
         row.operator("viewsel.look_through_view", text="", icon="HIDE_OFF")

@@ -80,8 +80,8 @@ def test_the_steps_called_one_by_one_give_the_result_of_evaluate(lopsided_result
     with backend:
         scores = run(pipeline.sweep_views(backend, prepared, sphere))
         js = run(pipeline.view_distances(backend, scores))
-    found = pipeline.view_measures(js, sphere, scores.total, settings)
-    result = pipeline.assemble_result(prepared, sphere, pipeline.Outcome(scores, found, None, backend.name), {})
+    found, section = run(pipeline.measured_views(prepared, sphere, scores, js, {}))
+    result = pipeline.assemble_result(prepared, sphere, pipeline.Outcome(scores, found, section, backend.name), {})
     assert result.to_json(timings=False) == lopsided_result.to_json(timings=False)
     (step,) = prepared.volumes()
     with backend:
@@ -111,7 +111,7 @@ def test_deterministic_json(lopsided_result):
     assert again.to_json(timings=False) == lopsided_result.to_json(timings=False)
     data = json.loads(again.to_json(timings=False))
     assert data["timings"] is None
-    assert data["schema"] == "blender_viewsel.result/1"
+    assert data["schema"] == "blender_viewsel.result/2"
 
 
 def test_constant_volume():
@@ -462,6 +462,27 @@ def test_default_atom_budget_grows_with_the_volume_within_bounds():
     assert settings.default_atom_budget(1024**3) == settings.MAX_DEFAULT_ATOMS
     result = score(lopsided(16), sphere="octahedron:0", partitions=2)
     assert result.settings["atom_budget"] == settings.MIN_DEFAULT_ATOMS  # recorded as resolved
+
+
+def test_default_atom_budget_follows_what_the_js_matrix_costs_beside_the_sweep():
+    voxels, views = 256**3, 128
+    one_sweep = int(voxels * settings.SWEEP_PER_JS / (views - 1))  # atoms that cost one sweep, JS and all
+    assert one_sweep > settings.MAX_DEFAULT_ATOMS
+    # Exact where every kept voxel an atom costs at most one sweep, even past the least budget.
+    assert settings.default_atom_budget(voxels, views, one_sweep) == one_sweep
+    # Beyond: as many atoms as cost one sweep; no more than 1 GiB of masses.
+    assert settings.default_atom_budget(voxels, views, one_sweep + 1) == one_sweep
+    assert settings.default_atom_budget(512**3, views, 512**3) == settings.MAX_DEFAULT_MASS_BYTES // (views * 8)
+    # Never below the least budget, and that alone while the kept voxels are not known.
+    assert settings.default_atom_budget(128**3, views, 10**7) == settings.MIN_DEFAULT_ATOMS
+    assert settings.default_atom_budget(voxels, views) == settings.MAX_DEFAULT_ATOMS
+    # A run resolves it from its kept voxels; the user's budget is kept as given.
+    volume = VolumeData(lopsided(24), source="synthetic.npy")
+    provider = pipeline.SingleVolume(volume, RAMP, Settings(), NumpyBackend(threads=1))
+    kept = 24**3
+    assert provider.budget(kept, views) == settings.default_atom_budget(kept, views, kept)
+    given = pipeline.SingleVolume(volume, RAMP, Settings(atom_budget=1000), NumpyBackend(threads=1))
+    assert given.budget(kept, views) == 1000
 
 
 def test_downsampled_scoring_sweeps_opacity_per_coarse_voxel():
