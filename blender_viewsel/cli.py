@@ -191,14 +191,13 @@ def time_left(fraction: float, elapsed: float) -> str:
     return f"~{seconds // 60}m{seconds % 60:02d}s left" if seconds >= 60 else f"~{seconds}s left"
 
 
-def load_sphere(args):
-    """The views ``--directions``, ``--views`` or ``--sphere`` name."""
-    from .api import view_sphere
-    from .core.view_sphere import load_directions
+def views_of(args):
+    """The views ``--directions`` (a file), ``--views`` or ``--sphere`` name, as ``api.view_sphere`` takes them."""
+    from pathlib import Path
 
     if args.directions:
-        return load_directions(args.directions)
-    return view_sphere(args.views if args.views is not None else args.sphere)
+        return Path(args.directions)
+    return args.views if args.views is not None else args.sphere
 
 
 def _stderr(log):
@@ -216,7 +215,8 @@ def _progress(args, run):
 
 def evaluate_command(args, log=print) -> int:
     from . import api
-    from .core.settings import ReadingOptions, Settings
+    from .core import drawing
+    from .core.settings import ExploreOptions, ReadingOptions, SeriesOptions, Settings
 
     if args.object is not None:
         return evaluate_object_command(args, log)
@@ -224,58 +224,37 @@ def evaluate_command(args, log=print) -> int:
         raise ViewselError(
             "give the volume file(s) to score, or --object NAME in Blender (a volume of the open .blend)"
         )
-    check_outputs(args, (*args.volume, args.importance, args.directions))
+    reading = ReadingOptions.from_options(args)
+    sources = api.find_sources(args.volume, reading, series=False if args.no_series else None)
+    check_outputs(args, (*sources.files, args.importance, args.directions))
     check_scene_options(args)  # before the work, not after it, when the scene is built
-    explore = explore_options(args)
-    series = len(args.volume) > 1 or _is_series(args)
-    if (explore.perspective or explore.refine) and series:
-        what = "--projection perspective" if explore.perspective else "--refine"
-        raise ViewselError(f"{what} scores one volume on this machine; it is not available for a time series")
-    api.transfer_function(args.tf, args.tf_range)  # a bad --tf before the views
-    sphere = load_sphere(args)
-    settings = Settings.from_options(args)
-    _check_no_series(args)
-    if series:
-        return _evaluate_series(args, sphere, settings, log)
-    if args.plot:
+    if sources.series and args.importance:
+        raise ViewselError("--importance is for a single volume; a time series weighs voxels by their change")
+    if not sources.series and args.plot:
         raise ViewselError(
             f"--plot draws each step's entropy over time: it needs a time series, and {args.volume[0]} is one volume"
         )
-    result = _progress(args, lambda progress: api.evaluate(
-        args.volume[0], args.tf, tf_range=args.tf_range, views=sphere, settings=settings, explore=explore,
-        importance=args.importance, reading=ReadingOptions.from_options(args), backend=args.backend,
-        cluster=_cluster(args), progress=progress, log=_stderr(log),
-    ))  # fmt: skip
-    return _finish(args, result, log)
+    common = dict(tf_range=args.tf_range, views=views_of(args), settings=Settings.from_options(args),
+                  explore=ExploreOptions.from_options(args), reading=reading, backend=args.backend,
+                  cluster=_cluster(args), log=_stderr(log))  # fmt: skip
+    if sources.series:
+        result = _progress(args, lambda progress: api.evaluate_series(
+            sources, args.tf, series=SeriesOptions.from_options(args), progress=progress, **common
+        ))  # fmt: skip
+        if args.plot:
+            drawing.write_entropy_plot(result, args.plot)
+    else:
+        result = _progress(args, lambda progress: api.evaluate(
+            sources.paths[0], args.tf, importance=args.importance, progress=progress, **common
+        ))  # fmt: skip
+    return _finish(args, result, log, told=(sources.note,) if sources.note else ())
 
 
 def _cluster(args):
     """The ``ClusterOptions`` of ``--scheduler``, or None without it."""
-    from .core.cluster import ClusterOptions
+    from .runs.cluster import ClusterOptions
 
     return ClusterOptions.from_options(args) if args.scheduler else None
-
-
-def _is_series(args) -> bool:
-    from .core import series
-
-    return not args.no_series and args.step is None and series.is_series(args.volume[0], grid=args.grid)
-
-
-def _check_no_series(args) -> None:
-    """``--no-series`` scores one file as one volume: not several files, nor a whole series without ``--step``."""
-    from .core.formats import count_steps, is_series_file
-
-    if not args.no_series:
-        return
-    if len(args.volume) > 1:
-        raise ViewselError(f"--no-series scores one file, and {len(args.volume)} were given")
-    path = args.volume[0]
-    if args.step is None and is_series_file(path):
-        raise ViewselError("--no-series: the file holds a whole time series; pick one of its steps with --step", path)
-    steps = count_steps(path) if args.step is None and not is_series_file(path) else 1
-    if steps > 1:
-        raise ViewselError(f"--no-series: the file holds {steps} steps; pick one with --step", path)
 
 
 def check_outputs(args, inputs) -> None:
@@ -288,40 +267,13 @@ def check_outputs(args, inputs) -> None:
     check_tour_output(args, inputs)
 
 
-def _evaluate_series(args, sphere, settings, log) -> int:
-    from . import api
-    from .core import drawing, series
-    from .core.settings import ReadingOptions, SeriesOptions
-
-    if args.importance:
-        raise ViewselError("--importance is for a single volume; a time series weighs voxels by their change")
-    # A numbered file that became a series because of its siblings is said at once, and kept in the result.
-    guessed = series.sequence_note(args.volume[0]) if len(args.volume) == 1 else None
-    told = (guessed,) if guessed else ()
-    for note in told:
-        log(f"note: {note}", file=sys.stderr)
-    check_outputs(args, [step.path for step in series.series_files(args.volume)])
-    result = _progress(args, lambda progress: api.evaluate_series(
-        args.volume, args.tf, tf_range=args.tf_range, views=sphere, settings=settings,
-        series=SeriesOptions.from_options(args), reading=ReadingOptions.from_options(args), backend=args.backend,
-        cluster=_cluster(args), progress=progress, log=_stderr(log),
-    ))  # fmt: skip
-    if args.plot:
-        drawing.write_entropy_plot(result, args.plot)
-    return _finish(args, result, log, told)
-
-
 def _finish(args, result, log, told=(), scene=None) -> int:
-    """Tell the notes, print the table, write the files; ``told`` are notes said already, kept in the result.
+    """Tell the notes (but ``told``, said as the run began), print the table, write the files.
 
     ``scene``: what builds the scene half (None: a fresh scene from the files, ``build_scene``)."""
-    if args.starting_points and result.starting_points is None:  # runs that do not add them themselves
-        from .core.refine import starting_points
-
-        result.starting_points = starting_points(result, args.starting_points)
     for note in result.notes:
-        log(f"note: {note}", file=sys.stderr)
-    result.notes[:0] = told
+        if note not in told:
+            log(f"note: {note}", file=sys.stderr)
     table_failed = _print_table(format_table(result) + format_exploration(result), log)
     if args.json:
         result.write(args.json, timings=not args.no_timings)
@@ -360,7 +312,7 @@ def _stdout_failed(error: OSError) -> ViewselError:
 def evaluate_object_command(args, log=print) -> int:
     """``evaluate --object NAME``: a volume object of the open .blend, scored as its material renders it."""
     from . import api
-    from .core.settings import SeriesOptions, Settings
+    from .core.settings import ExploreOptions, SeriesOptions, Settings
     from .scene import volume
 
     if args.volume:
@@ -369,7 +321,7 @@ def evaluate_object_command(args, log=print) -> int:
         raise ViewselError("--tf-range maps --tf's values: with --object and no --tf, the material says the mapping")
     check_outputs(args, (args.importance, args.directions))
     check_scene_options(args)
-    explore, sphere, settings = explore_options(args), load_sphere(args), Settings.from_options(args)
+    explore, sphere, settings = ExploreOptions.from_options(args), views_of(args), Settings.from_options(args)
     obj, steps, tf = _object_inputs(args)
     frame = volume.current_frame(obj)
     if len(steps) > 1:
@@ -377,7 +329,7 @@ def evaluate_object_command(args, log=print) -> int:
             raise ViewselError(f"{args.object!r} is a volume sequence: --projection perspective, --refine and "
                                "--importance are for one volume")  # fmt: skip
         result = _progress(args, lambda progress: api.evaluate_series(
-            steps, tf, views=sphere, settings=settings, series=SeriesOptions.from_options(args),
+            steps, tf, views=sphere, settings=settings, series=SeriesOptions.from_options(args), explore=explore,
             backend=args.backend, progress=progress, log=_stderr(log),
         ))  # fmt: skip
     else:
@@ -399,7 +351,7 @@ def _object_inputs(args):
     """(the volume object ``--object`` names, its steps as scored, the transfer function), or a clear error."""
     import bpy
 
-    from .scene import shader_tree, volume
+    from .scene import transfer, volume
 
     obj = bpy.data.objects.get(args.object)
     if obj is None or obj.type != "VOLUME":
@@ -407,20 +359,21 @@ def _object_inputs(args):
         what = "no object" if obj is None else f"a {obj.type.lower()}, not a volume:"
         raise ViewselError(f"--object {args.object!r}: {what} {args.object!r} in {opened}")
     steps = volume.sequence_steps(obj) if volume.is_sequence(obj) else [volume.read_object_volume(obj)]
-    tf = shader_tree.object_transfer_function(obj, steps, args.tf if args.tf_given else "", args.tf_range or "")
+    tf = transfer.object_transfer_function(obj, steps, args.tf if args.tf_given else "", args.tf_range or "")
     return obj, steps, tf
 
 
 def _object_scene(args, obj, result, log) -> None:
     """``--object``'s scene half, in the open file: the result stored, cameras, and what the options ask for."""
+    from .addon import registered
     from .core.settings import StillsOptions, TourOptions
-    from .scene import cameras, evaluation, sphere_map, stills, tour
+    from .scene import cameras, sphere_map, stills, stored, tour
 
-    with addon_registered():
+    with registered():
         import bpy
 
         scene = bpy.context.scene
-        evaluation.store_result(scene, obj, result)
+        stored.store_result(scene, obj, result)
         made = cameras.create_cameras(scene, obj, result)
         log(f"made {len(made)} cameras in '{cameras.COLLECTION}'", file=sys.stderr)
         if args.map:
@@ -480,9 +433,10 @@ def check_tour_output(args, inputs) -> None:
 def build_scene(args, result, log) -> None:
     """The scene half of a run, with the add-on registered for it when it is not (the bpy module from Python)."""
     from . import api
+    from .addon import registered
     from .core.settings import LookOptions, ReadingOptions, StillsOptions, TourOptions
 
-    with addon_registered():
+    with registered():
         api.build_scene(
             result, args.volume, tf=args.tf, reading=ReadingOptions.from_options(args), blend=args.blend,
             render=args.render, sphere_map=args.map, stills=StillsOptions.from_options(args),
@@ -492,44 +446,23 @@ def build_scene(args, result, log) -> None:
         )  # fmt: skip
 
 
-@contextlib.contextmanager
-def addon_registered():
-    """The add-on registered while the block runs (for ``Scene.viewsel``: the saved .blend keeps the results).
-
-    Inside Blender with the add-on enabled it is registered already and stays so; from plain Python it is
-    registered here and unregistered afterwards.
-    """
-    import bpy
-
-    from . import register, unregister
-
-    registered_here = not hasattr(bpy.types.Scene, "viewsel")
-    if registered_here:
-        register()
-    try:
-        yield
-    finally:
-        if registered_here:
-            unregister()
-
-
 def format_table(result) -> str:
-    """The representatives, best first: what a user reads after a run."""
+    """The representatives, best first: what a user reads after a run (a column per view measure)."""
+    from .core.view_measure import VIEW_MEASURES
+
     sizes = result.region_sizes()
+    columns = " ".join(f"{m.heading:>{m.width}}" for m in VIEW_MEASURES)
     lines = [
         f"{result.source}  {'x'.join(map(str, result.shape))}  {len(result.views)} views  backend {result.backend}",
-        f"{'rank':>4} {'view':>5}  {'direction (x, y, z)':<26} {'entropy':>8} {'likely':>7} "
-        f"{'unstable':>8} {'size':>5}" + (f" {'adds':>5}" if result.coverage else ""),
+        f"{'rank':>4} {'view':>5}  {'direction (x, y, z)':<26} {columns} {'size':>5}"
+        + (f" {'adds':>5}" if result.coverage else ""),
     ]
     for rank, index in enumerate(result.representatives, 1):
         view = result.views[index]
         direction = "(" + ", ".join(f"{c:+.3f}" for c in view.direction) + ")"
-        unstable = "-" if view.instability is None else f"{view.instability:.4f}"
+        values = " ".join(f"{m.shown(getattr(view, m.name)):>{m.width}}" for m in VIEW_MEASURES)
         adds = f" {result.coverage.adds(rank - 1):>5.0%}" if result.coverage else ""
-        lines.append(
-            f"{rank:>4} {index:>5}  {direction:<26} {view.entropy:>8.4f} {view.likelihood:>7.3f} "
-            f"{unstable:>8} {sizes[view.partition]:>5}{adds}"
-        )
+        lines.append(f"{rank:>4} {index:>5}  {direction:<26} {values} {sizes[view.partition]:>5}{adds}")
     if result.coverage:
         covered = result.coverage
         lines.append(f"{covered.sentence(len(result.views))} ({covered.cameras:.0%} of the noteworthiness)")
@@ -544,15 +477,6 @@ def _explore_arguments(ev) -> None:
     from .core.settings import ExploreOptions
 
     add_options(ev.add_argument_group("projection and exploring"), *ExploreOptions.described())
-
-
-def explore_options(args):
-    """The ``ExploreOptions`` of a run, checked."""
-    from .core.settings import ExploreOptions
-
-    options = ExploreOptions.from_options(args)
-    options.check_values()
-    return options
 
 
 def format_exploration(result) -> str:
@@ -574,6 +498,7 @@ def format_exploration(result) -> str:
 
 
 def _score_parser(commands) -> None:
+    from .core.framing import DEFAULT_LENS
     from .core.settings import ExploreOptions, ViewOptions
 
     score = commands.add_parser(
@@ -590,7 +515,8 @@ def _score_parser(commands) -> None:
                        "(seen as --projection says: orthographic unless told)")  # fmt: skip
     view.add_argument("--target", metavar="X,Y,Z", help="what the camera looks at (default: the volume's centre)")
     lens = view.add_mutually_exclusive_group()
-    lens.add_argument("--lens", type=float, metavar="MM", help="focal length, on a 36 mm sensor (default 50)")
+    default = f"on a {DEFAULT_LENS['sensor_width']:g} mm sensor (default {DEFAULT_LENS['lens']:g})"
+    lens.add_argument("--lens", type=float, metavar="MM", help=f"focal length, {default}")
     lens.add_argument("--fov", type=float, metavar="DEG", help="the narrower field of view, in degrees")
     view.add_argument("--aspect", default="16:9", help="width:height of the picture (default 16:9)")
     add_options(view, ExploreOptions.described_option("projection"), ExploreOptions.described_option("distance"))
@@ -605,11 +531,10 @@ def score_command(args, log=print) -> int:
     """``score``: one view's entropy; with ``--against``, where it stands among a result's sampled views."""
     from . import api
     from .core.paths import check_output
-    from .core.settings import ReadingOptions, Settings
+    from .core.settings import ExploreOptions, ReadingOptions, Settings
 
     check_output(args.json, "--json", (*args.volume, args.importance, args.against))
-    api.transfer_function(args.tf, args.tf_range)  # a bad --tf before the volume is read
-    settings, explore = Settings.from_options(args), explore_options(args)
+    settings, explore = Settings.from_options(args), ExploreOptions.from_options(args)
     camera = _camera_of(args)  # bad numbers before the volume is read
     view = camera if camera is not None else _vector(args.direction, "--direction")
     score, comparison = api.score(
@@ -676,10 +601,10 @@ def _camera_of(args):
             raise ViewselError(f"--fov must be in (0, 180) degrees, got {args.fov:g}")
         fov = math.radians(args.fov)
     else:
-        lens = 50.0 if args.lens is None else args.lens
-        if not (math.isfinite(lens) and lens > 0):
-            raise ViewselError(f"--lens must be a positive number of mm, got {lens:g}")
-        fov = framing.field_of_view(lens, 36.0, 24.0, "AUTO", aspect)
+        lens = framing.DEFAULT_LENS | ({} if args.lens is None else {"lens": args.lens})
+        if not (math.isfinite(lens["lens"]) and lens["lens"] > 0):
+            raise ViewselError(f"--lens must be a positive number of mm, got {lens['lens']:g}")
+        fov = framing.field_of_view(aspect=aspect, **lens)
     from .core.scoring import Aim
 
     target = None if args.target is None else _vector(args.target, "--target")
@@ -719,7 +644,7 @@ def _write_score(args, score, comparison) -> None:
 
 
 def _cluster_arguments(parser) -> None:
-    from .core.cluster import ClusterOptions
+    from .runs.cluster import ClusterOptions
 
     add_options(parser.add_argument_group("cluster (needs dask[distributed])"), *ClusterOptions.described())
 
@@ -747,14 +672,13 @@ def _batch_parser(commands) -> None:
 def batch_command(args, log=print) -> int:
     """``evaluate-batch``: a Result per volume, the summary table on stdout and in ``--out``; 2 if any failed."""
     from . import api
-    from .core import batch
     from .core.settings import ReadingOptions, Settings
+    from .runs import batch
 
-    api.transfer_function(args.tf, args.tf_range)  # a bad --tf before the views
-    sphere = load_sphere(args)
     entries = _progress(args, lambda progress: api.evaluate_batch(
-        args.folder, args.out, args.tf, tf_range=args.tf_range, views=sphere, settings=Settings.from_options(args),
-        reading=ReadingOptions.from_options(args), backend=args.backend, cluster=_cluster(args),
+        args.folder, args.out, args.tf, tf_range=args.tf_range, views=views_of(args),
+        settings=Settings.from_options(args), reading=ReadingOptions.from_options(args), backend=args.backend,
+        cluster=_cluster(args),
         timings=not args.no_timings, progress=progress, log=_stderr(log),
     ))  # fmt: skip
     failed = _print_table(batch.summary_text(entries, not args.no_timings, separator="  "), log)

@@ -1,6 +1,8 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Time series of volumes: which inputs are one, and reading them as a list of steps.
 
+(Scoring the steps once read is ``timevarying``'s job; the scene's series state is ``scene.series``.)
+
 A series is any of: several files given together, a folder of volume files,
 a numbered sequence (``smoke_0001.vdb`` with its siblings ``smoke_0002.vdb``
 ..., or the pattern ``smoke_####.vdb`` / ``smoke_%04d.vdb``, the way Blender
@@ -246,8 +248,12 @@ def read_series(
 ) -> list[VolumeData]:
     """Read a time series (see ``series_files`` for what ``paths`` may be); ``max_resolution``: each step's copy
     downsampled as it is read, where its format can (``formats.read_volume``)."""
-    files = series_files(paths)
     options = ReadOptions(grid, shape, dtype, nan_as_zero, channel, level, max_resolution)
+    return read_steps(series_files(paths), options)
+
+
+def read_steps(files: list[StepFile], options: ReadOptions) -> list[VolumeData]:
+    """The steps ``files`` (from ``series_files``) hold, read and checked (``check_steps``)."""
     steps = [volume for step_file in files for volume in step_file.read(options)]
     return check_steps(steps, files[0].path)
 

@@ -15,9 +15,9 @@ import math
 import re
 from dataclasses import dataclass
 
-from ..gpu import BACKEND_CHOICES
+from .backend import BACKEND_CHOICES
 from .errors import ViewselError
-from .framing import field_of_view, fit_distance
+from .framing import DEFAULT_LENS, field_of_view, fit_distance
 from .looks import DEFAULT_LOOK, LOOKS
 from .noteworthiness import DEFAULT_BINS, DEFAULT_OPACITY_THRESHOLD, IMPORTANCE_MODES
 from .options import OPTION_MARK, Choice, OptionError, Options, choices_of, option
@@ -131,18 +131,18 @@ def default_atom_budget(voxels: int, views: int = 0, kept: int = 0) -> int:
     """Atoms for the JS matrix when the user names no budget, from the time they take beside the sweep.
 
     An atom costs its share of the JS matrix and about as much again in the sweep, which reports its mass
-    for every view. The budget is as many atoms as cost one sweep (a run then takes about twice its sweep):
-    every kept voxel where they fit in that (exact), else blocks that fine; never fewer than 2^18 (2^19 past
-    2^24 voxels), which keeps blocks about as small, next to the volume's features, as at 128^3, and never
-    more than 1 GiB of masses. ``views`` and ``kept`` unknown (0): the least budget alone.
+    for every view. The least budget, 2^18 (2^19 past 2^24 voxels), keeps blocks about as small, next to the
+    volume's features, as at 128^3; a run may take twice what it takes with that: the budget is twice the
+    least and as many atoms again as cost one sweep. Every kept voxel where they fit in that (exact), else
+    blocks that fine; never more than 1 GiB of masses. ``views`` and ``kept`` unknown (0): the least alone.
     """
     least = min(MAX_DEFAULT_ATOMS, max(MIN_DEFAULT_ATOMS, voxels // 32))
     if views < 2 or kept <= 0:
         return least
     # The sweep: voxels x views x SWEEP_PER_JS units; an atom: twice its views (views - 1) / 2 pairs of them.
-    one_sweep = int(voxels * SWEEP_PER_JS / (views - 1))
+    affordable = 2 * least + int(voxels * SWEEP_PER_JS / (views - 1))
     most = MAX_DEFAULT_MASS_BYTES // (views * 8)
-    return max(least, min(most, kept if kept <= one_sweep else one_sweep))
+    return max(least, min(most, kept if kept <= affordable else affordable))
 
 
 MIN_DEFAULT_ATOMS = 1 << 18
@@ -370,7 +370,7 @@ class PresetOptions(Options):
 # Where Create Cameras puts a camera by default, in bounding-sphere radii from the volume's centre: Blender's
 # default camera (50 mm lens, 36 x 24 mm sensor, fit AUTO) framing the sphere at the default render size,
 # 1920 x 1080 (16:9). About 5.29.
-DEFAULT_CAMERA_DISTANCE = fit_distance(1.0, field_of_view(50.0, 36.0, 24.0, "AUTO", 16 / 9))
+DEFAULT_CAMERA_DISTANCE = fit_distance(1.0, field_of_view(aspect=16 / 9, **DEFAULT_LENS))
 PROJECTION_CHOICES = (
     Choice("orthographic", "Orthographic", "Parallel rays: the camera far away (the method's choice)"),
     Choice("perspective", "Perspective", "Rays that meet at the camera, at its distance"),
@@ -388,7 +388,8 @@ class ExploreOptions(Options):
     distance: float | None = option(
         None, "Distance", "perspective: the camera's distance from the volume's centre", greater_than=1.0,
         unit="bounding-sphere radii", automatic=0.0,
-        automatic_means=f"{DEFAULT_CAMERA_DISTANCE:.2f}, where Create Cameras puts them (a 50 mm lens at 16:9)",
+        automatic_means=f"{DEFAULT_CAMERA_DISTANCE:.2f}, where Create Cameras puts them "
+        f"(a {DEFAULT_LENS['lens']:g} mm lens at 16:9)",
     )  # fmt: skip
     refine: bool = option(
         False, "Refine", "search past the samples for a better view around each representative", panel=False

@@ -33,7 +33,6 @@ class VIEWSEL_OT_apply_preset(bpy.types.Operator):
 
     def invoke(self, context, event):
         from ..scene import material
-        from ..scene.shader_tree import volume_material
 
         props = context.scene.viewsel
         self.preset, self.parameter, self.look = props.preset, props.preset_parameter, props.look
@@ -42,7 +41,7 @@ class VIEWSEL_OT_apply_preset(bpy.types.Operator):
             return self.execute(context)
         # Another add-on's (or the user's) material: ask before putting the add-on's in its place.
         self.replace = True
-        shown = volume_material(obj)
+        shown = material.volume_material(obj)
         what = f"material {shown.name!r}" if shown is not None else "no material"
         return context.window_manager.invoke_confirm(
             self, event, title="Replace the volume's material?", confirm_text="Replace",
@@ -52,11 +51,11 @@ class VIEWSEL_OT_apply_preset(bpy.types.Operator):
 
     @reports_errors
     def execute(self, context):
-        from ..scene import looks, material, volume
+        from ..scene import looks, material, transfer, volume
 
         obj = volume.active_volume(context)
         if self.replace and not material.is_own(obj):
-            replaced = material.put_own_material(obj)
+            replaced = transfer.put_own_material(obj)
             if replaced is not None:
                 self.report({"INFO"}, f"Kept material {replaced.name!r} in the file (fake user); its slot now has "
                                       f"{obj.material_slots[0].material.name!r}")  # fmt: skip

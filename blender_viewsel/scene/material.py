@@ -176,10 +176,14 @@ def apply_colours(obj, look) -> None:
     volume.inputs["Anisotropy"].default_value = look.anisotropy
 
 
+def volume_material(obj):
+    """The material a volume object renders with: its first slot's (None: Blender's default volume material)."""
+    slots = getattr(obj, "material_slots", ())
+    return slots[0].material if len(slots) and slots[0].material is not None else None
+
+
 def own_material(obj):
     """The add-on's transfer-function material of ``obj`` (the first slot's, made by ``build_material``), or None."""
-    from .shader_tree import volume_material
-
     found = volume_material(obj)
     tree = None if found is None else found.node_tree
     if tree is None or tree.nodes.get(RAMP) is None or tree.nodes.get(MAP_RANGE) is None:
@@ -200,8 +204,6 @@ def find_nodes(obj):
     found = own_material(obj)
     if found is not None:
         return found.node_tree.nodes[RAMP], found.node_tree.nodes[MAP_RANGE]
-    from .shader_tree import volume_material
-
     other = volume_material(obj)
     if other is None:
         raise ViewselError(f"volume {obj.name!r} has no material (it is scored as Blender renders it: with its default "
@@ -213,28 +215,6 @@ def find_nodes(obj):
         "Preset in the panel asks before putting one in its slot; the Transfer Function override scores it with "
         "another)"
     )
-
-
-def put_own_material(obj):
-    """Put a new transfer-function material in ``obj``'s first slot, in place of the one made elsewhere (or none).
-
-    Only after the user said so (Apply Preset asks first). The material it replaces is not changed: it keeps a
-    fake user, so it stays in the file, to be put back from the material slot's list. Returns it (None: none).
-    """
-    from . import volume
-
-    data, grid = volume.object_space_volume(obj)  # the grid the material read: the new one shows the same
-    lo, hi = float(data.data.min()), float(data.data.max())
-    value_range = (lo, hi if hi > lo else lo + 1.0)
-    made = build_material(f"{obj.name} Transfer Function", grid, value_range, min(data.spacing))
-    replaced = obj.material_slots[0].material if len(obj.material_slots) else None
-    if replaced is not None:
-        replaced.use_fake_user = True
-        obj.material_slots[0].material = made
-    else:
-        obj.data.materials.append(made)
-    obj[volume.PROP_GRID], obj[volume.PROP_RANGE] = grid, value_range
-    return replaced
 
 
 def transfer_function(obj):

@@ -61,7 +61,7 @@ class SeriesJob(Job):
     def __init__(self, context, log=print):
         from ..core import timevarying
         from ..gpu import select_backend
-        from . import shader_tree, volume
+        from . import transfer, volume
         from .evaluation import run_inputs
 
         props = context.scene.viewsel_series
@@ -75,7 +75,7 @@ class SeriesJob(Job):
             changed = volume.changed_range_warning(obj, steps) if undo is None else None
             warnings = [changed] if changed else []
             backend, reason = select_backend(backend_name, log=warnings.append)
-            tf = shader_tree.scene_transfer_function(obj, context.scene, steps)
+            tf = transfer.scene_transfer_function(obj, context.scene, steps)
             generator = timevarying.evaluate_series(steps, tf, sphere, backend, settings, options)
             generator = volume.noting_frame(generator, obj)
         except BaseException:
@@ -139,7 +139,7 @@ class _ImportUndo:
         self.made = [obj, obj.data, *(m for m in obj.data.materials if m is not None)]
 
     def __call__(self) -> None:
-        self.selection.restore()  # first: see ops.common.kept_on_error
+        self.selection.restore()  # first: see rollback.kept_on_error
         made, self.made = self.made, []
         _remove_made(made)
         for path in self.files:

@@ -21,6 +21,7 @@ import numpy as np
 
 from ..core import density as curve
 from ..core.errors import ViewselError
+from .material import volume_material
 
 WAY_OUT = (
     "score it with an explicit transfer function instead: the Transfer Function override in the ViewSel panel, "
@@ -324,12 +325,6 @@ _SHADER_NODES = {
 # ----------------------------------------------------------------------------- a material
 
 
-def volume_material(obj):
-    """The material a volume object renders with: its first slot's (None: Blender's default volume material)."""
-    slots = getattr(obj, "material_slots", ())
-    return slots[0].material if len(slots) and slots[0].material is not None else None
-
-
 def _output_socket(material):
     tree = material.node_tree
     output = None
@@ -374,43 +369,3 @@ def _default_density(obj, grids, values_of) -> ShaderDensity:
 def grid_read(obj, grids) -> str:
     """The grid ``obj``'s material reads (one walk over stand-in values)."""
     return read_density(obj, grids, lambda name: curve.grid_values((0.0, 1.0), 2)).grid
-
-
-# ----------------------------------------------------------------------------- the transfer function scored
-
-
-def object_transfer_function(obj, volumes=None, override: str = "", override_range: str = ""):
-    """The TransferFunction ``obj`` is scored with over ``volumes`` (its steps, as ``volume`` reads them to score;
-    None: read when needed).
-
-    ``override`` (a ``--tf`` spec) over ``override_range`` ("LO,HI"; empty: the data's range) when given; else the
-    add-on's own material's ramp; else the density the material renders, per world unit (scaled as Blender
-    scales it, ``volume.density_scale``), as the opacity of a voxel of the scored grid's smallest world edge.
-    """
-    from ..core.formats import vdb
-    from ..core.transfer_function import parse_transfer_function, parse_value_range
-    from . import material, volume
-
-    if override.strip():
-        return parse_transfer_function(override, parse_value_range(override_range.strip() or None))
-    if material.is_own(obj) and volume.has_unit_scale(obj):
-        return material.transfer_function(obj)
-    volumes = volumes or [volume.read_object_volume(obj)]
-    lo, hi = min(float(v.data.min()) for v in volumes), max(float(v.data.max()) for v in volumes)
-    values = curve.grid_values((lo, hi))
-    shaded = read_density(obj, vdb.list_grids(volume.vdb_path(obj)), lambda name: values)
-    step = min(volumes[0].spacing)
-    spec = f"material {shaded.material!r}"
-    return curve.opacity_transfer_function(values, shaded.density * volume.density_scale(obj), step, spec)
-
-
-def scene_transfer_function(obj, scene, volumes=None):
-    """``object_transfer_function`` with the override the scene's ViewSel panel sets (none without the add-on's)."""
-    props = getattr(scene, "viewsel", None)
-    override, value_range = ("", "") if props is None else (props.tf_override, props.tf_override_range)
-    try:
-        return object_transfer_function(obj, volumes, override, value_range)
-    except ViewselError as error:
-        if not override.strip():
-            raise
-        raise ViewselError(f"the Transfer Function override: {error.message}") from None

@@ -54,7 +54,8 @@ class VIEWSEL_PT_transfer_function(_ViewselPanel, bpy.types.Panel):
         if props.tf_override.strip():
             col.prop(props, "tf_override_range", text="Range")
         if not material.is_own(obj):
-            from ..scene.shader_tree import DEFAULT_MATERIAL, volume_material
+            from ..scene.material import volume_material
+            from ..scene.shader_tree import DEFAULT_MATERIAL
 
             shown = volume_material(obj)
             name = DEFAULT_MATERIAL if shown is None else f"material {shown.name!r}"

@@ -21,7 +21,7 @@ from blender_viewsel import api  # noqa: E402
 from blender_viewsel.core.errors import ViewselError  # noqa: E402
 from blender_viewsel.core.formats import read_volume, vdb  # noqa: E402
 from blender_viewsel.core.volume import VolumeData  # noqa: E402
-from blender_viewsel.scene import cameras, evaluation, material  # noqa: E402
+from blender_viewsel.scene import cameras, material, stored  # noqa: E402
 
 VOXEL = 0.05  # world units: densities of a few per unit give voxels of visibly different opacity
 SPHERE = "octahedron:1"
@@ -434,7 +434,7 @@ def test_undo_of_an_evaluation_of_a_foreign_volume(tmp_path, fast_settings):
     assert bpy.context.scene.viewsel.result_json and bpy.context.scene.viewsel.result_object.name == name
     assert "FINISHED" in bpy.ops.viewsel.create_cameras("EXEC_DEFAULT", True)
     assert len(cameras.viewpoint_cameras(bpy.context.scene)) == 3
-    assert evaluation.stored_result(bpy.context.scene).views
+    assert stored.stored_result(bpy.context.scene).views
 
 
 # ----------------------------------------------------------------------------- headless: --object NAME on a .blend
@@ -489,7 +489,7 @@ def test_every_view_operator_works_on_a_foreign_volume(tmp_path, fast_settings):
     before = _tree_state(tree)
     scene = bpy.context.scene
     assert "FINISHED" in bpy.ops.viewsel.evaluate_views()
-    result = evaluation.stored_result(scene)
+    result = stored.stored_result(scene)
     assert "FINISHED" in bpy.ops.viewsel.create_cameras()
     best = cameras.viewpoint_cameras(scene)[0]
     scene.camera = best
@@ -499,7 +499,7 @@ def test_every_view_operator_works_on_a_foreign_volume(tmp_path, fast_settings):
     assert f"nearest sample #{best['viewsel_view']} (0.0 deg away" in scene.viewsel_explore.score_text
     assert "stale" not in scene.viewsel_explore.score_text
     assert "FINISHED" in bpy.ops.viewsel.refine_views()
-    refined = evaluation.stored_result(scene).refined
+    refined = stored.stored_result(scene).refined
     assert refined and all(r.entropy >= r.start_entropy - 1e-9 for r in refined)
     assert "FINISHED" in bpy.ops.viewsel.create_tour()
     props = scene.viewsel

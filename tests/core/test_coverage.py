@@ -12,7 +12,8 @@ from scipy.ndimage import gaussian_filter
 
 from blender_viewsel import api
 from blender_viewsel.cli import main
-from blender_viewsel.core import pipeline
+from blender_viewsel.core import pipeline, preparation
+from blender_viewsel.core.backend import VolumeFields
 from blender_viewsel.core.coverage import Coverage
 from blender_viewsel.core.errors import ViewselError
 from blender_viewsel.core.result import Result
@@ -20,7 +21,6 @@ from blender_viewsel.core.settings import Settings
 from blender_viewsel.core.transfer_function import parse_transfer_function
 from blender_viewsel.core.view_sphere import parse_sphere
 from blender_viewsel.core.volume import VolumeData
-from blender_viewsel.gpu.base import VolumeFields
 from blender_viewsel.gpu.numpy_backend import NumpyBackend
 
 FACES = ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1))
@@ -58,7 +58,7 @@ def test_one_camera_faces_each_blob(faces):
 def measured(volume: VolumeData, tf: str, settings: Settings = Settings(), sphere="octahedron:2"):
     """The Result of a run, what each of its views sees (``Coverage``), its field provider and its backend."""
     sphere, backend = parse_sphere(sphere), NumpyBackend(threads=2)
-    provider = pipeline.SingleVolume(volume, parse_transfer_function(tf), settings, backend)
+    provider = preparation.SingleVolume(volume, parse_transfer_function(tf), settings, backend)
     result, found, _ = pipeline.measured_run(provider, sphere, backend)
     return result, found.seen, provider, backend
 
