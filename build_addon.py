@@ -47,6 +47,7 @@ PURE = {
     "typing_extensions": tuple(PYTHON_LINES),  # pynrrd; nibabel before Python 3.13
     "packaging": tuple(PYTHON_LINES),  # nibabel
     "importlib_resources": ("3.11",),  # nibabel before Python 3.12
+    "tifffile": tuple(PYTHON_LINES),  # TIFF stacks; not zarr, whose numcodecs is compiled: its reader says what to run
 }
 # Blender platform -> pip platform tags, oldest first so that pip prefers the most portable wheel.
 PLATFORMS = {

@@ -64,6 +64,7 @@ __all__ = [
     "build_scene",
     "import_volume",
     "import_series",
+    "import_plan",
     "store_result",
     "evaluate_object",
     "make_cameras",
@@ -163,8 +164,10 @@ def find_sources(paths, reading: ReadingOptions = ReadingOptions(), *, series: b
     return Sources(listed, tuple(steps_of.series_files(list(listed))), note)
 
 
-def read_volume(path, reading: ReadingOptions = ReadingOptions()) -> VolumeData:
-    """One volume from a file: the file itself, or one step (``reading.step``) of a 4D file or NetCDF variable."""
+def read_volume(path, reading: ReadingOptions = ReadingOptions(), max_resolution: int | None = None) -> VolumeData:
+    """One volume from a file or a folder store (OME-Zarr, TIFF slices): the volume itself, or one step
+    (``reading.step``) of a 4D file or NetCDF variable. ``max_resolution``: where the format is read in chunks
+    (all but .vdb and NetCDF), the copy downsampled to that longest axis as it is read, never the full volume."""
     from .core import series
     from .core.formats import is_series_file
     from .core.formats import read_volume as read_file
@@ -176,11 +179,12 @@ def read_volume(path, reading: ReadingOptions = ReadingOptions()) -> VolumeData:
         if not 0 <= reading.step < len(steps):
             raise ViewselError(f"--step {reading.step} is out of range: the series has steps 0..{len(steps) - 1}", path)
         return steps[reading.step]
-    return read_file(path, step=reading.step, **keywords)
+    return read_file(path, step=reading.step, max_resolution=max_resolution, **keywords)
 
 
 def _read_keywords(reading: ReadingOptions) -> dict:
-    return dict(grid=reading.grid, shape=reading.shape, dtype=reading.dtype, nan_as_zero=reading.nan_as_zero)
+    return dict(grid=reading.grid, shape=reading.shape, dtype=reading.dtype, nan_as_zero=reading.nan_as_zero,
+                channel=reading.channel, level=reading.level)  # fmt: skip
 
 
 def transfer_function(tf="ramp", tf_range=None):
@@ -216,7 +220,7 @@ def view_sphere(views=None):
     return from_directions(np.asarray(views, dtype=np.float64))
 
 
-def _volume(source, reading: ReadingOptions) -> VolumeData:
+def _volume(source, reading: ReadingOptions, max_resolution: int | None = None) -> VolumeData:
     """A file's volume, an array as a volume (unit spacing), or a ``VolumeData`` as it is."""
     import numpy as np
 
@@ -227,7 +231,7 @@ def _volume(source, reading: ReadingOptions) -> VolumeData:
 
         data, empty = finish_volume(source, "the array", reading.nan_as_zero, [])
         return VolumeData(empty=empty, data=data, spacing=(1.0, 1.0, 1.0), name="array", source="array")
-    return read_volume(source, reading)
+    return read_volume(source, reading, max_resolution)
 
 
 def _importance(importance, volume: VolumeData, reading: ReadingOptions):
@@ -296,7 +300,7 @@ def evaluate(
         from .gpu.numpy_backend import load_kernels_in_background
 
         load_kernels_in_background()
-    data = _volume(volume, reading)
+    data = _volume(volume, reading, settings.max_resolution)
     weights = _importance(importance, data, reading)
     if (note := size_note(data.shape, settings)) is not None:
         log(f"note: {note}")
@@ -313,7 +317,7 @@ def _evaluate_on_cluster(volume, tf, sphere, settings, explore, importance, read
     _one_local_volume(explore, "on a cluster")
     if not isinstance(volume, (str, Path)) or not isinstance(importance, (str, Path, type(None))):
         raise ViewselError("on a cluster the workers read the volume (and its importance) themselves: give files")
-    read = functools.partial(read_volume, volume, reading)
+    read = functools.partial(read_volume, volume, reading, settings.max_resolution)
     weigh = functools.partial(read_importance, importance, **_read_keywords(reading)) if importance else None
     with _connected(cluster, backend, log) as connection:
         result = drain(on_cluster.evaluate_volume(connection, read, tf, sphere, settings, backend, weigh), progress)
@@ -422,12 +426,12 @@ def evaluate_series(
     if cluster:
         if files is None:
             raise ViewselError("on a cluster the workers read the steps themselves: give files")
-        where = on_cluster.step_sources(files, **_read_keywords(reading))
+        where = on_cluster.step_sources(files, **_read_keywords(reading), max_resolution=settings.max_resolution)
         with _connected(cluster, backend, log) as connection:
             run = on_cluster.evaluate_series(connection, where, tf, sphere, settings, series, backend)
             result = drain(run, progress)
     else:
-        options = ReadOptions(**_read_keywords(reading))
+        options = ReadOptions(**_read_keywords(reading), max_resolution=settings.max_resolution)
         volumes = steps_of.check_steps(listed) if files is None else steps_of.read_steps(files, options)
         result = drain(timevarying_evaluate(volumes, tf, sphere, _backend(backend, log), settings, series), progress)
     if found is not None and found.note:
@@ -464,7 +468,8 @@ def evaluate_batch(
     files = batch.batch_files(folder)
     check_output(str(out), "--out", files, folder=True)
     with _connected(cluster, backend, log) as connection:
-        run = batch.evaluate_batch(files, str(out), tf, sphere, settings, asdict(reading), backend, connection,
+        reading_keywords = asdict(reading) | {"max_resolution": settings.max_resolution}
+        run = batch.evaluate_batch(files, str(out), tf, sphere, settings, reading_keywords, backend, connection,
                                    timings, log)  # fmt: skip
         return drain(run, progress)
 
@@ -596,9 +601,11 @@ def _scene(scene):
 
 
 @_in_scene
-def import_volume(path, *, reading: ReadingOptions = ReadingOptions()):
-    """Import a volume file into the current scene as an OpenVDB volume object with the add-on's material (a
-    ramp over the file's value range); it becomes the active object. Returns the object.
+def import_volume(path, *, reading: ReadingOptions = ReadingOptions(), max_resolution: int | None = None):
+    """Import a volume file or folder store (OME-Zarr, TIFF slices; a file picked inside one stands for it) into
+    the current scene as an OpenVDB volume object with the add-on's material (a ramp over the file's value
+    range); it becomes the active object. Returns the object. ``max_resolution``: the copy written is downsampled
+    to that longest axis as it is read (a block mean; an OME-Zarr's coarsest level at least that large).
 
     The .vdb is written beside the saved .blend (or in the add-on's folder while the file is unsaved).
     """
@@ -607,7 +614,18 @@ def import_volume(path, *, reading: ReadingOptions = ReadingOptions()):
     from .scene import volume
 
     reading.check_values()
-    return volume.import_volume(bpy.context, str(path), step=reading.step, **_read_keywords(reading))
+    return volume.import_volume(bpy.context, str(path), step=reading.step, max_resolution=max_resolution,
+                                **_read_keywords(reading))  # fmt: skip
+
+
+def import_plan(path, *, reading: ReadingOptions = ReadingOptions(), max_resolution: int | None = None) -> str | None:
+    """What ``import_volume`` would read and write, from the headers alone (its size, level, and the copy
+    written), or None for a format that is read whole to find out (.vdb, NetCDF)."""
+    from .core.formats import read_plan, store_root
+    from .core.paths import user_path
+
+    return read_plan(store_root(user_path(path)), step=reading.step, max_resolution=max_resolution,
+                     **_read_keywords(reading))  # fmt: skip
 
 
 @_in_scene

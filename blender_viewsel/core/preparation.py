@@ -216,8 +216,8 @@ class SingleVolume(FieldProvider):
                 importance = downsample(importance, max(scored.shape))
         self.importance = importance
         self.backend = backend  # what the default atom budget leaves room for (a cluster's client: None, told it)
-        value_range = tf.resolved_range(volume.data) if value_range is None else value_range
-        super().__init__([volume], [scored], tf, settings, value_range)
+        value_range = (tf.value_range or volume.extremes()) if value_range is None else value_range
+        super().__init__([volume.original()], [scored], tf, settings, value_range)
         self._fields: tuple[np.ndarray, np.ndarray] | None = None
 
     def fields(self) -> Iterator[tuple[np.ndarray, np.ndarray]]:
