@@ -421,7 +421,7 @@ def build_scene(
     result: Result,
     sources,
     *,
-    tf: str = "ramp",
+    tf: str | None = None,
     reading: ReadingOptions = ReadingOptions(),
     blend=None,
     render=None,
@@ -430,17 +430,21 @@ def build_scene(
     look: str | None = None,
     tour: TourOptions | None = None,
     render_tour=None,
+    unit: str = "auto",
     log: Log = _quiet,
 ):
     """A fresh scene of the file(s) ``result`` scored; returns what it made: a ``Built`` with ``volume`` (the
-    object), ``cameras`` (best first), ``path_camera`` and ``tour_camera`` (or None), and the files written:
-    ``stills``, ``contact_sheet``, ``map``, ``tour_render``, ``blend`` (None or empty when not asked for).
+        object), ``cameras`` (best first), ``path_camera`` and ``tour_camera`` (or None), and the files written:
+        ``stills``, ``contact_sheet``, ``map``, ``tour_render``, ``blend`` (None or empty when not asked for).
 
-    The volume with ``look`` (None: the default) and ``tf`` on its ramp, a camera per region, the
-    view-sphere map, the series path (a series' result), a ``tour`` (None: none), stills of the cameras
-    into the folder ``render`` with ``contact_sheet.png`` beside that folder, the map as the PNG
-    ``sphere_map``, the tour rendered to ``render_tour`` (a video file, or a folder of frames when it ends
-    in ``/``), all saved to ``blend``. It replaces the current file, as File > New does: save first.
+        The volume with ``look`` (None: the default) and ``tf`` on its ramp (None: the transfer function ``result``
+        was scored with), a camera per region, the
+        view-sphere map, the series path (a series' result), a ``tour`` (None: none), stills of the cameras
+        into the folder ``render`` with ``contact_sheet.png`` beside that folder, the map as the PNG
+        ``sphere_map``, the tour rendered to ``render_tour`` (a video file, or a folder of frames when it ends
+        in ``/``), all saved to ``blend``. The scene is in metres: ``unit`` is the length unit of the file's spacing
+    ("auto": the file's own, millimetres where it gives none). It replaces the current file, as File > New
+    does: save first.
     """
     from .scene import headless
 
@@ -448,7 +452,7 @@ def build_scene(
     inputs = headless.SceneInputs(
         sources=tuple(str(s) for s in listed), reading=reading, transfer_function=tf,
         blend=_text(blend), render=_text(render), map=_text(sphere_map), stills=stills,
-        look=look or headless.DEFAULT_LOOK, tour=tour, render_tour=_text(render_tour),
+        look=look or headless.DEFAULT_LOOK, tour=tour, render_tour=_text(render_tour), unit=unit,
     )  # fmt: skip
     _register()
     return headless.build_scene(inputs, result, log)

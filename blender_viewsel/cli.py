@@ -383,9 +383,9 @@ def build_scene(args, result, log) -> None:
 
     with addon_registered():
         api.build_scene(
-            result, args.volume, tf=args.tf, reading=ReadingOptions.from_options(args), blend=args.blend,
+            result, args.volume, reading=ReadingOptions.from_options(args), blend=args.blend,
             render=args.render, sphere_map=args.map, stills=StillsOptions.from_options(args),
-            look=LookOptions.from_options(args).look,
+            look=LookOptions.from_options(args).look, unit=LookOptions.from_options(args).unit,
             tour=TourOptions.from_options(args) if args.tour or args.render_tour else None,
             render_tour=args.render_tour, log=_stderr(log),
         )  # fmt: skip

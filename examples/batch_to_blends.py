@@ -49,7 +49,7 @@ def main(argv) -> int:
             print(f"skipped: {entry.error}")
             continue
         name = Path(entry.source).name.split(".")[0]
-        built = api.build_scene(entry.result, entry.source, tf=args.tf, blend=out / f"{name}.blend",
+        built = api.build_scene(entry.result, entry.source, blend=out / f"{name}.blend",
                                 render=out / name / "stills", stills=stills)  # fmt: skip
         print(f"{name}: {len(built.cameras)} cameras, {len(built.stills)} stills, {built.blend}")
     return 0 if all(entry.result is not None for entry in entries) else 2

@@ -39,7 +39,7 @@ def main(argv) -> int:
     steps = result.series.steps
     print(f"{len(steps)} steps; the path visits {len({p.view for p in result.series.path})} views")
     stills = api.StillsOptions(resolution=args.width, samples=args.samples)
-    built = api.build_scene(result, args.series, tf=args.tf, blend=out / "series.blend", stills=stills)
+    built = api.build_scene(result, args.series, blend=out / "series.blend", stills=stills)
     target = out / "path.mp4" if args.video else f"{out / 'frames'}/"
     written = api.render_animation(built.path_camera, target, stills=stills)
     print(f"keyed {built.path_camera.name} and rendered it to {written}")

@@ -19,6 +19,7 @@ import numpy as np
 
 from .errors import ViewselError
 
+OUTLINE_BLOCKS = 24  # blocks a side of the kept voxels' box the framing outline is drawn on
 MARGIN = 1.05  # the bounding sphere fills 1 / MARGIN of the narrower field of view
 SENSOR_FITS = ("AUTO", "HORIZONTAL", "VERTICAL")
 # NOTE: the 3D viewport frames as a 36 mm sensor (fit AUTO) with a zoom of 2: wider than a camera of the
@@ -62,6 +63,11 @@ class PlacedVolume:
     def point(self, direction, distance: float) -> np.ndarray:
         """World point(s) at ``distance`` from the centre toward object-space direction(s)."""
         return self.world_centre + distance * self.direction(direction)
+
+    def points(self, local) -> np.ndarray:
+        """Object-space points (N, 3) in the world."""
+        local = np.asarray(local, dtype=np.float64)
+        return local @ self.matrix[:3, :3].T + self.matrix[:3, 3]
 
     def object_direction(self, world_vector) -> np.ndarray:
         """A world vector as a unit object-space direction (the inverse of ``direction``)."""
@@ -208,11 +214,94 @@ class Shot:
     clip_end: float
 
 
-def camera_shot(volume: PlacedVolume, direction, fov: float) -> Shot:
-    """The camera for object-space view ``direction``: looking at the volume's centre, its sphere fitting ``fov``."""
-    distance = fit_distance(volume.radius, fov)
+def camera_shot(volume: PlacedVolume, direction, fov: float, fit: Fit | None = None) -> Shot:
+    """The camera for object-space view ``direction``: looking at the volume's centre, its sphere fitting ``fov``;
+    with ``fit``, looking along the same line of sight at what the transfer function keeps, framed tight."""
     world = volume.direction(direction)
-    return Shot(volume.world_centre + distance * world, look_at(world), distance, *clip_planes(distance, volume.radius))
+    rotation = look_at(world)
+    if fit is not None and fit.outline is not None and len(fit.outline):
+        target, distance = _fitted(volume.points(fit.outline), rotation_matrix(rotation), fov, fit)
+        gap = float(np.linalg.norm(target - volume.world_centre))
+        return Shot(target + distance * world, rotation, distance, *clip_planes(distance + gap, volume.radius))
+    distance = fit_distance(volume.radius, fov)
+    return Shot(volume.world_centre + distance * world, rotation, distance, *clip_planes(distance, volume.radius))
+
+
+@dataclass(frozen=True)
+class Fit:
+    """Tight framing: the outline of what the transfer function keeps (object space, ``kept_outline``), the
+    picture's width over height, and the share of the frame left free around the outline on its tighter side."""
+
+    outline: np.ndarray | None
+    aspect: float = 16 / 9
+    margin: float = MARGIN - 1.0
+
+
+def _fitted(points: np.ndarray, axes: np.ndarray, fov: float, fit: Fit) -> tuple[np.ndarray, float]:
+    """(target, distance) of a perspective camera with ``axes`` (its x, y, z columns) showing every point.
+
+    The target centres the points' extent across the picture; the distance is the least at which each
+    point, nearer or farther along the line of sight, stays inside the frame less its margin.
+    """
+    half = math.tan(0.5 * fov)  # the narrower side's; the other is wider by the aspect
+    tan_x, tan_y = (half * fit.aspect, half) if fit.aspect >= 1.0 else (half, half / fit.aspect)
+    base = 0.5 * (points.min(axis=0) + points.max(axis=0))
+    local = (points - base) @ axes  # (across, up, toward the camera)
+    middle = 0.5 * (local.min(axis=0) + local.max(axis=0))
+    target = base + axes[:, 0] * middle[0] + axes[:, 1] * middle[1]
+    across, up, depth = local[:, 0] - middle[0], local[:, 1] - middle[1], local[:, 2]
+    room = 1.0 + fit.margin
+    needed = depth + room * np.maximum(np.abs(across) / tan_x, np.abs(up) / tan_y)
+    return target, float(max(needed.max(), depth.max() * 1.01 + 1e-9, 1e-9))
+
+
+def kept_outline(mask: np.ndarray, spacing, origin=(0.0, 0.0, 0.0), blocks: int = OUTLINE_BLOCKS) -> np.ndarray | None:
+    """Corners of a convex hull around the ``mask``ed voxels (their whole cells), object space; None: none kept.
+
+    What tight framing fits (``Fit``). The kept voxels' box is cut into at most ``blocks`` blocks a side and
+    the hull taken around the blocks that keep any: a few hundred corners at most, never inside a kept voxel,
+    and at most a block (1/``blocks`` of that box) beyond them.
+    """
+    mask = np.asarray(mask, dtype=bool)
+    if not mask.any():
+        return None
+    low = np.array([np.flatnonzero(mask.any(axis=tuple(a for a in range(3) if a != axis))).min() for axis in range(3)])
+    high = np.array([np.flatnonzero(mask.any(axis=tuple(a for a in range(3) if a != axis))).max() for axis in range(3)])
+    size = high - low + 1
+    step = -(-size // blocks)  # voxels a block, per axis
+    cropped = mask[low[0] : high[0] + 1, low[1] : high[1] + 1, low[2] : high[2] + 1]
+    padded = np.zeros(tuple(-(-size // step) * step), dtype=bool)
+    padded[: size[0], : size[1], : size[2]] = cropped
+    counts = padded.shape // step
+    coarse = padded.reshape(counts[0], step[0], counts[1], step[1], counts[2], step[2]).any(axis=(1, 3, 5))
+    corners = _cell_hull(coarse)  # in blocks, from the first block's outer corner
+    cells = np.clip(corners * step + low - 0.5, low - 0.5, high + 0.5)
+    return cells * np.asarray(spacing, dtype=np.float64) + np.asarray(origin, dtype=np.float64)
+
+
+def _cell_hull(mask: np.ndarray) -> np.ndarray:
+    """The vertices of the convex hull of the ``mask``ed cells, in cell units from the grid's outer corner.
+
+    The hull of each column's first and last kept cell holds them all; its vertices, grown by half a cell each
+    way, give the cells' hull.
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    x, y = np.nonzero(mask.any(axis=2))
+    first = np.argmax(mask[x, y, :], axis=1)
+    last = mask.shape[2] - 1 - np.argmax(mask[x, y, ::-1], axis=1)
+    centres = np.concatenate([np.stack([x, y, first], axis=1), np.stack([x, y, last], axis=1)]).astype(np.float64)
+    try:
+        centres = centres[ConvexHull(centres).vertices]
+    except (QhullError, ValueError):  # flat or too few for a hull: their box holds them
+        low, high = centres.min(axis=0), centres.max(axis=0)
+        centres = low + (_CORNERS + 0.5) * (high - low)
+    cells = (centres[:, None, :] + _CORNERS[None, :, :]).reshape(-1, 3)
+    try:
+        cells = cells[ConvexHull(cells).vertices]
+    except (QhullError, ValueError):
+        cells = np.unique(cells, axis=0)
+    return cells + 0.5
 
 
 @dataclass(frozen=True, eq=False)

@@ -36,6 +36,7 @@ from .atoms import AtomPlan, SummedMasses, ViewMasses, plan_atoms
 from .coverage import Coverage, CoverageVoxels, coverage_voxels
 from .errors import ViewselError
 from .formats.common import available_memory as _available_memory
+from .framing import kept_outline
 from .noteworthiness import inverse_noteworthiness, noteworthiness, value_information
 from .options import OPTION_MARK, OptionError
 from .partition import MAX_COVER_REGIONS, Partition, partition_covering, partition_views
@@ -301,6 +302,7 @@ class PreparedRun:
     plan: AtomPlan
     kept_counts: list[int]
     coverage: CoverageVoxels | None = None
+    outline: np.ndarray | None = None  # what any step keeps, as tight framing fits it (``framing.kept_outline``)
 
     def volumes(self, atoms: bool = True) -> Iterator[PreparedVolume]:
         """Each step as the backend takes it; opacity swept per scored voxel (a downsampled voxel is longer).
@@ -338,7 +340,8 @@ def prepare(
     plan = plan_atoms(ever_kept, budget, provider.samples and backend.supports_samples)
     check_js_time(sphere.count, plan.atoms)
     voxels = coverage_voxels(plan, inverse) if len(kept_counts) == 1 else None  # the one step's 1/W
-    return PreparedRun(provider, budget, plan, kept_counts, voxels)
+    outline = kept_outline(ever_kept, first.spacing, first.origin)
+    return PreparedRun(provider, budget, plan, kept_counts, voxels, outline)
 
 
 @dataclass(frozen=True, eq=False)
@@ -503,6 +506,7 @@ def assemble_result(prepared: PreparedRun, sphere: ViewSphere, outcome: Outcome,
         extent=[float(e) for e in first.extent],
         series=outcome.section,
         coverage=outcome.found.coverage,
+        outline=None if prepared.outline is None else prepared.outline.tolist(),
     )
 
 

@@ -190,6 +190,7 @@ class Result:
     refined: list[RefinedView] | None = None  # set by --refine: one per representative
     starting_points: list[StartingPoint] | None = None  # set by --starting-points N
     coverage: CoverageSummary | None = None  # a single volume's (None: a series, or blocks without samples)
+    outline: list[list[float]] | None = None  # hull corners of the kept voxels, object space: what cameras frame
 
     def region_sizes(self) -> list[int]:
         sizes = [0] * len(self.representatives)
@@ -220,6 +221,8 @@ class Result:
         for key in ("refined", "starting_points"):
             if getattr(self, key) is not None:
                 data[key] = _clean([asdict(entry) for entry in getattr(self, key)])
+        if self.outline is not None:
+            data["outline"] = [[round(float(c), 6) for c in corner] for corner in self.outline]
         data["timings"] = _clean(self.timings) if timings else None
         return data
 
@@ -253,6 +256,7 @@ class Result:
             refined=[RefinedView.from_dict(r) for r in data["refined"]] if "refined" in data else None,
             starting_points=_starting_points(data.get("starting_points")),
             coverage=CoverageSummary(**data["coverage"]) if data.get("coverage") else None,
+            outline=data.get("outline"),
         )
 
     @classmethod

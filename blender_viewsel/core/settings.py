@@ -23,6 +23,7 @@ from .noteworthiness import DEFAULT_BINS, DEFAULT_OPACITY_THRESHOLD, IMPORTANCE_
 from .options import OPTION_MARK, Choice, OptionError, Options, choices_of, option
 from .partition import MAX_COVER_REGIONS, REPRESENTATIVES
 from .transfer_function import PRESETS
+from .units import UNIT_CHOICES
 from .view_sphere import BASE_FACES, BASES, DEFAULT_SPHERE
 from .visibility import Eye
 
@@ -319,6 +320,11 @@ class LookOptions(Options):
     """How the volume is shown: colours, lights, world and colour management (``core.looks``); never what is scored."""
 
     look: str = option(DEFAULT_LOOK, "Look", "colours, lights and render settings of the scene", choices=LOOK_CHOICES)
+    unit: str = option(
+        "auto", "Unit", "length unit of the file's spacing, so the scene is at real size in metres: auto (the file's "
+        "own; millimetres where it gives none), m, cm, mm, um, nm",
+        choices=tuple(Choice(u, u) for u in UNIT_CHOICES), panel=False,
+    )  # fmt: skip
 
 
 _PRESET_LABELS = {

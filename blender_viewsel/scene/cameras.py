@@ -39,9 +39,11 @@ def field_of_view(camera_data, scene) -> float:
 
 
 def place_camera(cam_obj, shot: framing.Shot) -> None:
-    cam_obj.location = shot.location
+    """Stand the camera where ``shot`` says, in the world, whatever it is parented to."""
+    from mathutils import Matrix, Quaternion, Vector
+
     cam_obj.rotation_mode = "QUATERNION"
-    cam_obj.rotation_quaternion = shot.rotation
+    cam_obj.matrix_world = Matrix.LocRotScale(Vector(shot.location), Quaternion(shot.rotation), None)
     cam_obj.data.clip_start, cam_obj.data.clip_end = shot.clip_start, shot.clip_end
 
 
@@ -117,11 +119,20 @@ def camera_name(rank: int, entropy: float) -> str:
     return f"View {rank:02d} H {entropy:.3f}"
 
 
+def follow_volume(cam, obj) -> None:
+    """Parent the camera to the volume object (as it stands now), so that moving, turning or scaling the volume
+    takes its cameras along and each keeps its view of it."""
+    if obj is not None:
+        cam.parent = obj
+        cam.matrix_parent_inverse = obj.matrix_world.inverted()
+
+
 def create_cameras(scene, obj, result) -> list[bpy.types.Object]:
     """One camera per representative, best first; replaces the cameras of an earlier run."""
     remove_cameras(scene)
     collection = _collection(scene)
     volume = placed_volume(obj, result)
+    fit = framing.Fit(None if result.outline is None else np.asarray(result.outline), render_aspect(scene))
     cameras = []
     for rank, index in enumerate(result.representatives, 1):
         view = result.views[index]
@@ -129,7 +140,8 @@ def create_cameras(scene, obj, result) -> list[bpy.types.Object]:
         data = bpy.data.cameras.new(name)
         cam = bpy.data.objects.new(name, data)
         collection.objects.link(cam)
-        place_camera(cam, framing.camera_shot(volume, view.direction, field_of_view(data, scene)))
+        follow_volume(cam, obj)
+        place_camera(cam, framing.camera_shot(volume, view.direction, field_of_view(data, scene), fit))
         cam[PROP_RANK] = rank
         cam[PROP_VIEW] = index
         cam[PROP_ENTROPY] = view.entropy

@@ -25,12 +25,13 @@ class SceneInputs:
 
     sources: tuple[str, ...]  # the volume, or a series: its files, or one folder, sequence, 4D or NetCDF file
     reading: ReadingOptions = field(default_factory=ReadingOptions)
-    transfer_function: str = "ramp"  # a ``--tf`` spec: what the material's ramp shows
+    transfer_function: str | None = None  # a ``--tf`` spec for the material's ramp (None: the result's own)
     blend: str | None = None  # save the scene here
     render: str | None = None  # render stills of the cameras into this folder (a contact sheet beside it)
     map: str | None = None  # write the view-sphere map PNG here
     stills: StillsOptions = field(default_factory=StillsOptions)
     look: str = DEFAULT_LOOK  # colours, lights, world and render settings (``core.looks``)
+    unit: str = "auto"  # the length unit of the file's spacing (``core.units``): the scene is in metres
     tour: TourOptions | None = None  # key a tour of the representative views (None: no tour)
     render_tour: str | None = None  # render the tour to this video file, or PNG frames into this FOLDER/
 
@@ -54,7 +55,7 @@ class Built:
 def build_scene(inputs: SceneInputs, result, log=print) -> Built:
     """Import the volume into a fresh scene with its look, the cameras, a tour, the map and stills; save it.
     Returns what it made."""
-    from . import camera_path, cameras, evaluation, looks, sphere_map
+    from . import camera_path, cameras, evaluation, looks, sphere_map, stills
 
     _check(inputs)
     # NOTE: read_homefile, not read_factory_settings: factory settings would also reset the
@@ -70,6 +71,7 @@ def build_scene(inputs: SceneInputs, result, log=print) -> Built:
     built = Built(_import(inputs, result.series is not None, log))
     obj = built.volume
     _fill_material(obj, inputs.transfer_function, result)
+    _real_size(obj, inputs, log)
     evaluation.store_result(scene, obj, result)
     scene.viewsel.look = inputs.look
     built.cameras = cameras.create_cameras(scene, obj, result)
@@ -84,7 +86,9 @@ def build_scene(inputs: SceneInputs, result, log=print) -> Built:
         log(f"keyed {built.path_camera.name} along the path, frames {scene.frame_start}-{scene.frame_end}")
     if inputs.tour is not None:
         built.tour_camera = _tour(scene, obj, result, inputs.tour, log)
-    sphere_map.create_map(scene, obj, result, "entropy")
+    # The saved file renders what the stills did (F12 gives the same picture), its guides out of the cameras' way.
+    stills.set_render_settings(setattr, scene, inputs.stills, log=lambda *_: None)
+    _hide_in_viewport(sphere_map.create_map(scene, obj, result, "entropy"))
     if inputs.map:
         built.map = sphere_map.write_png(result, inputs.map)
         log(f"wrote {inputs.map}")
@@ -99,6 +103,13 @@ def build_scene(inputs: SceneInputs, result, log=print) -> Built:
         built.blend = blend
         log(f"wrote {blend}")
     return built
+
+
+def _hide_in_viewport(guide) -> None:
+    """Hide a guide (the view-sphere map and its markers) in the viewport too: it stands between the cameras and
+    the volume. Its eye in the outliner shows it again."""
+    for obj in (guide, *guide.children):
+        obj.hide_set(True)
 
 
 def _check(inputs: SceneInputs) -> None:
@@ -141,15 +152,36 @@ def _import(inputs: SceneInputs, series: bool, log):
     return obj
 
 
-def _fill_material(obj, spec: str, result) -> None:
-    """The material's ramp from the transfer function, over the value range that was scored."""
+def scored_points(result) -> list[tuple[float, float]]:
+    """The (position, opacity) points of the transfer function ``result`` was scored with."""
+    from ..core.transfer_function import parse_transfer_function
+
+    settings = result.settings
+    if settings.get("tf_points"):
+        return [(float(p), float(a)) for p, a in settings["tf_points"]]
+    return list(parse_transfer_function(settings.get("transfer_function") or "ramp").points)
+
+
+def _fill_material(obj, spec: str | None, result) -> None:
+    """The material's ramp from the transfer function (None: the result's own), over the value range scored."""
     from ..core.transfer_function import parse_transfer_function
     from . import material, volume
 
     ramp, map_range = material.find_nodes(obj)
-    material.fill_ramp(ramp, parse_transfer_function(spec).points)
+    material.fill_ramp(ramp, scored_points(result) if spec is None else parse_transfer_function(spec).points)
     lo, hi = result.settings.get("tf_range") or obj[volume.PROP_RANGE]
     map_range.inputs["From Min"].default_value, map_range.inputs["From Max"].default_value = lo, hi
+
+
+def _real_size(obj, inputs: SceneInputs, log) -> None:
+    """The volume at real size in metres, from its file's unit (said when it was assumed)."""
+    from ..core.units import file_unit
+    from .units import show_at_real_size
+
+    unit = file_unit(inputs.sources[0], inputs.unit)
+    if unit.note(Path(inputs.sources[0]).name):
+        log(f"note: {unit.note(Path(inputs.sources[0]).name)}")
+    show_at_real_size(obj, unit.metres)
 
 
 def _render(scene, inputs: SceneInputs, built: Built, log) -> None:

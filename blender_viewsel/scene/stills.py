@@ -132,27 +132,35 @@ def render_setup(scene, options: StillsOptions, log=print):
         changed.append((struct, name, getattr(struct, name)))
         setattr(struct, name, value)
 
-    engine = engine_id(options.engine)
     render = scene.render
-    width, height = options.size()
     try:
-        for struct, name, value in (
-            (scene, "camera", scene.camera), (render, "filepath", render.filepath), (render, "engine", engine),
-            (render, "resolution_x", width), (render, "resolution_y", height), (render, "resolution_percentage", 100),
-            (render.image_settings, "file_format", "PNG"),
-            (render, "film_transparent", options.background != "look"),
-            (render.image_settings, "color_mode", "RGB" if options.background == "look" else "RGBA"),
-            # NOTE: Cycles spends seconds setting up a volume scene; persistent data does that once, not per camera.
-            (render, "use_persistent_data", True),
-        ):  # fmt: skip
-            change(struct, name, value)
-        _engine_settings(change, scene, engine, options, log)
+        change(scene, "camera", scene.camera)
+        change(render, "filepath", render.filepath)
+        set_render_settings(change, scene, options, log)
         look = getattr(getattr(scene, "viewsel", None), "look", None)
         with looks.lit(scene, _scored_volume_object(scene), look):
             yield change
     finally:
         for struct, name, value in reversed(changed):
             setattr(struct, name, value)
+
+
+def set_render_settings(change, scene, options: StillsOptions, log=print) -> None:
+    """Set the scene to render ``options`` through ``change(struct, name, value)`` (``setattr`` keeps them: the
+    saved .blend renders what the stills did)."""
+    engine = engine_id(options.engine)
+    render = scene.render
+    width, height = options.size()
+    for struct, name, value in (
+        (render, "engine", engine), (render, "resolution_x", width), (render, "resolution_y", height),
+        (render, "resolution_percentage", 100), (render.image_settings, "file_format", "PNG"),
+        (render, "film_transparent", options.background != "look"),
+        (render.image_settings, "color_mode", "RGB" if options.background == "look" else "RGBA"),
+        # NOTE: Cycles spends seconds setting up a volume scene; persistent data does that once, not per camera.
+        (render, "use_persistent_data", True),
+    ):  # fmt: skip
+        change(struct, name, value)
+    _engine_settings(change, scene, engine, options, log)
 
 
 def _engine_settings(change, scene, engine: str, options: StillsOptions, log) -> None:

@@ -27,7 +27,7 @@ GOLDEN = ROOT / "tests" / "golden"
 CASES = json.loads((GOLDEN / "cases.json").read_text())
 
 NUMBERS = 1e-4
-ADDED = {"settings.js_error"}  # keys added since the recording
+ADDED = {"settings.js_error", "outline"}  # keys added since the recording
 JS_NOTE = "the view distances (JS) are within about"
 # Where the recorded JS matrix was approximate: how far what is read from it may move (bits; views).
 APPROXIMATE_JS = {"instability": 1e-2, "likelihood": 2, "atoms": None}
