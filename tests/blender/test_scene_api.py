@@ -110,3 +110,42 @@ def test_the_operators_go_through_the_api(scored, monkeypatch, operator, functio
     monkeypatch.setattr(api, function, lambda *a, **k: calls.append(function) or real(*a, **k))
     assert getattr(bpy.ops.viewsel, operator)() == {"FINISHED"}
     assert calls == [function]
+
+
+def test_the_built_scene_is_the_one_the_stills_render_at_real_size(tmp_path, ball_npy):
+    """The result's own transfer function, the stills' engine and samples kept in the .blend, the volume in metres
+    (millimetres assumed for a .npy), the map hidden in the viewport, cameras riding with the volume and framing
+    what the transfer function keeps."""
+    from bpy_extras.object_utils import world_to_camera_view
+    from mathutils import Vector
+
+    from blender_viewsel import api
+    from blender_viewsel.scene import material
+
+    tf = "0.3:0,0.5:0.4,1:0.9"
+    result = api.evaluate(ball_npy, tf, views="octahedron:1", settings=api.Settings(partitions=3), backend="numpy")
+    stills = api.StillsOptions(resolution=48, samples=3, aspect="4:3", denoise="off")
+    told = []
+    built = api.build_scene(result, ball_npy, blend=tmp_path / "ball.blend", stills=stills, log=told.append)
+    obj, scene = built.volume, bpy.context.scene
+    ramp = np.array(material.ramp_points(material.find_nodes(obj)[0]))
+    assert np.allclose(ramp, [(0.3, 0.0), (0.5, 0.4), (1.0, 0.9)], atol=1e-6)
+    assert tuple(obj.scale) == pytest.approx((1e-3,) * 3) and any("taken as mm" in line for line in told)
+    assert max(obj.dimensions) < 0.03  # a 24-voxel ball of 1 mm voxels (Blender's box pads a voxel)
+    sphere = next(o for o in scene.objects if o.name.startswith("ViewSel View Sphere"))
+    assert sphere.hide_get() and sphere.hide_render and all(m.hide_get() for m in sphere.children)
+    outline = [obj.matrix_world @ Vector(p) for p in result.outline]
+    for camera in built.cameras:
+        seen = np.array([tuple(world_to_camera_view(scene, camera, p)) for p in outline])
+        assert np.all((seen[:, :2] > 0) & (seen[:, :2] < 1)) and np.all(seen[:, 2] > camera.data.clip_start)
+        assert np.max(seen[:, :2].max(axis=0) - seen[:, :2].min(axis=0)) > 0.85  # tight: the sphere gave ~0.6
+        assert camera.parent == obj
+    before = [c.matrix_world.translation.copy() for c in built.cameras]
+    obj.location.x += 0.5
+    bpy.context.view_layer.update()
+    assert all((c.matrix_world.translation - b - Vector((0.5, 0, 0))).length < 1e-6
+               for c, b in zip(built.cameras, before, strict=True))  # fmt: skip
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "ball.blend"))
+    render = bpy.context.scene.render
+    assert (render.engine, bpy.context.scene.cycles.samples) == ("CYCLES", 3)
+    assert (render.resolution_x, render.resolution_y, bpy.context.scene.cycles.use_denoising) == (48, 36, False)

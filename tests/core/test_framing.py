@@ -322,3 +322,48 @@ def test_seen_view_turns_with_the_world():
     assert after.distance == pytest.approx(before.distance)
     assert after.off_centre == pytest.approx(before.off_centre)
     assert after.framing == pytest.approx(before.framing)
+
+
+def _lump(shape=(30, 24, 40)) -> np.ndarray:
+    """An off-centre ellipsoid of kept voxels in a larger grid."""
+    g = np.indices(shape).astype(np.float64)
+    return ((g[0] - 8) / 6) ** 2 + ((g[1] - 15) / 5) ** 2 + ((g[2] - 22) / 12) ** 2 <= 1.0
+
+
+def test_kept_outline_holds_every_kept_cell_and_little_more():
+    from scipy.spatial import Delaunay
+
+    mask, spacing, origin = _lump(), (0.5, 1.0, 1.5), (2.0, -3.0, 1.0)
+    outline = framing.kept_outline(mask, spacing, origin)
+    assert len(outline) <= 400
+    cells = (np.argwhere(mask)[:, None, :] + framing._CORNERS[None]).reshape(-1, 3) * spacing + origin
+    assert np.all(Delaunay(outline).find_simplex(cells, tol=1e-9) >= 0)  # never inside a kept voxel
+    low, high = cells.min(axis=0), cells.max(axis=0)
+    assert np.allclose(outline.min(axis=0), low) and np.allclose(outline.max(axis=0), high)
+    assert framing.kept_outline(np.zeros((4, 4, 4), bool), spacing) is None
+    single = np.zeros((4, 4, 4), bool)
+    single[1, 2, 3] = True
+    assert np.allclose(framing.kept_outline(single, (1, 1, 1)).min(axis=0), (0.5, 1.5, 2.5))
+
+
+@pytest.mark.parametrize("aspect", [16 / 9, 1.0, 0.5])
+@pytest.mark.parametrize("name", sorted(MATRICES))
+def test_a_fitted_shot_frames_the_outline_tight_from_its_own_view(name, aspect):
+    mask = _lump()
+    volume = PlacedVolume.of(np.array([14.5, 11.5, 19.5]), np.array([30.0, 24.0, 40.0]), MATRICES[name])
+    outline = framing.kept_outline(mask, (1.0, 1.0, 1.0))
+    fov = framing.field_of_view(50.0, 36.0, 24.0, "AUTO", aspect)
+    fit = framing.Fit(outline, aspect, 0.05)
+    for direction in ((0.0, 0.0, 1.0), (0.6, -0.48, 0.64), (-1.0, 0.0, 0.0)):
+        shot = framing.camera_shot(volume, direction, fov, fit)
+        axes = framing.rotation_matrix(shot.rotation)
+        assert np.allclose(-axes[:, 2], -volume.direction(direction))  # the line of sight of the view scored
+        local = (volume.points(outline) - shot.location) @ axes
+        depth = -local[:, 2]
+        half = math.tan(0.5 * fov)
+        tan_x, tan_y = (half * aspect, half) if aspect >= 1 else (half, half / aspect)
+        across, up = np.abs(local[:, 0] / depth) / tan_x, np.abs(local[:, 1] / depth) / tan_y
+        assert np.all(depth > shot.clip_start) and np.all(depth < shot.clip_end)
+        assert max(across.max(), up.max()) == pytest.approx(1 / 1.05, rel=1e-6)  # touching the margin
+        sphere = framing.camera_shot(volume, direction, fov)
+        assert shot.distance < sphere.distance  # closer than the bounding sphere's framing
