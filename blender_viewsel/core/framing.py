@@ -240,19 +240,24 @@ class Fit:
 def _fitted(points: np.ndarray, axes: np.ndarray, fov: float, fit: Fit) -> tuple[np.ndarray, float]:
     """(target, distance) of a perspective camera with ``axes`` (its x, y, z columns) showing every point.
 
-    The target centres the points' extent across the picture; the distance is the least at which each
-    point, nearer or farther along the line of sight, stays inside the frame less its margin.
+    The distance is the least at which each point, nearer or farther along the line of sight, stays inside
+    the frame less its margin; the target is moved across the picture until the points' projected extent is
+    centred (a few rounds: perspective draws the near side larger).
     """
     half = math.tan(0.5 * fov)  # the narrower side's; the other is wider by the aspect
-    tan_x, tan_y = (half * fit.aspect, half) if fit.aspect >= 1.0 else (half, half / fit.aspect)
+    tangents = np.array((half * fit.aspect, half) if fit.aspect >= 1.0 else (half, half / fit.aspect))
     base = 0.5 * (points.min(axis=0) + points.max(axis=0))
     local = (points - base) @ axes  # (across, up, toward the camera)
-    middle = 0.5 * (local.min(axis=0) + local.max(axis=0))
-    target = base + axes[:, 0] * middle[0] + axes[:, 1] * middle[1]
-    across, up, depth = local[:, 0] - middle[0], local[:, 1] - middle[1], local[:, 2]
-    room = 1.0 + fit.margin
-    needed = depth + room * np.maximum(np.abs(across) / tan_x, np.abs(up) / tan_y)
-    return target, float(max(needed.max(), depth.max() * 1.01 + 1e-9, 1e-9))
+    depth = local[:, 2]
+    middle = 0.5 * (local[:, :2].min(axis=0) + local[:, :2].max(axis=0))
+    for _ in range(8):
+        lateral = local[:, :2] - middle
+        distance = float(np.max(depth + (1.0 + fit.margin) * np.max(np.abs(lateral) / tangents, axis=1)))
+        seen = lateral / (distance - depth)[:, None]  # the tangent each point is seen at
+        middle = middle + 0.5 * (seen.min(axis=0) + seen.max(axis=0)) * distance
+    lateral = local[:, :2] - middle
+    distance = float(np.max(depth + (1.0 + fit.margin) * np.max(np.abs(lateral) / tangents, axis=1)))
+    return base + axes[:, :2] @ middle, max(distance, float(depth.max()) * 1.01 + 1e-9)
 
 
 def kept_outline(mask: np.ndarray, spacing, origin=(0.0, 0.0, 0.0), blocks: int = OUTLINE_BLOCKS) -> np.ndarray | None:

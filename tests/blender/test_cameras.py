@@ -36,24 +36,24 @@ def _check_aim_and_framing(obj, result):
     centre = Vector(volume.world_centre)
     scene = bpy.context.scene
     bpy.context.view_layer.update()
+    outline = [obj.matrix_world @ Vector(p) for p in result.outline]
     for rank, (cam, index) in enumerate(zip(_cameras(), result.representatives, strict=True), 1):
+        # Looking along the view's line of sight (object space -> world), from the view's side.
         forward = cam.matrix_world.to_3x3() @ Vector((0, 0, -1))
-        to_centre = centre - cam.matrix_world.translation
-        assert math.degrees(forward.angle(to_centre)) < 0.5
-        # Placed along the view's direction (object space -> world).
         direction = Vector(volume.direction(result.views[index].direction))
-        assert math.degrees((-to_centre).angle(direction)) < 0.5
-        # The bounding sphere fills the narrower field of view but for the margin.
+        assert math.degrees(forward.angle(-direction)) < 0.5
+        assert (cam.matrix_world.translation - centre).dot(direction) > 0
         fov = cameras.field_of_view(cam.data, scene)
-        assert to_centre.length * math.sin(fov / 2) == pytest.approx(framing.MARGIN * volume.radius, rel=1e-5)
-        # Blender's own projection puts every corner of the box inside the picture, in front of the camera.
-        for corner in _box_corners(obj, result):
-            x, y, depth = world_to_camera_view(scene, cam, corner)
-            assert 0 < x < 1 and 0 < y < 1 and cam.data.clip_start < depth < cam.data.clip_end
+        # Blender's own projection puts all the kept voxels' outline inside the picture, filling it on one side
+        # but for the margin, in front of the camera.
+        seen = np.array([tuple(world_to_camera_view(scene, cam, p)) for p in outline])
+        assert np.all((seen[:, :2] > 0) & (seen[:, :2] < 1))
+        assert np.all((cam.data.clip_start < seen[:, 2]) & (seen[:, 2] < cam.data.clip_end))
+        assert np.max(seen[:, :2].max(axis=0) - seen[:, :2].min(axis=0)) > 0.85
         # Read back from the camera object, it is the view it was made for.
         seen = framing.seen_view(volume, np.array(cam.matrix_world), fov)
         assert seen.direction == pytest.approx(result.views[index].direction, abs=1e-4)
-        assert seen.framing == pytest.approx(1.0, rel=1e-4) and not seen.inside
+        assert seen.framing > 1.0 and not seen.inside  # nearer than the bounding sphere's framing
         assert cam.name.startswith(f"View {rank:02d} H ")
         assert f"{result.views[index].entropy:.3f}" in cam.name
 

@@ -365,5 +365,7 @@ def test_a_fitted_shot_frames_the_outline_tight_from_its_own_view(name, aspect):
         across, up = np.abs(local[:, 0] / depth) / tan_x, np.abs(local[:, 1] / depth) / tan_y
         assert np.all(depth > shot.clip_start) and np.all(depth < shot.clip_end)
         assert max(across.max(), up.max()) == pytest.approx(1 / 1.05, rel=1e-6)  # touching the margin
+        for seen in (local[:, 0] / depth / tan_x, local[:, 1] / depth / tan_y):
+            assert abs(seen.max() + seen.min()) < 0.02  # centred, perspective and all
         sphere = framing.camera_shot(volume, direction, fov)
         assert shot.distance < sphere.distance  # closer than the bounding sphere's framing
