@@ -298,7 +298,7 @@ def contact_sheet(stills, labels: list[str], columns: int | None = None, inset: 
                   tile_width: int = TILE_WIDTH, title: str | None = None) -> Image.Image:  # fmt: skip
     """Stills side by side in rows of ``columns``, each with its label (lines split at ``\\n``) below it.
 
-    ``inset`` (the view-sphere map, say) takes the next cell, shrunk to fit it; ``title`` a line above them all.
+    ``inset`` (the view-sphere map, say) takes the next cell, shrunk to fit it; ``title`` lines above them all.
     """
     if not len(stills):
         raise ViewselError("no stills to put on a contact sheet")
@@ -311,11 +311,11 @@ def contact_sheet(stills, labels: list[str], columns: int | None = None, inset: 
     strip = lines * round(1.25 * size) + 6
     pad = max(4, w // 60)
     rows = -(-cells // columns)
-    top = 0 if title is None else round(1.6 * size) + pad
+    top = 0 if title is None else (title.count("\n") + 1) * round(1.25 * size) + round(0.35 * size) + pad
     sheet = Image.new("RGB", (columns * (w + pad) + pad, top + rows * (h + strip + pad) + pad), _SHEET_BACKGROUND)
     draw = ImageDraw.Draw(sheet)
     if title is not None:
-        draw.text((pad + 2, pad), title, fill=(255, 255, 255), font=font(size))
+        draw.multiline_text((pad + 2, pad), title, fill=(255, 255, 255), font=font(size), spacing=round(0.25 * size))
     for k, (tile, label) in enumerate(zip(tiles, labels, strict=True)):
         r0, c0 = top + pad + (k // columns) * (h + strip + pad), pad + (k % columns) * (w + pad)
         sheet.paste(tile, (c0, r0))

@@ -192,7 +192,7 @@ def still_label(cam, result=None) -> str:
     if result is None or view is None or not 0 <= view < len(result.views):
         return label
     region = result.views[view].partition
-    label = f"{label}\nregion {region} ({result.region_sizes()[region]} views)"
+    label = f"{label}\nregion {region + 1} ({result.region_sizes()[region]} views)"  # 1-based, as ranks are
     if result.coverage is not None and view in result.representatives:
         label += f", adds {result.coverage.adds(result.representatives.index(view)):.0%}"
     return label
@@ -204,5 +204,15 @@ def write_contact_sheet(stills, path, result=None, sheet_map: bool = False) -> P
     images = [drawing.read_png(p) for p, _ in stills]
     labels = [still_label(cam, result) for _, cam in stills]
     inset = drawing.sphere_map_image(result, 720) if sheet_map and result is not None else None
-    title = None if result is None or result.coverage is None else result.coverage.sentence(len(result.views))
-    return drawing.write_png(path, drawing.contact_sheet(images, labels, inset=inset, title=title))
+    return drawing.write_png(path, drawing.contact_sheet(images, labels, inset=inset, title=sheet_title(result)))
+
+
+def sheet_title(result=None) -> str | None:
+    """The contact sheet's heading: the file and the transfer function scored, and what the cameras cover."""
+    if result is None:
+        return None
+    tf = result.settings.get("transfer_function") or "?"
+    lines = [f"{Path(result.source).name}   transfer function {tf}   {len(result.views)} views"]
+    if result.coverage is not None:
+        lines.append(result.coverage.sentence(len(result.views)))
+    return "\n".join(lines)

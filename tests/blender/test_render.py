@@ -70,9 +70,13 @@ def test_render_stills_and_contact_sheet(scored, tmp_path):
     sheet = _pixels(folder / "contact_sheet.png")
     assert sheet.shape[1] > 3 * 32 and sheet.shape[0] > 18  # three stills and the map, labelled
     cams = cameras.viewpoint_cameras(scene)
-    assert stills.still_label(cams[0], result) == (
-        f"#1  H {cams[0][cameras.PROP_ENTROPY]:.3f} bits\nregion 0 ({result.region_sizes()[0]} views)"
+    assert stills.still_label(cams[0], result) == (  # regions 1-based on the sheet, as ranks are
+        f"#1  H {cams[0][cameras.PROP_ENTROPY]:.3f} bits\nregion 1 ({result.region_sizes()[0]} views), adds "
+        f"{result.coverage.adds(0):.0%}"
     )
+    title = stills.sheet_title(result).splitlines()
+    assert title[0].startswith(f"{Path(result.source).name}   transfer function {result.settings['transfer_function']}")
+    assert title[1] == result.coverage.sentence(len(result.views))
 
 
 @pytest.mark.parametrize("background", ["look", "transparent", "#3366CC"])
