@@ -278,19 +278,22 @@ def sphere_map_image(result: Result, width: int = 720, by: str = "entropy") -> I
 # ----------------------------------------------------------------------------- the contact sheet
 
 TILE_WIDTH = 480  # stills wider than this are shrunk on the sheet (a 1920 px still is one file of its own)
+MIN_TILE_WIDTH = 320  # narrower stills are enlarged, so that their labels are readable beside them
 _SHEET_BACKGROUND = (30, 30, 32)
 
 
 def _tile(still, width: int) -> Image.Image:
-    """A still (float [0, 1] RGB or RGBA array, row 0 at the top) on the sheet's background, at most ``width`` wide."""
+    """A still (float [0, 1] RGB or RGBA array, row 0 at the top) on the sheet's background, at most ``width`` wide
+    and at least ``MIN_TILE_WIDTH``."""
     still = np.asarray(still, dtype=np.float64)
     rgb = still[..., :3]
     if still.shape[-1] == 4:
         alpha = still[..., 3:]
         rgb = rgb * alpha + np.asarray(_SHEET_BACKGROUND) / 255.0 * (1.0 - alpha)
     image = _to_image(rgb)
-    if image.width > width:
-        image = image.resize((width, max(1, round(image.height * width / image.width))), Image.Resampling.LANCZOS)
+    target = min(width, max(image.width, MIN_TILE_WIDTH))
+    if image.width != target:
+        image = image.resize((target, max(1, round(image.height * target / image.width))), Image.Resampling.LANCZOS)
     return image
 
 
@@ -306,7 +309,7 @@ def contact_sheet(stills, labels: list[str], columns: int | None = None, inset: 
     cells = len(tiles) + (inset is not None)
     columns = columns or min(cells, 4)
     w, h = max(t.width for t in tiles), max(t.height for t in tiles)
-    size = 20 if w >= 320 else 10 if w < 192 else 14
+    size = 20 if w >= 420 else 16  # px: readable beside a tile at least MIN_TILE_WIDTH wide
     lines = max(label.count("\n") + 1 for label in labels)
     strip = lines * round(1.25 * size) + 6
     pad = max(4, w // 60)

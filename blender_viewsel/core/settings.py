@@ -249,15 +249,29 @@ DENOISE_CHOICES = (
 )
 
 
+QUALITIES = {"standard": (1280, 32), "full": (1920, 64)}  # (width, samples) of the stills where those are auto
+QUALITY_CHOICES = (
+    Choice("standard", "Standard", "1280 px wide, 32 samples denoised: minutes on a CPU"),
+    Choice("full", "Full", "1920 px wide, 64 samples: about 4 times as long"),
+)
+
+
 @dataclass(frozen=True)
 class StillsOptions(Options):
     """How the stills of the viewpoint cameras (and the tour's frames) are rendered: presentation quality."""
 
-    resolution: int = option(
-        1920, "Width", "still width in pixels (the aspect sets the height)", minimum=8, ui={"max": 16384}
+    quality: str = option(
+        "standard", "Quality", "the stills' width and samples where those are auto", choices=QUALITY_CHOICES
     )
+    resolution: int | None = option(
+        None, "Width", "still width in pixels (the aspect sets the height)", minimum=8, automatic=0,
+        automatic_means="the quality's: 1280, full 1920", ui={"max": 16384},
+    )  # fmt: skip
     aspect: str = option("16:9", "Aspect", "width:height of the stills", choices=ASPECT_CHOICES, open_choices=True)
-    samples: int = option(64, "Samples", "render samples per still", minimum=1, ui={"max": 4096})
+    samples: int | None = option(
+        None, "Samples", "render samples per still", minimum=1, automatic=0,
+        automatic_means="the quality's: 32, full 64", ui={"max": 4096},
+    )  # fmt: skip
     engine: str = option("CYCLES", "Engine", "render engine of the stills", choices=ENGINE_CHOICES)
     denoise: str = option("auto", "Denoise", "denoising of Cycles stills", choices=DENOISE_CHOICES)
     background: str = option(
@@ -265,16 +279,32 @@ class StillsOptions(Options):
         choices=BACKGROUND_CHOICES, open_choices=True,
     )  # fmt: skip
     sheet_map: bool = option(False, "Map on Sheet", "add the view-sphere map to the contact sheet")
+    render_views: str | None = option(
+        None, "Render Views", "render the views of these entropy ranks among all views instead of the regions' "
+        "cameras, to compare: 1,64,128 (1 is the best; 'last' the worst)", automatic="",
+    )  # fmt: skip
 
     def check_values(self) -> None:
         super().check_values()
         self.size()
         self.background_colour()
+        items = [] if self.render_views is None else [i.strip().lower() for i in self.render_views.split(",")]
+        if any(not (item.isdigit() and int(item) >= 1 or item == "last") for item in items):
+            raise OptionError(
+                self.described_option("render_views"),
+                f"{OPTION_MARK} takes ranks from 1 (the best) separated by commas, 'last' the worst: "
+                f"got {self.render_views!r}",
+            )
 
     def size(self) -> tuple[int, int]:
-        """(width, height) in pixels: the width, and the height its aspect gives (at least 8)."""
+        """(width, height) in pixels: the width (the quality's when auto), and the height its aspect gives (>= 8)."""
         width, height = _ratio(self.described_option("aspect"), self.aspect)
-        return self.resolution, max(8, round(self.resolution * height / width))
+        pixels = self.resolution or QUALITIES[self.quality][0]
+        return pixels, max(8, round(pixels * height / width))
+
+    def sample_count(self) -> int:
+        """Render samples per still: the quality's when auto."""
+        return self.samples or QUALITIES[self.quality][1]
 
     def background_colour(self) -> tuple[int, int, int] | None:
         """The backdrop as 8-bit sRGB for ``#RRGGBB``; None for the look's backdrop or a transparent one."""

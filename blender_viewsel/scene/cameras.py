@@ -13,6 +13,9 @@ PROP_RANK = "viewsel_rank"
 PROP_VIEW = "viewsel_view"
 PROP_ENTROPY = "viewsel_entropy"
 PROP_SCENE = "viewsel_scene"  # on a "Viewpoints" collection: the scene it belongs to
+PROP_VIEW_RANK = "viewsel_view_rank"  # on a camera of --render-views: its view's entropy rank among all views
+RANKED = "Ranked Views"
+PROP_RANKED = "viewsel_ranked_of"  # on a "Ranked Views" collection: the scene it belongs to
 _LENS = ("lens", "sensor_width", "sensor_height", "sensor_fit")
 
 
@@ -131,24 +134,49 @@ def create_cameras(scene, obj, result) -> list[bpy.types.Object]:
     """One camera per representative, best first; replaces the cameras of an earlier run."""
     remove_cameras(scene)
     collection = _collection(scene)
-    volume = placed_volume(obj, result)
-    fit = framing.Fit(None if result.outline is None else np.asarray(result.outline), render_aspect(scene))
     cameras = []
     for rank, index in enumerate(result.representatives, 1):
-        view = result.views[index]
-        name = camera_name(rank, view.entropy)
-        data = bpy.data.cameras.new(name)
-        cam = bpy.data.objects.new(name, data)
+        cam = view_camera(scene, obj, result, index, camera_name(rank, result.views[index].entropy))
         collection.objects.link(cam)
-        follow_volume(cam, obj)
-        place_camera(cam, framing.camera_shot(volume, view.direction, field_of_view(data, scene), fit))
         cam[PROP_RANK] = rank
-        cam[PROP_VIEW] = index
-        cam[PROP_ENTROPY] = view.entropy
         cameras.append(cam)
     if cameras and (scene.camera is None or PROP_RANK in scene.camera.keys() or scene.camera.name not in scene.objects):
         scene.camera = cameras[0]
     return cameras
+
+
+def view_camera(scene, obj, result, index: int, name: str) -> bpy.types.Object:
+    """A camera (not linked yet) at view ``index`` of ``result``, framing what it kept, riding with ``obj``."""
+    view = result.views[index]
+    fit = framing.Fit(None if result.outline is None else np.asarray(result.outline), render_aspect(scene))
+    data = bpy.data.cameras.new(name)
+    cam = bpy.data.objects.new(name, data)
+    follow_volume(cam, obj)
+    place_camera(cam, framing.camera_shot(placed_volume(obj, result), view.direction, field_of_view(data, scene), fit))
+    cam[PROP_VIEW] = index
+    cam[PROP_ENTROPY] = view.entropy
+    return cam
+
+
+def create_ranked_cameras(scene, obj, result, spec: str) -> list[bpy.types.Object]:
+    """A camera at each view of entropy rank ``spec`` ("1,64,128", ``core.ranks``) in this scene's "Ranked Views"
+    collection, replacing those it held; in the order given."""
+    from ..core.ranks import views_at_ranks
+
+    picked = views_at_ranks(result, spec)
+    collection = next((c for c in scene.collection.children_recursive if c.get(PROP_RANKED) == scene.name), None)
+    if collection is None:
+        collection = bpy.data.collections.new(RANKED)
+        collection[PROP_RANKED] = scene.name
+        scene.collection.children.link(collection)
+    remove_camera_objects([o for o in collection.objects if PROP_VIEW_RANK in o.keys()])
+    made = []
+    for rank, index in picked:
+        cam = view_camera(scene, obj, result, index, f"Rank {rank:03d} of {len(result.views)}")
+        collection.objects.link(cam)
+        cam[PROP_VIEW_RANK] = rank
+        made.append(cam)
+    return made
 
 
 def viewpoint_cameras(scene) -> list[bpy.types.Object]:

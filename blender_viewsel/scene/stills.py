@@ -73,7 +73,7 @@ def render_stills(scene, folder, options: StillsOptions | None = None, log=print
     """
     options = options or StillsOptions()
     options.check_values()
-    shots = cameras.viewpoint_cameras(scene)
+    shots = _ranked_cameras(scene, options.render_views) if options.render_views else cameras.viewpoint_cameras(scene)
     if not shots:
         raise ViewselError("no viewpoint cameras: run Create Cameras first")
     folder = make_folder(folder)
@@ -82,7 +82,7 @@ def render_stills(scene, folder, options: StillsOptions | None = None, log=print
     with render_setup(scene, options, log) as change, looks.following(scene):
         for cam in shots:
             keep_field_of_view(change, cam, framed_for[cam.name], scene)
-            path = folder / f"view_{cam[cameras.PROP_RANK]:02d}.png"
+            path = folder / still_name(cam)
             scene.camera = cam
             looks.follow(scene, cam)
             scene.render.filepath = str(path)
@@ -94,6 +94,21 @@ def render_stills(scene, folder, options: StillsOptions | None = None, log=print
             written.append((str(path), cam))
             log(f"wrote {path}")
     return written
+
+
+def _ranked_cameras(scene, spec: str) -> list:
+    """The cameras of ``--render-views``, at views of the scene's stored result (``cameras.create_ranked_cameras``)."""
+    from .evaluation import result_object, stored_result
+
+    result = stored_result(scene)
+    return cameras.create_ranked_cameras(scene, result_object(scene), result, spec)
+
+
+def still_name(cam) -> str:
+    """A still's file name: view_NN.png by the region's rank, rank_NNN.png for a view of ``--render-views``."""
+    if cameras.PROP_VIEW_RANK in cam.keys():
+        return f"rank_{cam[cameras.PROP_VIEW_RANK]:03d}.png"
+    return f"view_{cam[cameras.PROP_RANK]:02d}.png"
 
 
 def render_stills_with_sheet(scene, folder, options: StillsOptions | None = None, sheet=None, log=print):
@@ -166,10 +181,10 @@ def set_render_settings(change, scene, options: StillsOptions, log=print) -> Non
 def _engine_settings(change, scene, engine: str, options: StillsOptions, log) -> None:
     """Samples, device and denoising of the engine."""
     if engine != "CYCLES":
-        change(scene.eevee, "taa_render_samples", options.samples)
+        change(scene.eevee, "taa_render_samples", options.sample_count())
         return
     cycles = scene.cycles
-    change(cycles, "samples", options.samples)
+    change(cycles, "samples", options.sample_count())
     preferences = bpy.context.preferences.addons.get("cycles")
     if cycles.device == "GPU" and not (preferences and preferences.preferences.has_active_device()):
         change(cycles, "device", "CPU")  # no GPU set up in the preferences: Cycles would say so per frame
@@ -187,8 +202,12 @@ def _engine_settings(change, scene, engine: str, options: StillsOptions, log) ->
 
 def still_label(cam, result=None) -> str:
     """Rank and entropy of a still's camera; with the result, its region and how many views that holds."""
-    label = f"#{cam[cameras.PROP_RANK]}  H {cam[cameras.PROP_ENTROPY]:.3f} bits"
     view = cam.get(cameras.PROP_VIEW)
+    if cameras.PROP_VIEW_RANK in cam.keys():
+        of = f" of {len(result.views)} views" if result is not None else " by entropy"
+        label = f"view #{cam[cameras.PROP_VIEW_RANK]}{of}  H {cam[cameras.PROP_ENTROPY]:.3f} bits"
+    else:
+        label = f"#{cam[cameras.PROP_RANK]}  H {cam[cameras.PROP_ENTROPY]:.3f} bits"
     if result is None or view is None or not 0 <= view < len(result.views):
         return label
     region = result.views[view].partition

@@ -138,7 +138,8 @@ class VIEWSEL_PT_output(_ViewselPanel, bpy.types.Panel):
         layout.operator("viewsel.save_view_sphere_png", icon="IMAGE_DATA")
         col = layout.column()
         col.use_property_split = True
-        for name in ("engine", "resolution", "aspect", "samples", "denoise", "background", "sheet_map", "stills_dir"):
+        for name in ("engine", "quality", "resolution", "aspect", "samples", "denoise", "background", "sheet_map",
+                     "render_views", "stills_dir"):  # fmt: skip
             col.prop(props, name)
         layout.operator("viewsel.render_stills", icon="RENDER_STILL")
 

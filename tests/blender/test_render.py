@@ -250,3 +250,21 @@ def test_eevee_renders_the_stills_and_the_tour(scored, tmp_path):
     frames = tour.render_tour(scene, str(tmp_path / "frames") + "/", options, log=lambda m: None)
     assert len(list(frames.glob("frame_*.png"))) >= 2
     assert _changed(before, settings_snapshot(scene)) == {}
+
+
+def test_render_views_renders_chosen_ranks_to_compare(scored, tmp_path):
+    from blender_viewsel.core.ranks import entropy_order
+
+    obj, result = scored
+    scene = bpy.context.scene
+    bpy.ops.viewsel.create_cameras()
+    options = StillsOptions(resolution=24, samples=1, aspect="1:1", denoise="off", render_views="1,last")
+    written = stills.render_stills(scene, tmp_path / "stills", options, log=lambda *_: None)
+    count = len(result.views)
+    assert [Path(p).name for p, _ in written] == ["rank_001.png", f"rank_{count:03d}.png"]
+    order = entropy_order(result)
+    assert [cam[cameras.PROP_VIEW] for _, cam in written] == [order[0], order[-1]]
+    assert [cam.name for _, cam in written] == [f"Rank 001 of {count}", f"Rank {count:03d} of {count}"]
+    assert all(cam.users_collection[0].name == cameras.RANKED for _, cam in written)
+    assert stills.still_label(written[1][1], result).startswith(f"view #{count} of {count} views  H ")
+    assert len(cameras.viewpoint_cameras(scene)) == len(result.representatives)  # the regions' cameras stay

@@ -34,10 +34,12 @@ def test_contact_sheet_lays_out_the_stills_and_labels_them():
         still[..., 3] = 1.0
     sheet = drawing.contact_sheet(stills, [f"#{k}  H 1.234 bits" for k in range(1, 6)])
     pixels = np.asarray(sheet)
-    strip = round(1.25 * 10) + 6  # one line of 10 px text
-    assert sheet.mode == "RGB" and sheet.size == (4 * (30 + 4) + 4, 2 * (20 + strip + 4) + 4)
-    assert tuple(pixels[4 + 10, 4 + 34 * 2 + 15]) == (51, 51, 51)  # the third still, 0.2 grey
-    assert pixels[4 + 20 : 4 + 20 + strip, 4 : 4 + 30].max() > 200  # the white label text is there (antialiased)
+    w = drawing.MIN_TILE_WIDTH  # small stills are enlarged, so that their labels stay readable
+    h, pad = round(20 * w / 30), w // 60
+    strip = round(1.25 * 16) + 6  # one line of 16 px text
+    assert sheet.mode == "RGB" and sheet.size == (4 * (w + pad) + pad, 2 * (h + strip + pad) + pad)
+    assert tuple(pixels[pad + h // 2, pad + (w + pad) * 2 + w // 2]) == (51, 51, 51)  # the third still, 0.2 grey
+    assert pixels[pad + h : pad + h + strip, pad : pad + w].max() > 200  # the white label text is there
     with pytest.raises(ViewselError, match="no stills"):
         drawing.contact_sheet([], [])
 

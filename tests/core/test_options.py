@@ -85,7 +85,9 @@ def test_parsed_arguments_become_the_options():
 
 def test_unified_stills_defaults_and_engine_aliases():
     stills = StillsOptions.from_options(_parse())
-    assert (stills.resolution, stills.aspect, stills.samples, stills.engine) == (1920, "16:9", 64, "CYCLES")
+    assert (stills.size(), stills.sample_count(), stills.engine) == ((1280, 720), 32, "CYCLES")  # CPU-suited
+    full = StillsOptions.from_options(_parse("--quality", "full"))
+    assert (full.size(), full.sample_count()) == ((1920, 1080), 64)  # presentation size, one option away
     assert _parse("--engine", "BLENDER_EEVEE_NEXT").engine == "EEVEE"  # the 4.x identifier still works
     assert _parse("--engine", "EEVEE").engine == "EEVEE"
 
