@@ -279,6 +279,10 @@ class StillsOptions(Options):
         choices=BACKGROUND_CHOICES, open_choices=True,
     )  # fmt: skip
     sheet_map: bool = option(False, "Map on Sheet", "add the view-sphere map to the contact sheet")
+    blender_output: bool = option(
+        False, "Blender's Output", "let Blender's own render lines through (held back in the background but for "
+        "its errors)", panel=False,
+    )  # fmt: skip
     render_views: str | None = option(
         None, "Render Views", "render the views of these entropy ranks among all views instead of the regions' "
         "cameras, to compare: 1,64,128 (1 is the best; 'last' the worst)", automatic="",
@@ -301,6 +305,14 @@ class StillsOptions(Options):
         width, height = _ratio(self.described_option("aspect"), self.aspect)
         pixels = self.resolution or QUALITIES[self.quality][0]
         return pixels, max(8, round(pixels * height / width))
+
+    def faster(self) -> str:
+        """Settings that would render these stills faster, as the command line spells them."""
+        width, samples = self.size()[0], self.sample_count()
+        ways = [f"--resolution {max(8, width // 2)}"] if width > 640 else []
+        ways += [f"--samples {max(1, samples // 2)}"] if samples > 8 else []
+        ways += ["--engine CYCLES"] if self.engine == "EEVEE" else []
+        return ", ".join(ways) or "fewer views (--render-views) or a GPU"
 
     def sample_count(self) -> int:
         """Render samples per still: the quality's when auto."""

@@ -17,6 +17,7 @@ import bpy
 from ..core.errors import ViewselError
 from ..core.looks import DEFAULT_LOOK
 from ..core.settings import ReadingOptions, StillsOptions, TourOptions
+from . import render_log
 
 
 @dataclass(frozen=True)
@@ -200,7 +201,8 @@ def _save(path: Path) -> None:
     versions = paths.save_version
     paths.save_version = 0  # the file is saved twice (first to place the .vdb): no .blend1 beside it
     try:
-        result = bpy.ops.wm.save_as_mainfile(filepath=str(path), check_existing=False)
+        with render_log.quietly(python_too=True):  # Blender's "Info: Saved as": the run says "wrote" itself
+            result = bpy.ops.wm.save_as_mainfile(filepath=str(path), check_existing=False)
     except RuntimeError as error:
         raise ViewselError(f"cannot save the .blend ({str(error).strip().splitlines()[-1]})", path) from None
     finally:

@@ -15,7 +15,7 @@ import bpy
 from ..core import drawing
 from ..core.errors import ViewselError
 from ..core.settings import StillsOptions
-from . import cameras, looks
+from . import cameras, looks, render_log
 
 
 def engine_id(name: str) -> str:
@@ -79,14 +79,18 @@ def render_stills(scene, folder, options: StillsOptions | None = None, log=print
     folder = make_folder(folder)
     framed_for = {cam.name: cameras.field_of_view(cam.data, scene) for cam in shots}
     written = []
+    progress = render_log.Progress(len(shots), options.faster(), log)
+    width, height = options.size()
     with render_setup(scene, options, log) as change, looks.following(scene):
-        for cam in shots:
+        for k, cam in enumerate(shots, 1):
             keep_field_of_view(change, cam, framed_for[cam.name], scene)
             path = folder / still_name(cam)
             scene.camera = cam
             looks.follow(scene, cam)
             scene.render.filepath = str(path)
-            bpy.ops.render.render(write_still=True)
+            log(f"rendering {path.name} ({k} of {len(shots)}: {width} x {height}, {options.sample_count()} samples)")
+            with render_log.rendering(progress, path.name, options.blender_output):
+                bpy.ops.render.render(write_still=True)
             if not path.is_file():
                 raise ViewselError("the render wrote no image", path)
             if options.background_colour() is not None:
@@ -175,13 +179,18 @@ def set_render_settings(change, scene, options: StillsOptions, log=print) -> Non
         (render, "use_persistent_data", True),
     ):  # fmt: skip
         change(struct, name, value)
-    _engine_settings(change, scene, engine, options, log)
+    with render_log.quietly(log):  # NOTE: Cycles' settings look for devices: "CUEW initialization failed" without CUDA
+        _engine_settings(change, scene, engine, options, log)
 
 
 def _engine_settings(change, scene, engine: str, options: StillsOptions, log) -> None:
     """Samples, device and denoising of the engine."""
     if engine != "CYCLES":
         change(scene.eevee, "taa_render_samples", options.sample_count())
+        drawn_by = render_log.software_gpu()
+        if drawn_by:
+            log(f"note: EEVEE renders on the GPU and this machine draws in software ({drawn_by}): slower than "
+                "Cycles on the CPU, and blocky; --engine CYCLES renders these stills better here")  # fmt: skip
         return
     cycles = scene.cycles
     change(cycles, "samples", options.sample_count())
