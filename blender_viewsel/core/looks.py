@@ -52,10 +52,15 @@ class Look:
     view_transform: str = "AgX"
     contrast: str = "AgX - Medium High Contrast"  # the view transform's look
     volume_bounces: int = 1  # Cycles: light scattered once more inside the volume fills the shadows
+    # The colour map starts where the opacity reaches this share of its peak (0: wherever it shows at all), so
+    # that a scan's opaque part (bone) spans the whole map and the faint tissue before it takes its first colour.
+    opaque_share: float = 0.0
 
     def ramp_stops(self, points) -> list[tuple[float, tuple[float, float, float]]]:
-        """(position, linear RGB) colour-ramp stops: the colour map spread over the values the opacity shows."""
-        lo, hi = opacity_support(points)
+        """(position, linear RGB) colour-ramp stops: the colour map spread over the values the opacity shows
+        (from where it reaches ``opaque_share`` of its peak)."""
+        peak = max(float(a) for _, a in points)
+        lo, hi = opacity_support(points, max(SUPPORT_THRESHOLD, self.opaque_share * peak))
         table = stops(self.colour_map)
         positions = np.linspace(lo, hi, len(table))
         colours = srgb_to_linear(table)
@@ -85,7 +90,7 @@ LOOKS: dict[str, Look] = {
     for look in (
         Look("bone", "Bone", "Ivory tones, studio key, fill and rim lights: CT and other scans", "bone", _STUDIO,
              glow=0.02, ambient=0.1, ambient_colour=(0.75, 0.82, 1.0), backdrop=(0.05, 0.06, 0.08),
-             anisotropy=0.2),
+             anisotropy=0.2, opaque_share=0.25),
         Look("viridis", "Viridis", "Perceptually even colours, studio lights: measured or simulated fields",
              "viridis", _STUDIO, glow=0.25, ambient=0.1, ambient_colour=(1.0, 1.0, 1.0),
              backdrop=(0.08, 0.08, 0.09)),

@@ -50,6 +50,14 @@ def test_the_colour_map_spreads_over_what_the_opacity_shows(name):
     assert stops[0][1] == pytest.approx(tuple(colour_maps.srgb_to_linear(colour_maps.COLOUR_MAPS["viridis"][0])))
 
 
+def test_the_bone_look_spans_its_colours_over_the_opaque_part():
+    """The README's tooth: faint soft tissue from 0.45, the opaque enamel and dentine from about 0.8."""
+    points = ((0.45, 0.0), (0.55, 0.015), (0.75, 0.03), (0.85, 0.7), (1.0, 0.9))
+    stops = looks.LOOKS["bone"].ramp_stops(points)
+    assert 0.77 < stops[0][0] < 0.8 and stops[-1][0] == pytest.approx(1.0)  # where opacity reaches 0.225
+    assert looks.LOOKS["viridis"].ramp_stops(points)[0][0] < 0.46  # a field's colour map keeps every value shown
+
+
 def test_support_of_a_band_and_of_nothing():
     assert looks.opacity_support(((0.0, 0.0), (0.4, 0.0), (0.5, 1.0), (0.6, 0.0), (1.0, 0.0))) == pytest.approx(
         (0.4, 0.6), abs=2e-3
@@ -58,7 +66,7 @@ def test_support_of_a_band_and_of_nothing():
 
 
 def test_stills_options_size_aspect_and_background():
-    assert StillsOptions().size() == (1920, 1080)  # presentation output by default
+    assert StillsOptions().size() == (1280, 720)  # CPU-suited by default; --quality full gives 1920 x 1080
     assert StillsOptions(resolution=512, aspect="4:3").size() == (512, 384)
     assert StillsOptions(resolution=100, aspect="9:16").size() == (100, 178)
     assert StillsOptions(resolution=8, aspect="4:1").size() == (8, 8)  # never under 8 pixels
