@@ -431,6 +431,7 @@ def build_scene(
     tour: TourOptions | None = None,
     render_tour=None,
     unit: str = "auto",
+    interpolation: str = "linear",
     log: Log = _quiet,
 ):
     """A fresh scene of the file(s) ``result`` scored; returns what it made: a ``Built`` with ``volume`` (the
@@ -438,13 +439,13 @@ def build_scene(
         ``stills``, ``contact_sheet``, ``map``, ``tour_render``, ``blend`` (None or empty when not asked for).
 
         The volume with ``look`` (None: the default) and ``tf`` on its ramp (None: the transfer function ``result``
-        was scored with), a camera per region, the
-        view-sphere map, the series path (a series' result), a ``tour`` (None: none), stills of the cameras
-        into the folder ``render`` with ``contact_sheet.png`` beside that folder, the map as the PNG
-        ``sphere_map``, the tour rendered to ``render_tour`` (a video file, or a folder of frames when it ends
-        in ``/``), all saved to ``blend``. The scene is in metres: ``unit`` is the length unit of the file's spacing
-    ("auto": the file's own, millimetres where it gives none). It replaces the current file, as File > New
-    does: save first.
+    was scored with), a camera per region framing what the transfer function keeps, the view-sphere map, the
+    series path (a series' result), a ``tour`` (None: none), stills of the cameras into the folder ``render``
+    with ``contact_sheet.png`` beside that folder, the map as the PNG ``sphere_map``, the tour rendered to
+    ``render_tour`` (a video file, or a folder of frames when it ends in ``/``), all saved to ``blend`` with the
+    stills' render settings. The scene is in metres: ``unit`` is the length unit of the file's spacing ("auto":
+    the file's own, millimetres where it gives none); ``interpolation`` "cubic" smooths thick slices. It
+    replaces the current file, as File > New does: save first.
     """
     from .scene import headless
 
@@ -453,6 +454,7 @@ def build_scene(
         sources=tuple(str(s) for s in listed), reading=reading, transfer_function=tf,
         blend=_text(blend), render=_text(render), map=_text(sphere_map), stills=stills,
         look=look or headless.DEFAULT_LOOK, tour=tour, render_tour=_text(render_tour), unit=unit,
+        interpolation=interpolation,
     )  # fmt: skip
     _register()
     return headless.build_scene(inputs, result, log)

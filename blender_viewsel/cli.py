@@ -386,6 +386,7 @@ def build_scene(args, result, log) -> None:
             result, args.volume, reading=ReadingOptions.from_options(args), blend=args.blend,
             render=args.render, sphere_map=args.map, stills=StillsOptions.from_options(args),
             look=LookOptions.from_options(args).look, unit=LookOptions.from_options(args).unit,
+            interpolation=LookOptions.from_options(args).interpolation,
             tour=TourOptions.from_options(args) if args.tour or args.render_tour else None,
             render_tour=args.render_tour, log=_stderr(log),
         )  # fmt: skip

@@ -362,6 +362,13 @@ class LookOptions(Options):
     """How the volume is shown: colours, lights, world and colour management (``core.looks``); never what is scored."""
 
     look: str = option(DEFAULT_LOOK, "Look", "colours, lights and render settings of the scene", choices=LOOK_CHOICES)
+    interpolation: str = option(
+        "linear", "Interpolation", "how Cycles reads the voxels between their centres",
+        choices=(Choice("linear", "Linear", "Trilinear: quick; thick slices can show contour rings"),
+                 Choice("cubic", "Cubic", "Tricubic: smooth across thick slices; about as quick as linear on the "
+                        "tooth here (renders took 32-49 s either way at 256 px, 8 samples, on a busy 2-core CPU)")),
+        panel=False,
+    )  # fmt: skip
     unit: str = option(
         "auto", "Unit", "length unit of the file's spacing, so the scene is at real size in metres: auto (the file's "
         "own; millimetres where it gives none), m, cm, mm, um, nm",

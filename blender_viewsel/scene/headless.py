@@ -33,6 +33,7 @@ class SceneInputs:
     stills: StillsOptions = field(default_factory=StillsOptions)
     look: str = DEFAULT_LOOK  # colours, lights, world and render settings (``core.looks``)
     unit: str = "auto"  # the length unit of the file's spacing (``core.units``): the scene is in metres
+    interpolation: str = "linear"  # how Cycles reads between voxel centres: "linear" or "cubic"
     tour: TourOptions | None = None  # key a tour of the representative views (None: no tour)
     render_tour: str | None = None  # render the tour to this video file, or PNG frames into this FOLDER/
 
@@ -72,6 +73,7 @@ def build_scene(inputs: SceneInputs, result, log=print) -> Built:
     built = Built(_import(inputs, result.series is not None, log))
     obj = built.volume
     _fill_material(obj, inputs.transfer_function, result)
+    obj.active_material.cycles.volume_interpolation = inputs.interpolation.upper()
     _real_size(obj, inputs, log)
     evaluation.store_result(scene, obj, result)
     scene.viewsel.look = inputs.look

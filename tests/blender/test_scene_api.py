@@ -126,8 +126,11 @@ def test_the_built_scene_is_the_one_the_stills_render_at_real_size(tmp_path, bal
     result = api.evaluate(ball_npy, tf, views="octahedron:1", settings=api.Settings(partitions=3), backend="numpy")
     stills = api.StillsOptions(resolution=48, samples=3, aspect="4:3", denoise="off")
     told = []
-    built = api.build_scene(result, ball_npy, blend=tmp_path / "ball.blend", stills=stills, log=told.append)
+    built = api.build_scene(
+        result, ball_npy, blend=tmp_path / "ball.blend", stills=stills, interpolation="cubic", log=told.append
+    )
     obj, scene = built.volume, bpy.context.scene
+    assert obj.active_material.cycles.volume_interpolation == "CUBIC"
     ramp = np.array(material.ramp_points(material.find_nodes(obj)[0]))
     assert np.allclose(ramp, [(0.3, 0.0), (0.5, 0.4), (1.0, 0.9)], atol=1e-6)
     assert tuple(obj.scale) == pytest.approx((1e-3,) * 3) and any("taken as mm" in line for line in told)
