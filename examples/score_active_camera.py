@@ -10,12 +10,15 @@ is nothing to score.
 """
 
 import argparse
+import sys
+from pathlib import Path
 
 import bpy
 
 try:  # the extension installed in Blender (Install from Disk puts it in the user_default repository)
     from bl_ext.user_default.blender_viewsel import api
-except ImportError:  # a checkout on PYTHONPATH, with Blender or the bpy module
+except ImportError:  # a checkout, with Blender or the bpy module: the package beside this folder
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
     from blender_viewsel import api
 
 

@@ -19,8 +19,9 @@ SMALL = ["--views", "20", "--width", "32", "--samples", "1", "--backend", "numpy
 
 
 def run_example(name: str, *args, cwd: Path) -> subprocess.CompletedProcess:
-    """The example in its own process, this checkout on PYTHONPATH and this run's private Blender user folder."""
-    env = os.environ | {"PYTHONPATH": str(ROOT)}
+    """The example in its own process from this checkout, with no PYTHONPATH (a checkout runs them as they are),
+    and this run's private Blender user folder."""
+    env = {key: value for key, value in os.environ.items() if key != "PYTHONPATH"}
     command = [sys.executable, str(ROOT / "examples" / name), *map(str, args)]
     return subprocess.run(command, cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
 
@@ -57,7 +58,7 @@ def test_score_active_camera_ranks_the_best_camera_first(batch_made, tmp_path):
     done = run_example("score_active_camera.py", out / "ball.blend", cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     first, rank = done.stdout.strip().splitlines()[-2:]
-    assert " bits " in first and "seen as the samples were, orthographic" in first and "stale" not in first
+    assert first.startswith(f"{first.split()[0]} bits") and "sampled views" in first and "stale" not in first
     assert rank.startswith("rank 1 of 21: ")
     missing = run_example("score_active_camera.py", out / "ball.blend", "--camera", "Nope", cwd=tmp_path)
     assert missing.returncode == 2 and "error: no object 'Nope'" in missing.stderr
