@@ -171,6 +171,14 @@ def _nearest_view_pixels(directions: np.ndarray, colours: np.ndarray, width: int
     return pixels
 
 
+def _borders(regions: np.ndarray) -> np.ndarray:
+    """Pixels (bool, the map's shape) where the region (a number per pixel) changes to the right or below."""
+    edge = np.zeros(regions.shape, dtype=bool)
+    edge[:, :-1] |= regions[:, :-1] != regions[:, 1:]
+    edge[:-1, :] |= regions[:-1, :] != regions[1:, :]
+    return edge
+
+
 def _graticule(image: Image.Image, frame: _MapFrame, scale: float) -> None:
     """Faint meridians every 90 degrees and parallels every 45, and the axes' marks, on the map."""
     overlay = Image.new("RGBA", image.size, (0, 0, 0, 0))
@@ -229,7 +237,7 @@ def _region_legend(draw: ImageDraw.ImageDraw, top: int, width: int, result: Resu
     text = font(_text_size(12, scale))
     box = max(8.0, 12 * scale)
     title = "regions (views):"
-    labels = [f"{k} ({count})" for k, count in enumerate(result.region_sizes())]
+    labels = [f"{k} ({count})" for k, count in enumerate(result.region_sizes(), 1)]  # from 1, as the ranks
     spans = [round(box + 4 + text.getlength(label) + 12 * scale) for label in labels]
     x = max(2, round((width - sum(spans) - text.getlength(title) - 8) / 2))
     draw.text((x, top + box / 2), title, fill=(230, 230, 230), font=text, anchor="lm")
@@ -251,14 +259,25 @@ def sphere_map_image(result: Result, width: int = 720, by: str = "entropy") -> I
     """
     scale = width / 720
     margin = round(14 * scale)
-    frame = _MapFrame(width - 2 * margin, (margin, margin))
-    height = margin + frame.height + round(62 * scale)
+    top = margin + round(26 * scale)  # the title
+    frame = _MapFrame(width - 2 * margin, (margin, top))
+    height = top + frame.height + round(92 * scale) + max(0, 2 * _text_size(12, scale) - round(24 * scale))
     image = Image.new("RGB", (width, height), _MAP_BACKGROUND)
     directions = np.array([v.direction for v in result.views], dtype=np.float64)
     pixels = _nearest_view_pixels(directions, view_colours(result, by), frame.width, frame.height)
+    regions = _nearest_view_pixels(directions, np.array([[v.partition] * 3 for v in result.views], float),
+                                   frame.width, frame.height)[..., 0]  # fmt: skip
+    pixels[_borders(regions)] = 0.08  # the regions' borders, dark
     image.paste(_to_image(pixels), frame.origin)
     _graticule(image, frame, scale)
     draw = ImageDraw.Draw(image)
+    what = "entropy of each view (bits)" if by == "entropy" else "regions of similar views"
+    draw.text((margin, margin), f"View sphere of {Path(result.source).name}: {what}", fill=(240, 240, 240),
+              font=font(_text_size(17, scale)))  # fmt: skip
+    caption = ("A point is a camera's direction from the volume centre (object axes).\n"
+               "Rings: the regions' cameras, by rank. Dark lines: the regions' borders.")  # fmt: skip
+    draw.multiline_text((width / 2, top + frame.height + round(50 * scale)), caption, fill=(200, 200, 200),
+                        font=font(_text_size(12, scale)), anchor="ma", align="center")  # fmt: skip
     for rank, index in enumerate(result.representatives, 1):
         column, row = frame.direction_pixel(directions[index])
         outer = max(4.0, 6.5 * scale)
@@ -267,7 +286,7 @@ def sphere_map_image(result: Result, width: int = 720, by: str = "entropy") -> I
         draw.ellipse((column - outer, row - outer, column + outer, row + outer), outline=(255, 255, 255),
                      width=max(1, round(1.6 * scale)))  # fmt: skip
         _outlined(draw, (column + outer + 2, row + outer), str(rank), _text_size(14, scale), anchor="ls")
-    below = margin + frame.height + round(22 * scale)
+    below = top + frame.height + round(22 * scale)
     if by == "region":
         _region_legend(draw, below, width, result, scale)
     else:

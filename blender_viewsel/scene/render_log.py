@@ -42,11 +42,11 @@ class Progress:
                 return
             done, total = int(sample.group(1)), int(sample.group(2))
             elapsed = now - started
-            if not self.estimated and elapsed > 3.0:
+            left = _REMAINING.search(str(text))
+            if not self.estimated and elapsed > 3.0 and done >= min(2, total):
                 self._estimate(elapsed * total / done)
             if now - said[0] >= PROGRESS_EVERY:
                 said[0] = now
-                left = _REMAINING.search(str(text))
                 self.log(
                     f"  {what}: sample {done}/{total}, {elapsed:.0f} s" + (f", {left.group(1)} left" if left else "")
                 )

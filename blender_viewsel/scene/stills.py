@@ -231,7 +231,9 @@ def write_contact_sheet(stills, path, result=None, sheet_map: bool = False) -> P
     the view-sphere map in the last cell when ``sheet_map`` (and a result) are given."""
     images = [drawing.read_png(p) for p, _ in stills]
     labels = [still_label(cam, result) for _, cam in stills]
-    inset = drawing.sphere_map_image(result, 720) if sheet_map and result is not None else None
+    # Drawn at the tiles' width, not shrunk to it: its text stays readable.
+    tile = min(drawing.TILE_WIDTH, max(drawing.MIN_TILE_WIDTH, max(image.shape[1] for image in images)))
+    inset = drawing.sphere_map_image(result, tile) if sheet_map and result is not None else None
     return drawing.write_png(path, drawing.contact_sheet(images, labels, inset=inset, title=sheet_title(result)))
 
 

@@ -70,7 +70,7 @@ def test_sphere_map_colours_views_and_marks_the_representatives(result):
     inside = {tuple(int(v) for v in p) for p in pixels[60:120:7, 90:270:7].reshape(-1, 3)}
     assert len(regions & inside) >= 2  # regions show as their colours
     assert (pixels == 255).all(axis=2).sum() > 3 * len(result.representatives)  # white rings and ranks
-    legend = pixels[190:, :]
+    legend = pixels[190 + 13 :, :]  # below the map (under its title)
     assert len(regions & {tuple(int(v) for v in p) for p in legend.reshape(-1, 3)}) == 3  # a swatch per region
     by_entropy = np.asarray(drawing.sphere_map_image(result, width=360))
     assert not np.array_equal(by_entropy, pixels)
@@ -78,18 +78,18 @@ def test_sphere_map_colours_views_and_marks_the_representatives(result):
 
 def test_sphere_map_has_a_labelled_colour_bar_and_axis_marks(result):
     pixels = np.asarray(drawing.sphere_map_image(result, width=720)).astype(int)
-    margin = 14
+    margin, top = 14, 14 + 26  # the map starts below its title
     map_height = (720 - 2 * margin) // 2
-    bar_top = margin + map_height + 22
+    bar_top = top + map_height + 22
     row = pixels[bar_top + 6, round(0.3 * 720) + 2 : round(0.9 * 720) - 2]
     viridis = np.rint(drawing.colour_map(np.linspace(0, 1, len(row))) * 255).astype(int)
     assert np.abs(row - viridis).max() <= 3  # the bar runs through the colour map, low to high
     assert pixels[bar_top + 14 : bar_top + 30, round(0.3 * 720) : round(0.9 * 720)].max() > 200  # tick labels
     assert pixels[bar_top : bar_top + 12, 40 : round(0.3 * 720) - 10].max() > 200  # its title
     # The axes' ends are marked: "+X" at the map's centre, "+Z" at its top.
-    centre = (margin + map_height // 2, 360)
+    centre = (top + map_height // 2, 360)
     assert pixels[centre[0] - 16 : centre[0], centre[1] - 12 : centre[1] + 12].min(axis=2).max() > 200
-    assert pixels[margin : margin + 20, 350:372].min(axis=2).max() > 200
+    assert pixels[top : top + 20, 350:372].min(axis=2).max() > 200
 
 
 def test_nice_ticks():
@@ -142,3 +142,15 @@ def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path):
     (tmp_path / "taken").write_text("a file where the folder should be")
     with pytest.raises(ViewselError, match="cannot write PNG"):
         drawing.write_png(tmp_path / "taken" / "picture.png", Image.new("RGB", (3, 2)))
+
+
+def test_the_map_has_a_title_a_caption_and_the_regions_borders(result):
+    image = np.asarray(drawing.sphere_map_image(result, 720, "region")).astype(int)
+    margin = 14
+    title_band = image[margin : margin + 20, margin:360]
+    assert title_band.max() > 200  # the title's white text above the map
+    assert image[-40:, 200:520].max() > 150  # the caption's two lines below the legend
+    dark = np.all(image[40:400, 20:700] < 30, axis=-1)
+    assert dark.sum() > 200  # the borders between the regions (drawn dark over their colours)
+    edges = drawing._borders(np.array([[0, 0, 1], [0, 0, 1], [2, 2, 2]]))
+    assert edges.tolist() == [[False, True, False], [True, True, True], [False, False, False]]
