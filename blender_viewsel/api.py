@@ -124,7 +124,8 @@ def read_volume(path, reading: ReadingOptions = ReadingOptions()) -> VolumeData:
 
 
 def _read_keywords(reading: ReadingOptions) -> dict:
-    return dict(grid=reading.grid, shape=reading.shape, dtype=reading.dtype, nan_as_zero=reading.nan_as_zero)
+    return dict(grid=reading.grid, shape=reading.shape, dtype=reading.dtype, nan_as_zero=reading.nan_as_zero,
+                crop=reading.crop)  # fmt: skip
 
 
 def transfer_function(tf="ramp", tf_range=None):

@@ -23,7 +23,7 @@ from . import formats
 from .errors import ViewselError
 from .formats import ReadOptions, check_file, read_volume, volume_extension
 from .paths import file_status, os_error, user_path
-from .volume import VolumeData
+from .volume import VolumeData, cropped
 
 # The last run of digits in a file name is its frame number (Blender's rule for sequences too).
 _NUMBERED = re.compile(r"^(.*?)(\d+)(\D*)$")
@@ -239,12 +239,13 @@ def read_series(
     shape=None,
     dtype=None,
     nan_as_zero: bool = False,
+    crop: str | None = None,
 ) -> list[VolumeData]:
-    """Read a time series (see ``series_files`` for what ``paths`` may be)."""
+    """Read a time series (see ``series_files`` for what ``paths`` may be); ``crop`` keeps one box of every step."""
     files = series_files(paths)
     options = ReadOptions(grid=grid, shape=shape, dtype=dtype, nan_as_zero=nan_as_zero)
     steps = [volume for step_file in files for volume in step_file.read(options)]
-    return check_steps(steps, files[0].path)
+    return [cropped(step, crop) for step in check_steps(steps, files[0].path)]
 
 
 def check_steps(steps: list[VolumeData], where=None) -> list[VolumeData]:

@@ -219,6 +219,10 @@ class ReadingOptions(Options):
     shape: str | None = option(None, "Raw Shape", "X,Y,Z of a .raw file", automatic="")
     dtype: str | None = option(None, "Raw Type", "element type of a .raw file (uint8, <u2, float32, ...)", automatic="")
     nan_as_zero: bool = option(False, "NaN as Empty", "treat NaN/Inf voxels as empty")
+    crop: str | None = option(
+        None, "Crop", "score and render only this box: X0,X1,Y0,Y1,Z0,Z1 in voxels (the end excluded) or fractions "
+        "of each axis (0.1,0.9,...), e.g. to cut away a scanner's headrest", automatic="",
+    )  # fmt: skip
 
 
 ENGINE_CHOICES = (

@@ -86,3 +86,37 @@ def downsample(volume: VolumeData, max_resolution: int) -> VolumeData:
     return replace(
         volume, data=data.astype(np.float32), spacing=spacing, origin=origin, notes=volume.notes + (note,), empty=empty
     )
+
+
+def crop_bounds(spec: str, shape) -> tuple[slice, slice, slice]:
+    """The index slices of a crop box ``X0,X1,Y0,Y1,Z0,Z1``: each a voxel index (an integer, the end excluded, as
+    in numpy) or a fraction of its axis (written with a decimal point: 0.25, 1.0)."""
+    parts = [p.strip() for p in str(spec).split(",")]
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        values = []
+    if len(values) != 6 or not all(math.isfinite(v) for v in values):
+        raise ViewselError(f"--crop takes X0,X1,Y0,Y1,Z0,Z1 (voxels, or fractions such as 0.25), got {spec!r}")
+    bounds = []
+    for axis, size in enumerate(shape):
+        pair = zip(parts[2 * axis : 2 * axis + 2], values[2 * axis : 2 * axis + 2], strict=True)
+        ends = [round(v * size) if "." in p else int(v) for p, v in pair]
+        start, stop = max(0, ends[0]), min(size, ends[1])
+        if stop <= start:
+            raise ViewselError(f"--crop {spec} leaves nothing of axis {'xyz'[axis]} (0 to {size} voxels)")
+        bounds.append(slice(start, stop))
+    return tuple(bounds)
+
+
+def cropped(volume: VolumeData, spec: str | None) -> VolumeData:
+    """``volume`` cut to the crop box ``spec`` (``crop_bounds``), in the same object space; itself for None."""
+    if not spec:
+        return volume
+    box = crop_bounds(spec, volume.shape)
+    start = np.array([b.start for b in box])
+    origin = tuple(np.asarray(volume.origin) + start * np.asarray(volume.spacing))
+    empty = None if volume.empty is None else volume.empty[box]
+    note = f"cropped to voxels {', '.join(f'{b.start}:{b.stop}' for b in box)} of {'x'.join(map(str, volume.shape))}"
+    return replace(volume, data=np.ascontiguousarray(volume.data[box]), origin=origin, empty=empty,
+                   notes=volume.notes + (note,))  # fmt: skip

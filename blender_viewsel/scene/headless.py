@@ -143,13 +143,19 @@ def _import(inputs: SceneInputs, series: bool, log):
     if series:
         source = inputs.sources if len(inputs.sources) > 1 else inputs.sources[0]
         obj, steps = volume.import_series(
-            context, source, reading.grid, shape=reading.shape, dtype=reading.dtype, nan_as_zero=reading.nan_as_zero
+            context,
+            source,
+            reading.grid,
+            shape=reading.shape,
+            dtype=reading.dtype,
+            nan_as_zero=reading.nan_as_zero,
+            crop=reading.crop,
         )
         log(f"imported {obj.name}, a sequence of {len(steps)} steps ({obj.data.filepath})")
         return obj
     obj = volume.import_volume(
         context, inputs.sources[0], grid=reading.grid, step=reading.step, shape=reading.shape,
-        dtype=reading.dtype, nan_as_zero=reading.nan_as_zero,
+        dtype=reading.dtype, nan_as_zero=reading.nan_as_zero, crop=reading.crop,
     )  # fmt: skip
     log(f"imported {obj.name} ({obj.data.filepath})")
     return obj

@@ -152,3 +152,19 @@ def test_the_built_scene_is_the_one_the_stills_render_at_real_size(tmp_path, bal
     render = bpy.context.scene.render
     assert (render.engine, bpy.context.scene.cycles.samples) == ("CYCLES", 3)
     assert (render.resolution_x, render.resolution_y, bpy.context.scene.cycles.use_denoising) == (48, 36, False)
+
+
+def test_a_crop_box_limits_what_renders_as_what_was_scored(tmp_path, ball_npy):
+    from mathutils import Vector
+
+    from blender_viewsel import api
+    from blender_viewsel.scene import volume
+
+    reading = api.ReadingOptions(crop="12,24,0,24,0,24")  # the ball's +x half
+    result = api.evaluate(ball_npy, views="octahedron:0", settings=api.Settings(partitions=2), reading=reading,
+                          backend="numpy")  # fmt: skip
+    assert result.shape == [12, 24, 24]
+    built = api.build_scene(result, ball_npy, reading=reading)
+    shown = volume.read_object_volume(built.volume)  # the .vdb the volume object renders
+    assert shown.shape == (12, 24, 24) and shown.origin == pytest.approx((12.0, 0.0, 0.0))  # voxels 12..23 of x
+    assert min(Vector(c).x for c in built.volume.bound_box) >= 11.0

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..errors import ViewselError
 from ..paths import os_error
-from ..volume import VolumeData
+from ..volume import VolumeData, cropped
 from . import netcdf, nifti, npy, nrrd, raw, vdb
 from .common import (
     OPTION_MARK,
@@ -94,11 +94,13 @@ def read_volume(
     shape=None,
     dtype=None,
     nan_as_zero: bool = False,
+    crop: str | None = None,
 ) -> VolumeData:
     """Read one volume (or one step of a 4D time series) from ``path``.
 
     ``grid`` picks a VDB grid, ``step`` a frame of a 4D file, ``shape``/``dtype`` describe a .raw file.
     NaN/Inf voxels are an error unless ``nan_as_zero``, which sets them to the lowest finite value.
+    ``crop`` keeps a box of it (``volume.crop_bounds``), in the same object space.
     """
     path = user_path(path)
     check_file(path)
@@ -112,7 +114,7 @@ def read_volume(
     except OSError as error:  # the file went away, or cannot be opened, between the check and the read
         raise os_error(error, path, "cannot read") from None
     data, empty = finish_volume(frame.data, path, nan_as_zero, notes)
-    return VolumeData(
+    whole = VolumeData(
         empty=empty,
         data=data,
         spacing=frame.spacing,
@@ -122,6 +124,10 @@ def read_volume(
         origin=tuple(float(o) for o in frame.origin),
         notes=tuple(notes),
     )
+    try:
+        return cropped(whole, crop)
+    except ViewselError as error:
+        raise ViewselError(error.message, path) from None
 
 
 def time_steps(path) -> int | None:
