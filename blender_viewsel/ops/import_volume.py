@@ -11,7 +11,7 @@ from ..scene.properties import panel_options, with_options
 from .common import reports_errors
 
 
-@with_options(*panel_options(ReadingOptions))  # grid, shape, dtype, nan_as_zero
+@with_options(*panel_options(ReadingOptions))  # grid, shape, dtype, nan_as_zero, crop
 class VIEWSEL_OT_import_volume(bpy.types.Operator, ImportHelper):
     """Import a volume (.vdb kept as is; .npy .nrrd .nii .raw written to a .vdb) with a transfer-function material"""
 
@@ -26,7 +26,8 @@ class VIEWSEL_OT_import_volume(bpy.types.Operator, ImportHelper):
         from .. import api
         from ..scene import material
 
-        reading = api.ReadingOptions(self.grid or None, None, self.shape or None, self.dtype or None, self.nan_as_zero)
+        reading = api.ReadingOptions(self.grid or None, None, self.shape or None, self.dtype or None, self.nan_as_zero,
+                                     self.crop or None)  # fmt: skip
         obj = api.import_volume(self.filepath, reading=reading)
         props = context.scene.viewsel
         material.apply_preset(obj, props.preset, props.preset_parameter)

@@ -48,8 +48,9 @@ def test_the_panel_and_the_command_line_share_their_defaults():
     args = cli.build_parser().parse_args(["evaluate", "v.npy"])
     props = bpy.context.scene.viewsel
     assert Settings.from_options(props, properties=True) == Settings.from_options(args) == Settings()
-    assert StillsOptions.from_options(props) == StillsOptions.from_options(args) == StillsOptions()
-    assert (props.resolution, props.aspect, props.samples, props.engine) == (1920, "16:9", 64, "CYCLES")
+    assert StillsOptions.from_options(props, properties=True) == StillsOptions.from_options(args) == StillsOptions()
+    assert (props.quality, props.resolution, props.samples, props.engine) == ("standard", 0, 0, "CYCLES")  # 0: auto
+    assert StillsOptions.from_options(props, properties=True).size() == (1280, 720)
     props.opacity_threshold, props.likelihood_threshold = 0.3, 0.07  # kept in single precision, read as typed
     assert Settings.from_options(props, properties=True) == Settings(opacity_threshold=0.3, likelihood_threshold=0.07)
     assert SeriesOptions.from_options(bpy.context.scene.viewsel_series, properties=True) == SeriesOptions()
