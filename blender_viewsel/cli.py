@@ -294,6 +294,7 @@ def _evaluate_series(args, sphere, settings, log) -> int:
     ))  # fmt: skip
     if args.plot:
         drawing.write_entropy_plot(result, args.plot)
+        log(f"wrote {args.plot}", file=sys.stderr)
     return _finish(args, result, log, told)
 
 

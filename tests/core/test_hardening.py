@@ -320,6 +320,7 @@ def test_plot_and_json_paths_are_checked_before_the_work(capsys, tmp_path, monke
     code, _, err = evaluate(capsys, tmp_path / "t0.npy", tmp_path / "t1.npy", *FAST, "--plot", plot, "--json", out)
     assert code == 0, err
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and json.loads(out.read_text())["steps"]
+    assert f"wrote {plot}" in err and f"wrote {out}" in err  # every file written is said
 
 
 def test_an_output_folder_that_cannot_be_written_is_refused_first(capsys, volume, tmp_path, monkeypatch):
