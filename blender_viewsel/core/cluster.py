@@ -378,7 +378,7 @@ def evaluate_volume(
         provider = SingleVolume(
             original, tf, settings, None, importance, scored=scored, value_range=facts.value_range
         )  # fmt: skip
-        prepared = PreparedRun(provider, facts.budget, facts.plan, facts.kept_counts, facts.coverage)
+        prepared = PreparedRun(provider, facts.budget, facts.plan, facts.kept_counts, facts.coverage, facts.outline)
         timings = {"prepare": time.perf_counter() - started}
         clock = time.perf_counter()
         groups = view_groups(facts.order, sphere.directions, scored.spacing, GROUPS_PER_THREAD * cluster.task_threads)
@@ -490,7 +490,8 @@ def _prepare_series(work: _Run, provider, sources: list[StepSource]):
         level = [work.submit("union", tasks.union, *level[i : i + FAN_IN]) for i in range(0, len(level), FAN_IN)]
         unions += level
     budget = provider.budget()
-    atoms = work.submit("plan", tasks.plan, job, level[0], budget, provider.samples)
+    grid = provider.scored[0]
+    atoms = work.submit("plan", tasks.plan, job, level[0], budget, provider.samples, grid.spacing, grid.origin)
     # NOTE: only the plan is cancelled if the run stops: cancelling it releases what it needs, whereas the
     # scheduler fails to cancel a task whose dependents no client holds.
     work.pending.difference_update(kept + unions)
@@ -502,7 +503,7 @@ def _prepare_series(work: _Run, provider, sources: list[StepSource]):
     if plan is None:
         raise provider.nothing_to_score()
     check_js_time(job.sphere.count, plan.atoms)
-    return PreparedRun(provider, budget, plan, counts), atoms
+    return PreparedRun(provider, budget, plan, counts, None, planned.outline), atoms
 
 
 def _sweep_series(work: _Run, prepared: PreparedRun, atoms, sources: list[StepSource]):

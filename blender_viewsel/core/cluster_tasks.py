@@ -27,6 +27,7 @@ from ..gpu.base import ViewSummary, VisibilityBackend
 from .atoms import AtomPlan, plan_atoms
 from .coverage import CoverageVoxels
 from .errors import ViewselError
+from .framing import kept_outline
 from .pipeline import PreparedRun, SingleVolume, check_memory, prepare, scored_copy, step_opacity
 from .progress import run
 from .result import Result
@@ -177,6 +178,7 @@ class PreparedFacts:
     kept_counts: list[int]
     order: np.ndarray
     coverage: CoverageVoxels | None = None
+    outline: np.ndarray | None = None  # what tight framing fits (``framing.kept_outline``)
 
 
 # ----------------------------------------------------------------------------- a worker's caches
@@ -349,16 +351,19 @@ class Planned:
 
     atoms: AtomPlan | None
     kept_counts: list[int]
+    outline: np.ndarray | None = None  # what tight framing fits (``framing.kept_outline``)
 
 
 @plain_errors
-def plan(job: Job, kept: KeptVoxels, budget: int, samples: bool) -> Planned:
-    """Plan the atoms as ``pipeline.prepare`` does, on the union of every step's kept voxels."""
+def plan(job: Job, kept: KeptVoxels, budget: int, samples: bool, spacing, origin) -> Planned:
+    """Plan the atoms as ``pipeline.prepare`` does, on the union of every step's kept voxels (on a grid of
+    ``spacing`` and ``origin``, for the outline tight framing fits)."""
     counts = [kept.counts[step] for step in sorted(kept.counts)]
     mask = kept.mask()
     if not mask.any():
         return Planned(None, counts)
-    return Planned(plan_atoms(mask, budget, samples and CACHE.backend(job).supports_samples), counts)
+    atoms = plan_atoms(mask, budget, samples and CACHE.backend(job).supports_samples)
+    return Planned(atoms, counts, kept_outline(mask, spacing, origin))
 
 
 @plain_errors
@@ -393,6 +398,7 @@ def prepare_volume(job: Job, read, read_importance) -> PreparedFacts:
         prepared.kept_counts,
         order,
         prepared.coverage,
+        prepared.outline,
     )
 
 

@@ -6,8 +6,9 @@ material's colour ramp, which takes scene-linear colours (``srgb_to_linear``).
 
 Viridis and magma are Matplotlib's (BIDS colormap, CC0), coolwarm is Kenneth Moreland's diverging map
 (as Matplotlib ships it), each sampled at its published points; bone is this project's own: the warm
-ivory of CT bone presets, tan to white. It stays light on purpose: a colour is also what a lit volume
-scatters (its albedo), and light scattered many times deepens it, so dark stops would render near black.
+ivory of CT bone presets, light ivory to white. It stays light on purpose: a colour is also what a lit volume
+scatters (its albedo), and light scattered many times deepens it: a tan first stop rendered the surface of
+the tooth wood-brown, where the colour map starts (on the opaque part, ``Look.opaque_share``).
 """
 
 from __future__ import annotations
@@ -18,8 +19,8 @@ from .errors import ViewselError
 
 COLOUR_MAPS: dict[str, np.ndarray] = {
     "bone": np.array(
-        [[0.700, 0.520, 0.400], [0.840, 0.720, 0.600], [0.910, 0.840, 0.740], [0.950, 0.910, 0.840],
-         [0.980, 0.960, 0.920], [1.000, 1.000, 0.980]]
+        [[0.880, 0.800, 0.680], [0.930, 0.870, 0.770], [0.960, 0.920, 0.850], [0.980, 0.960, 0.910],
+         [1.000, 0.990, 0.960], [1.000, 1.000, 0.990]]
     ),
     "viridis": np.array(
         [[0.267, 0.005, 0.329], [0.283, 0.141, 0.458], [0.254, 0.265, 0.530], [0.207, 0.372, 0.553],

@@ -212,6 +212,7 @@ class Shot:
     distance: float
     clip_start: float
     clip_end: float
+    shift: tuple[float, float] = (0.0, 0.0)  # the lens shift (Blender's shift_x, shift_y) centring the picture
 
 
 def camera_shot(volume: PlacedVolume, direction, fov: float, fit: Fit | None = None) -> Shot:
@@ -220,9 +221,9 @@ def camera_shot(volume: PlacedVolume, direction, fov: float, fit: Fit | None = N
     world = volume.direction(direction)
     rotation = look_at(world)
     if fit is not None and fit.outline is not None and len(fit.outline):
-        target, distance = _fitted(volume.points(fit.outline), rotation_matrix(rotation), fov, fit)
-        gap = float(np.linalg.norm(target - volume.world_centre))
-        return Shot(target + distance * world, rotation, distance, *clip_planes(distance + gap, volume.radius))
+        distance, shift = _fitted(volume.points(fit.outline) - volume.world_centre, rotation_matrix(rotation), fov, fit)
+        location = volume.world_centre + distance * world
+        return Shot(location, rotation, distance, *clip_planes(distance, volume.radius), shift)
     distance = fit_distance(volume.radius, fov)
     return Shot(volume.world_centre + distance * world, rotation, distance, *clip_planes(distance, volume.radius))
 
@@ -237,27 +238,37 @@ class Fit:
     margin: float = MARGIN - 1.0
 
 
-def _fitted(points: np.ndarray, axes: np.ndarray, fov: float, fit: Fit) -> tuple[np.ndarray, float]:
-    """(target, distance) of a perspective camera with ``axes`` (its x, y, z columns) showing every point.
+def _fitted(points: np.ndarray, axes: np.ndarray, fov: float, fit: Fit) -> tuple[float, tuple[float, float]]:
+    """(distance, lens shift) of a perspective camera with ``axes`` (its x, y, z columns) on the line from the
+    centre (the origin of ``points``) along its z, showing every point.
 
-    The distance is the least at which each point, nearer or farther along the line of sight, stays inside
-    the frame less its margin; the target is moved across the picture until the points' projected extent is
-    centred (a few rounds: perspective draws the near side larger).
+    The camera keeps the view's line of sight and its place on it: the lens shift centres the points' extent,
+    and the distance is the least at which that extent fits the frame less its margin (found by bisection:
+    the extent only shrinks as the camera steps back).
     """
     half = math.tan(0.5 * fov)  # the narrower side's; the other is wider by the aspect
     tangents = np.array((half * fit.aspect, half) if fit.aspect >= 1.0 else (half, half / fit.aspect))
-    base = 0.5 * (points.min(axis=0) + points.max(axis=0))
-    local = (points - base) @ axes  # (across, up, toward the camera)
+    local = points @ axes  # (across, up, toward the camera)
     depth = local[:, 2]
-    middle = 0.5 * (local[:, :2].min(axis=0) + local[:, :2].max(axis=0))
-    for _ in range(8):
-        lateral = local[:, :2] - middle
-        distance = float(np.max(depth + (1.0 + fit.margin) * np.max(np.abs(lateral) / tangents, axis=1)))
-        seen = lateral / (distance - depth)[:, None]  # the tangent each point is seen at
-        middle = middle + 0.5 * (seen.min(axis=0) + seen.max(axis=0)) * distance
-    lateral = local[:, :2] - middle
-    distance = float(np.max(depth + (1.0 + fit.margin) * np.max(np.abs(lateral) / tangents, axis=1)))
-    return base + axes[:, :2] @ middle, max(distance, float(depth.max()) * 1.01 + 1e-9)
+
+    def extent(distance: float) -> tuple[np.ndarray, np.ndarray]:
+        seen = local[:, :2] / (distance - depth)[:, None]  # the tangents each point is seen at
+        low, high = seen.min(axis=0), seen.max(axis=0)
+        return 0.5 * (low + high), 0.5 * (high - low)
+
+    def fits(distance: float) -> bool:
+        return bool(np.all(extent(distance)[1] * (1.0 + fit.margin) <= tangents))
+
+    near = float(depth.max()) + 1e-9 * (1.0 + float(np.abs(local).max()))
+    far = max(2.0 * near, 1e-9)
+    while not fits(far):
+        far *= 2.0
+    for _ in range(60):
+        middle = 0.5 * (near + far)
+        near, far = (near, middle) if fits(middle) else (middle, far)
+    centre = extent(far)[0]
+    # NOTE: Blender's shift is a fraction of the frame's larger side, which spans twice its tangent.
+    return far, tuple(float(c) for c in centre / (2.0 * tangents.max()))
 
 
 def kept_outline(mask: np.ndarray, spacing, origin=(0.0, 0.0, 0.0), blocks: int = OUTLINE_BLOCKS) -> np.ndarray | None:

@@ -47,6 +47,7 @@ def place_camera(cam_obj, shot: framing.Shot) -> None:
 
     cam_obj.rotation_mode = "QUATERNION"
     cam_obj.matrix_world = Matrix.LocRotScale(Vector(shot.location), Quaternion(shot.rotation), None)
+    cam_obj.data.shift_x, cam_obj.data.shift_y = shot.shift
     cam_obj.data.clip_start, cam_obj.data.clip_end = shot.clip_start, shot.clip_end
 
 

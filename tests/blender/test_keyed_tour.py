@@ -47,9 +47,13 @@ def test_the_keys_are_the_plans_and_the_tour_passes_through_every_view(toured):
     shots = {cam[cameras.PROP_VIEW]: cam for cam in cameras.viewpoint_cameras(scene)}
     for stop, view in enumerate(empty["viewsel_views"]):
         for frame in range(plan.arrive[stop], plan.leave[stop] + 1):
-            # Held: exactly where that view's camera stands, looking as it does.
-            np.testing.assert_allclose(_camera_at(scene, camera, frame), np.array(shots[view].matrix_world),
-                                       atol=1e-4)  # fmt: skip
+            # Held: looking as that view's camera does, from its direction (the tour keeps one distance, the
+            # bounding sphere's; a view's camera stands as close as what the transfer function keeps allows).
+            held, shot = _camera_at(scene, camera, frame), np.array(shots[view].matrix_world)
+            np.testing.assert_allclose(held[:3, :3], shot[:3, :3], atol=1e-4)
+            centre = np.array(empty.matrix_world)[:3, 3]
+            along = [(m[:3, 3] - centre) / np.linalg.norm(m[:3, 3] - centre) for m in (held, shot)]
+            np.testing.assert_allclose(along[0], along[1], atol=1e-4)
 
 
 def test_between_the_views_the_camera_eases_along_great_circles_at_one_distance(toured):

@@ -68,7 +68,8 @@ def test_apply_preset_sets_the_look_and_a_second_run_replaces_it(scored):
     assert [round(p, 4) for p, _ in material.ramp_points(ramp)] == [0.0, 0.45, 0.6, 0.75, 1.0]
     colour, _ = material.colour_nodes(obj)
     positions = [e.position for e in colour.color_ramp.elements]
-    assert positions[0] == pytest.approx(0.45, abs=2e-3) and positions[-1] == pytest.approx(0.75, abs=2e-3)
+    # Bone's colours start on the opaque part: where the tent reaches a quarter of its peak (0.45 + 0.15 / 4).
+    assert positions[0] == pytest.approx(0.4875, abs=2e-3) and positions[-1] == pytest.approx(0.7125, abs=2e-3)
 
 
 def test_a_user_world_is_kept_when_a_look_replaces_it(scored):

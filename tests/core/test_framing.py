@@ -358,14 +358,15 @@ def test_a_fitted_shot_frames_the_outline_tight_from_its_own_view(name, aspect):
         shot = framing.camera_shot(volume, direction, fov, fit)
         axes = framing.rotation_matrix(shot.rotation)
         assert np.allclose(-axes[:, 2], -volume.direction(direction))  # the line of sight of the view scored
+        to_camera = shot.location - volume.world_centre
+        assert np.allclose(to_camera / np.linalg.norm(to_camera), volume.direction(direction))  # on its ray
         local = (volume.points(outline) - shot.location) @ axes
         depth = -local[:, 2]
         half = math.tan(0.5 * fov)
-        tan_x, tan_y = (half * aspect, half) if aspect >= 1 else (half, half / aspect)
-        across, up = np.abs(local[:, 0] / depth) / tan_x, np.abs(local[:, 1] / depth) / tan_y
+        tangents = np.array((half * aspect, half) if aspect >= 1 else (half, half / aspect))
+        seen = local[:, :2] / depth[:, None] - 2.0 * tangents.max() * np.array(shot.shift)  # in the shifted frame
         assert np.all(depth > shot.clip_start) and np.all(depth < shot.clip_end)
-        assert max(across.max(), up.max()) == pytest.approx(1 / 1.05, rel=1e-6)  # touching the margin
-        for seen in (local[:, 0] / depth / tan_x, local[:, 1] / depth / tan_y):
-            assert abs(seen.max() + seen.min()) < 0.02  # centred, perspective and all
+        assert np.max(np.abs(seen) / tangents) == pytest.approx(1 / 1.05, rel=1e-6)  # touching the margin
+        assert np.allclose(seen.max(axis=0) + seen.min(axis=0), 0.0, atol=1e-9)  # centred by the lens shift
         sphere = framing.camera_shot(volume, direction, fov)
         assert shot.distance < sphere.distance  # closer than the bounding sphere's framing
