@@ -60,3 +60,16 @@ def test_a_headless_still_keeps_blenders_lines_out_of_the_terminal(scored, tmp_p
     )
     out, err = capfd.readouterr()
     assert "Saved:" in out + err  # asked for: Blender's own lines come through
+
+
+def test_eevee_without_a_gpu_is_warned_with_the_faster_engine(monkeypatch):
+    told = []
+    monkeypatch.setattr(render_log, "software_gpu", lambda: "llvmpipe (LLVM 15.0.6, 256 bits)")
+    with stills.render_setup(bpy.context.scene, StillsOptions(engine="EEVEE", samples=4), told.append):
+        assert bpy.context.scene.eevee.taa_render_samples == 4
+    assert any("EEVEE renders on the GPU" in line and "llvmpipe" in line and "--engine CYCLES" in line
+               for line in told)  # fmt: skip
+    told.clear()
+    with stills.render_setup(bpy.context.scene, StillsOptions(samples=4), told.append):
+        pass
+    assert not any("EEVEE" in line for line in told)  # Cycles: nothing to warn
