@@ -461,7 +461,8 @@ def _plot_axes(image: Image.Image, steps: int, lo: float, hi: float) -> None:
 
 def entropy_plot(result: Result, others: int = 3, size: tuple[int, int] = PLOT_SIZE) -> Image.Image:
     """RGBA image of conditional entropy over time: the best fixed view (blue), up to ``others`` region
-    representatives (grey, green, ...), and the camera path (red, on top), with labelled axes."""
+    representatives (grey, green, ...), and the camera path (red, on top, a dot per step), with labelled axes;
+    a dotted line marks each step where the path switches view, named at its top."""
     lines = _plot_lines(result, others)
     steps = len(lines[0][1])
     width, height = size
@@ -473,9 +474,17 @@ def entropy_plot(result: Result, others: int = 3, size: tuple[int, int] = PLOT_S
     draw = ImageDraw.Draw(image)
     text = font(_TEXT_SIZE)
     xs = (left + np.arange(steps) * (plot_w - 1) / max(steps - 1, 1)).tolist()
+    views = path_views(result)
+    for step in (i for i in range(1, steps) if views[i] != views[i - 1]):  # where the path switches view
+        for y in range(top, top + plot_h, 6):
+            draw.line((xs[step], y, xs[step], min(y + 3, top + plot_h)), fill=_PATH)
+        draw.text((xs[step] + 3, top + 2), f"view {views[step]}", fill=_PATH, font=text, anchor="lt")
     for _, series, colour, line_width in lines:
         y = top + (hi - series) / (hi - lo) * (plot_h - 1)
         draw.line(list(zip(xs, y.tolist(), strict=True)), fill=colour, width=line_width, joint="curve")
+    path_y = top + (hi - lines[-1][1]) / (hi - lo) * (plot_h - 1)
+    for x, y in zip(xs, path_y.tolist(), strict=True):  # a dot per step: the path shows where it runs on another
+        draw.ellipse((x - 3, y - 3, x + 3, y + 3), fill=_PATH)
     x = left
     for label, _, colour, _ in lines:  # the legend along the top
         draw.rectangle((x, 10, x + 14, 18), fill=colour)

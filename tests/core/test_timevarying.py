@@ -192,6 +192,15 @@ def test_plot_png(moving, tmp_path):
     assert image.shape == (drawing.PLOT_SIZE[1], drawing.PLOT_SIZE[0], 4)
     colours = {tuple(c) for c in image.reshape(-1, 4)[::7]}
     assert drawing._PATH in colours and drawing._FIXED in colours
+    views = drawing.path_views(result)
+    switches = [i for i in range(1, len(views)) if views[i] != views[i - 1]]
+    assert switches  # the slab moves: the free path switches view
+    left, right, top, bottom = drawing._MARGIN
+    width, height = drawing.PLOT_SIZE
+    for step in switches:  # a dotted line in the path's colour down the plot at each switch
+        x = round(left + step * (width - left - right - 1) / (len(views) - 1))
+        column = image[top + 20 : height - bottom - 10, x]
+        assert np.sum(np.all(column == drawing._PATH, axis=1)) > 0.3 * len(column)
 
 
 def test_cli_on_a_folder_and_on_netcdf(tmp_path):
