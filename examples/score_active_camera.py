@@ -25,7 +25,9 @@ except ImportError:  # a checkout, with Blender or the bpy module: the package b
 def parse(argv):
     parser = argparse.ArgumentParser(prog="score_active_camera", description=__doc__.split("\n")[0])
     parser.add_argument("blend", nargs="?", help="the .blend to open (none: the one Blender opened)")
-    parser.add_argument("--camera", help="score this camera object instead of the scene's camera")
+    parser.add_argument(
+        "--camera", help="score this camera object instead of the scene's camera ('View 02': that rank's camera)"
+    )
     return parser.parse_args(argv)
 
 
@@ -35,9 +37,11 @@ def main(argv) -> int:
         bpy.ops.wm.open_mainfile(filepath=args.blend)
     camera = None
     if args.camera:
-        camera = bpy.data.objects.get(args.camera)
-        if camera is None:
+        # "View 02" names the rank's camera whatever entropy its full name carries ("View 02 H 17.642").
+        named = [o for o in bpy.data.objects if o.name == args.camera or o.name.startswith(f"{args.camera} H ")]
+        if len(named) != 1:
             raise api.ViewselError(f"no object {args.camera!r} in {bpy.data.filepath or 'this file'}")
+        camera = named[0]
     scored = api.score_camera(camera)
     print(scored.text)
     compared = scored.comparison

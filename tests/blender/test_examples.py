@@ -60,6 +60,8 @@ def test_score_active_camera_ranks_the_best_camera_first(batch_made, tmp_path):
     first, rank = done.stdout.strip().splitlines()[-2:]
     assert first.startswith(f"{first.split()[0]} bits") and "sampled views" in first and "stale" not in first
     assert rank.startswith("rank 1 of 21: ")
+    second = run_example("score_active_camera.py", out / "ball.blend", "--camera", "View 02", cwd=tmp_path)
+    assert second.returncode == 0 and second.stdout.strip().splitlines()[-1].startswith("rank ")  # by its rank
     missing = run_example("score_active_camera.py", out / "ball.blend", "--camera", "Nope", cwd=tmp_path)
     assert missing.returncode == 2 and "error: no object 'Nope'" in missing.stderr
 
