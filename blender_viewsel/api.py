@@ -184,7 +184,7 @@ def read_volume(path, reading: ReadingOptions = ReadingOptions(), max_resolution
 
 def _read_keywords(reading: ReadingOptions) -> dict:
     return dict(grid=reading.grid, shape=reading.shape, dtype=reading.dtype, nan_as_zero=reading.nan_as_zero,
-                channel=reading.channel, level=reading.level)  # fmt: skip
+                channel=reading.channel, level=reading.level, crop=reading.crop)  # fmt: skip
 
 
 def transfer_function(tf="ramp", tf_range=None):
@@ -431,8 +431,10 @@ def evaluate_series(
             run = on_cluster.evaluate_series(connection, where, tf, sphere, settings, series, backend)
             result = drain(run, progress)
     else:
-        options = ReadOptions(**_read_keywords(reading), max_resolution=settings.max_resolution)
-        volumes = steps_of.check_steps(listed) if files is None else steps_of.read_steps(files, options)
+        keywords = _read_keywords(reading)
+        crop = keywords.pop("crop")  # in the full steps' voxels: they are read whole, then cut
+        options = ReadOptions(**keywords, max_resolution=None if crop else settings.max_resolution)
+        volumes = steps_of.check_steps(listed) if files is None else steps_of.read_steps(files, options, crop)
         result = drain(timevarying_evaluate(volumes, tf, sphere, _backend(backend, log), settings, series), progress)
     if found is not None and found.note:
         result.notes.insert(0, found.note)
@@ -522,7 +524,7 @@ def build_scene(
     result: Result,
     sources,
     *,
-    tf: str = "ramp",
+    tf: str | None = None,
     reading: ReadingOptions = ReadingOptions(),
     blend=None,
     render=None,
@@ -531,17 +533,22 @@ def build_scene(
     look: str | None = None,
     tour: TourOptions | None = None,
     render_tour=None,
+    unit: str = "auto",
+    interpolation: str = "linear",
     log: Log = _quiet,
 ):
     """A fresh scene of the file(s) ``result`` scored; returns what it made: a ``Built`` with ``volume`` (the
-    object), ``cameras`` (best first), ``path_camera`` and ``tour_camera`` (or None), and the files written:
-    ``stills``, ``contact_sheet``, ``map``, ``tour_render``, ``blend`` (None or empty when not asked for).
+        object), ``cameras`` (best first), ``path_camera`` and ``tour_camera`` (or None), and the files written:
+        ``stills``, ``contact_sheet``, ``map``, ``tour_render``, ``blend`` (None or empty when not asked for).
 
-    The volume with ``look`` (None: the default) and ``tf`` on its ramp, a camera per region, the
-    view-sphere map, the series path (a series' result), a ``tour`` (None: none), stills of the cameras
-    into the folder ``render`` with ``contact_sheet.png`` beside that folder, the map as the PNG
-    ``sphere_map``, the tour rendered to ``render_tour`` (a video file, or a folder of frames when it ends
-    in ``/``), all saved to ``blend``. It replaces the current file, as File > New does: save first.
+        The volume with ``look`` (None: the default) and ``tf`` on its ramp (None: the transfer function ``result``
+    was scored with), a camera per region framing what the transfer function keeps, the view-sphere map, the
+    series path (a series' result), a ``tour`` (None: none), stills of the cameras into the folder ``render``
+    with ``contact_sheet.png`` beside that folder, the map as the PNG ``sphere_map``, the tour rendered to
+    ``render_tour`` (a video file, or a folder of frames when it ends in ``/``), all saved to ``blend`` with the
+    stills' render settings. The scene is in metres: ``unit`` is the length unit of the file's spacing ("auto":
+    the file's own, millimetres where it gives none); ``interpolation`` "cubic" smooths thick slices. It
+    replaces the current file, as File > New does: save first.
     """
     from .scene import headless
 
@@ -549,7 +556,8 @@ def build_scene(
     inputs = headless.SceneInputs(
         sources=tuple(str(s) for s in listed), reading=reading, transfer_function=tf,
         blend=_text(blend), render=_text(render), map=_text(sphere_map), stills=stills,
-        look=look or headless.DEFAULT_LOOK, tour=tour, render_tour=_text(render_tour),
+        look=look or headless.DEFAULT_LOOK, tour=tour, render_tour=_text(render_tour), unit=unit,
+        interpolation=interpolation,
     )  # fmt: skip
     _register()
     return headless.build_scene(inputs, result, log)

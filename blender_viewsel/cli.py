@@ -243,6 +243,7 @@ def evaluate_command(args, log=print) -> int:
         ))  # fmt: skip
         if args.plot:
             drawing.write_entropy_plot(result, args.plot)
+            log(f"wrote {args.plot}", file=sys.stderr)
     else:
         result = _progress(args, lambda progress: api.evaluate(
             sources.paths[0], args.tf, importance=args.importance, progress=progress, **common
@@ -344,6 +345,7 @@ def evaluate_object_command(args, log=print) -> int:
         from .core import drawing
 
         drawing.write_entropy_plot(result, args.plot)
+        log(f"wrote {args.plot}", file=sys.stderr)
     return _finish(args, result, log, scene=lambda: _object_scene(args, obj, result, log))
 
 
@@ -438,9 +440,10 @@ def build_scene(args, result, log) -> None:
 
     with registered():
         api.build_scene(
-            result, args.volume, tf=args.tf, reading=ReadingOptions.from_options(args), blend=args.blend,
+            result, args.volume, reading=ReadingOptions.from_options(args), blend=args.blend,
             render=args.render, sphere_map=args.map, stills=StillsOptions.from_options(args),
-            look=LookOptions.from_options(args).look,
+            look=LookOptions.from_options(args).look, unit=LookOptions.from_options(args).unit,
+            interpolation=LookOptions.from_options(args).interpolation,
             tour=TourOptions.from_options(args) if args.tour or args.render_tour else None,
             render_tour=args.render_tour, log=_stderr(log),
         )  # fmt: skip

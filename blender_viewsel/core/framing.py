@@ -19,6 +19,7 @@ import numpy as np
 
 from .errors import ViewselError
 
+OUTLINE_BLOCKS = 24  # blocks a side of the kept voxels' box the framing outline is drawn on
 MARGIN = 1.05  # the bounding sphere fills 1 / MARGIN of the narrower field of view
 SENSOR_FITS = ("AUTO", "HORIZONTAL", "VERTICAL")
 # A new Blender camera's lens: what Create Cameras frames with by default (``field_of_view``'s keywords).
@@ -64,6 +65,11 @@ class PlacedVolume:
     def point(self, direction, distance: float) -> np.ndarray:
         """World point(s) at ``distance`` from the centre toward object-space direction(s)."""
         return self.world_centre + distance * self.direction(direction)
+
+    def points(self, local) -> np.ndarray:
+        """Object-space points (N, 3) in the world."""
+        local = np.asarray(local, dtype=np.float64)
+        return local @ self.matrix[:3, :3].T + self.matrix[:3, 3]
 
     def object_direction(self, world_vector) -> np.ndarray:
         """A world vector as a unit object-space direction (the inverse of ``direction``)."""
@@ -208,13 +214,112 @@ class Shot:
     distance: float
     clip_start: float
     clip_end: float
+    shift: tuple[float, float] = (0.0, 0.0)  # the lens shift (Blender's shift_x, shift_y) centring the picture
 
 
-def camera_shot(volume: PlacedVolume, direction, fov: float) -> Shot:
-    """The camera for object-space view ``direction``: looking at the volume's centre, its sphere fitting ``fov``."""
-    distance = fit_distance(volume.radius, fov)
+def camera_shot(volume: PlacedVolume, direction, fov: float, fit: Fit | None = None) -> Shot:
+    """The camera for object-space view ``direction``: looking at the volume's centre, its sphere fitting ``fov``;
+    with ``fit``, looking along the same line of sight at what the transfer function keeps, framed tight."""
     world = volume.direction(direction)
-    return Shot(volume.world_centre + distance * world, look_at(world), distance, *clip_planes(distance, volume.radius))
+    rotation = look_at(world)
+    if fit is not None and fit.outline is not None and len(fit.outline):
+        distance, shift = _fitted(volume.points(fit.outline) - volume.world_centre, rotation_matrix(rotation), fov, fit)
+        location = volume.world_centre + distance * world
+        return Shot(location, rotation, distance, *clip_planes(distance, volume.radius), shift)
+    distance = fit_distance(volume.radius, fov)
+    return Shot(volume.world_centre + distance * world, rotation, distance, *clip_planes(distance, volume.radius))
+
+
+@dataclass(frozen=True)
+class Fit:
+    """Tight framing: the outline of what the transfer function keeps (object space, ``kept_outline``), the
+    picture's width over height, and the share of the frame left free around the outline on its tighter side."""
+
+    outline: np.ndarray | None
+    aspect: float = 16 / 9
+    margin: float = MARGIN - 1.0
+
+
+def _fitted(points: np.ndarray, axes: np.ndarray, fov: float, fit: Fit) -> tuple[float, tuple[float, float]]:
+    """(distance, lens shift) of a perspective camera with ``axes`` (its x, y, z columns) on the line from the
+    centre (the origin of ``points``) along its z, showing every point.
+
+    The camera keeps the view's line of sight and its place on it: the lens shift centres the points' extent,
+    and the distance is the least at which that extent fits the frame less its margin (found by bisection:
+    the extent only shrinks as the camera steps back).
+    """
+    half = math.tan(0.5 * fov)  # the narrower side's; the other is wider by the aspect
+    tangents = np.array((half * fit.aspect, half) if fit.aspect >= 1.0 else (half, half / fit.aspect))
+    local = points @ axes  # (across, up, toward the camera)
+    depth = local[:, 2]
+
+    def extent(distance: float) -> tuple[np.ndarray, np.ndarray]:
+        seen = local[:, :2] / (distance - depth)[:, None]  # the tangents each point is seen at
+        low, high = seen.min(axis=0), seen.max(axis=0)
+        return 0.5 * (low + high), 0.5 * (high - low)
+
+    def fits(distance: float) -> bool:
+        return bool(np.all(extent(distance)[1] * (1.0 + fit.margin) <= tangents))
+
+    near = float(depth.max()) + 1e-9 * (1.0 + float(np.abs(local).max()))
+    far = max(2.0 * near, 1e-9)
+    while not fits(far):
+        far *= 2.0
+    for _ in range(60):
+        middle = 0.5 * (near + far)
+        near, far = (near, middle) if fits(middle) else (middle, far)
+    centre = extent(far)[0]
+    # NOTE: Blender's shift is a fraction of the frame's larger side, which spans twice its tangent.
+    return far, tuple(float(c) for c in centre / (2.0 * tangents.max()))
+
+
+def kept_outline(mask: np.ndarray, spacing, origin=(0.0, 0.0, 0.0), blocks: int = OUTLINE_BLOCKS) -> np.ndarray | None:
+    """Corners of a convex hull around the ``mask``ed voxels (their whole cells), object space; None: none kept.
+
+    What tight framing fits (``Fit``). The kept voxels' box is cut into at most ``blocks`` blocks a side and
+    the hull taken around the blocks that keep any: a few hundred corners at most, never inside a kept voxel,
+    and at most a block (1/``blocks`` of that box) beyond them.
+    """
+    mask = np.asarray(mask, dtype=bool)
+    if not mask.any():
+        return None
+    low = np.array([np.flatnonzero(mask.any(axis=tuple(a for a in range(3) if a != axis))).min() for axis in range(3)])
+    high = np.array([np.flatnonzero(mask.any(axis=tuple(a for a in range(3) if a != axis))).max() for axis in range(3)])
+    size = high - low + 1
+    step = -(-size // blocks)  # voxels a block, per axis
+    cropped = mask[low[0] : high[0] + 1, low[1] : high[1] + 1, low[2] : high[2] + 1]
+    padded = np.zeros(tuple(-(-size // step) * step), dtype=bool)
+    padded[: size[0], : size[1], : size[2]] = cropped
+    counts = padded.shape // step
+    coarse = padded.reshape(counts[0], step[0], counts[1], step[1], counts[2], step[2]).any(axis=(1, 3, 5))
+    corners = _cell_hull(coarse)  # in blocks, from the first block's outer corner
+    cells = np.clip(corners * step + low - 0.5, low - 0.5, high + 0.5)
+    return cells * np.asarray(spacing, dtype=np.float64) + np.asarray(origin, dtype=np.float64)
+
+
+def _cell_hull(mask: np.ndarray) -> np.ndarray:
+    """The vertices of the convex hull of the ``mask``ed cells, in cell units from the grid's outer corner.
+
+    The hull of each column's first and last kept cell holds them all; its vertices, grown by half a cell each
+    way, give the cells' hull.
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    x, y = np.nonzero(mask.any(axis=2))
+    first = np.argmax(mask[x, y, :], axis=1)
+    last = mask.shape[2] - 1 - np.argmax(mask[x, y, ::-1], axis=1)
+    centres = np.concatenate([np.stack([x, y, first], axis=1), np.stack([x, y, last], axis=1)]).astype(np.float64)
+    try:
+        centres = centres[ConvexHull(centres).vertices]
+    except (QhullError, ValueError):  # flat or too few for a hull: their box holds them
+        low, high = centres.min(axis=0), centres.max(axis=0)
+        centres = low + (_CORNERS + 0.5) * (high - low)
+    cells = (centres[:, None, :] + _CORNERS[None, :, :]).reshape(-1, 3)
+    try:
+        cells = cells[ConvexHull(cells).vertices]
+    except (QhullError, ValueError):
+        cells = np.unique(cells, axis=0)
+    return cells + 0.5
 
 
 @dataclass(frozen=True, eq=False)

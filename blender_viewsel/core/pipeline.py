@@ -228,6 +228,7 @@ def assemble_result(prepared: PreparedRun, sphere: ViewSphere, outcome: Outcome,
         extent=[float(e) for e in first.extent],
         series=outcome.section,
         coverage=outcome.found.coverage,
+        outline=None if prepared.outline is None else prepared.outline.tolist(),
     )
 
 

@@ -21,6 +21,7 @@ from .backend import VisibilityBackend, VolumeFields
 from .coverage import MAX_COVERAGE_VOXELS, CoverageVoxels, coverage_voxels
 from .errors import ViewselError
 from .formats.common import available_memory as _available_memory
+from .framing import kept_outline
 from .noteworthiness import inverse_noteworthiness, noteworthiness, value_information
 from .options import OPTION_MARK, OptionError
 from .progress import Progress
@@ -283,6 +284,7 @@ class PreparedRun:
     plan: AtomPlan
     kept_counts: list[int]
     coverage: CoverageVoxels | None = None
+    outline: np.ndarray | None = None  # what any step keeps, as tight framing fits it (``framing.kept_outline``)
 
     def volumes(self, atoms: bool = True) -> Iterator[PreparedVolume]:
         """Each step as the backend takes it; opacity swept per scored voxel (a downsampled voxel is longer).
@@ -320,7 +322,8 @@ def prepare(
     plan = plan_atoms(ever_kept, budget, provider.samples and backend.supports_samples)
     check_js_time(sphere.count, plan.atoms)
     voxels = coverage_voxels(plan, inverse) if len(kept_counts) == 1 else None  # the one step's 1/W
-    return PreparedRun(provider, budget, plan, kept_counts, voxels)
+    outline = kept_outline(ever_kept, first.spacing, first.origin)
+    return PreparedRun(provider, budget, plan, kept_counts, voxels, outline)
 
 
 def volume_radius(volume: VolumeData) -> float:

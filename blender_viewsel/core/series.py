@@ -25,7 +25,7 @@ from . import formats
 from .errors import ViewselError
 from .formats import ReadOptions, read_volume, volume_extension
 from .paths import file_status, os_error, user_path
-from .volume import VolumeData
+from .volume import VolumeData, cropped
 
 # The last run of digits in a file name is its frame number (Blender's rule for sequences too).
 _NUMBERED = re.compile(r"^(.*?)(\d+)(\D*)$")
@@ -245,17 +245,19 @@ def read_series(
     channel: int | None = None,
     level: int | None = None,
     max_resolution: int | None = None,
+    crop: str | None = None,
 ) -> list[VolumeData]:
     """Read a time series (see ``series_files`` for what ``paths`` may be); ``max_resolution``: each step's copy
-    downsampled as it is read, where its format can (``formats.read_volume``)."""
-    options = ReadOptions(grid, shape, dtype, nan_as_zero, channel, level, max_resolution)
-    return read_steps(series_files(paths), options)
+    downsampled as it is read, where its format can (``formats.read_volume``); ``crop`` keeps one box of every
+    step (in the full steps' voxels: read whole, then cut)."""
+    options = ReadOptions(grid, shape, dtype, nan_as_zero, channel, level, None if crop else max_resolution)
+    return read_steps(series_files(paths), options, crop)
 
 
-def read_steps(files: list[StepFile], options: ReadOptions) -> list[VolumeData]:
-    """The steps ``files`` (from ``series_files``) hold, read and checked (``check_steps``)."""
+def read_steps(files: list[StepFile], options: ReadOptions, crop: str | None = None) -> list[VolumeData]:
+    """The steps ``files`` (from ``series_files``) hold, read and checked (``check_steps``), each cut to ``crop``."""
     steps = [volume for step_file in files for volume in step_file.read(options)]
-    return check_steps(steps, files[0].path)
+    return [cropped(step, crop) for step in check_steps(steps, files[0].path)]
 
 
 def check_steps(steps: list[VolumeData], where=None) -> list[VolumeData]:

@@ -26,7 +26,7 @@ def object_transfer_function(obj, volumes=None, override: str = "", override_ran
 
     if override.strip():
         return parse_transfer_function(override, parse_value_range(override_range.strip() or None))
-    if material.is_own(obj) and volume.has_unit_scale(obj):
+    if material.is_own(obj) and volume.scaled_as_made(obj):
         return material.transfer_function(obj)
     volumes = volumes or [volume.read_object_volume(obj)]
     lo, hi = min(float(v.data.min()) for v in volumes), max(float(v.data.max()) for v in volumes)

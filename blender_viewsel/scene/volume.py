@@ -419,8 +419,13 @@ def world_scale(obj) -> np.ndarray:
     return np.linalg.norm(np.array(obj.matrix_world)[:3, :3], axis=0)
 
 
-def has_unit_scale(obj) -> bool:
-    return bool(np.allclose(world_scale(obj), 1.0, rtol=0.0, atol=1e-6))
+def scaled_as_made(obj) -> bool:
+    """Whether ``obj`` is at the scale the add-on gave it: 1, or the real size it set with its material's density
+    made up for (``units.show_at_real_size``): its voxels are then as opaque as its ramp says."""
+    from .units import PROP_METRES
+
+    made = float(obj.get(PROP_METRES, 1.0))
+    return bool(np.allclose(world_scale(obj), made, rtol=1e-6, atol=1e-9))
 
 
 FRAME_SETTING = "object_frame"  # in a Result's settings: its frame's axes in object space (absent: object space)

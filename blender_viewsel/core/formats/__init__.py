@@ -26,7 +26,7 @@ import numpy as np
 from .. import chunked
 from ..errors import ViewselError
 from ..paths import file_status, os_error
-from ..volume import FullSize, VolumeData, downsampled
+from ..volume import FullSize, VolumeData, cropped, downsampled
 from . import netcdf, nifti, npy, nrrd, ome_zarr, raw, tiff, vdb
 from .common import (
     OPTION_MARK,
@@ -166,6 +166,7 @@ def read_volume(
     level: int | None = None,
     max_resolution: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    crop: str | None = None,
 ) -> VolumeData:
     """Read one volume (or one step of a 4D time series) from ``path``: a file, or a folder store (OME-Zarr, slices).
 
@@ -174,13 +175,15 @@ def read_volume(
     in chunks gives its copy downsampled to that longest axis as it reads (``chunked.block_mean``), never
     holding the full volume; its ``full`` says what it stands for; ``progress(done, total)`` is told per box.
     NaN/Inf voxels are an error unless ``nan_as_zero``, which sets them to the lowest finite value.
+    ``crop`` keeps a box of it (``volume.crop_bounds``), in the same object space (read whole, then cut).
     """
     path = user_path(path)
     if step is not None and (not isinstance(step, (int, np.integer)) or isinstance(step, bool) or step < 0):
         raise option_error("step", f"{OPTION_MARK} must be a non-negative integer, got {step!r}", path)
     fmt = _volume_format(path)
     notes: list[str] = []
-    options = ReadOptions(grid, shape, dtype, nan_as_zero, channel, level, max_resolution)
+    # NOTE: a crop box is in the full volume's voxels: a cropped volume is read whole, then downsampled.
+    options = ReadOptions(grid, shape, dtype, nan_as_zero, channel, level, None if crop else max_resolution)
     try:
         with library_messages(notes, fmt.library):
             frame = fmt.read(path, step, options, notes)
@@ -205,7 +208,10 @@ def read_volume(
         notes=tuple(notes),
     )
     if full is None:
-        return volume
+        try:
+            return cropped(volume, crop)
+        except ViewselError as error:
+            raise ViewselError(error.message, path) from None
     copy = downsampled(volume, data, empty, " (a block mean, read chunk by chunk)")
     return copy.with_data(copy.data, full=full)
 
