@@ -29,9 +29,14 @@ def register() -> None:
 
 def unregister() -> None:
     global _cli_command
+    import sys
+
     import bpy
 
     if _cli_command is not None:
         bpy.utils.unregister_cli_command(_cli_command)
         _cli_command = None
     addon.unregister()
+    kernels = sys.modules.get(f"{__name__}.gpu.numpy_backend")  # only where a run loaded them
+    if kernels is not None:
+        kernels.finish_loading_kernels()

@@ -494,6 +494,15 @@ _LOADING: list[Future] = []
 _LOADING_LOCK = threading.Lock()
 
 
+def finish_loading_kernels() -> None:
+    """Wait for the kernels loading on their own thread, if they are: they write their cache into the
+    extension's user folder, which an uninstall removes once the add-on is unregistered."""
+    with _LOADING_LOCK:
+        loading = list(_LOADING)
+    for future in loading:
+        future.result()
+
+
 def load_kernels_in_background() -> Future:
     """Start loading the compiled kernels (numba, and each kernel from its cache) on a thread of their own, once
     a process; the future is done when they are loaded (or are not to be had). The first score after a
