@@ -398,7 +398,9 @@ def addon_registered():
     Inside Blender with the add-on enabled it is registered already and stays so; from plain Python it is
     registered here and unregistered afterwards.
     """
-    import bpy
+    from .core.cancel import import_bpy
+
+    bpy = import_bpy()  # Ctrl-C during it would crash the process
 
     from . import register, unregister
 

@@ -14,6 +14,7 @@ import contextlib
 import errno
 import os
 import stat
+import sys
 import uuid
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -104,14 +105,89 @@ def _same_file(a: Path, b: Path) -> bool:
         return os.path.abspath(a) == os.path.abspath(b)
 
 
+_WRITTEN_STRAIGHT = (
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISFIFO, "a FIFO (named pipe)"),
+)
+_REFUSED = (
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISSOCK, "a socket"),
+)
+# The shell's names for the process's own descriptors: written into that descriptor, as ``> /dev/stdout`` would.
+_DESCRIPTORS = {"/dev/stdin": 0, "/dev/stdout": 1, "/dev/stderr": 2}
+
+
+def _descriptor(path: Path) -> int | None:
+    """The descriptor that ``/dev/stdout``, ``/dev/fd/N`` or ``/proc/self/fd/N`` names, or None."""
+    text = os.path.normpath(str(path))
+    if text in _DESCRIPTORS:
+        return _DESCRIPTORS[text]
+    for prefix in ("/dev/fd/", "/proc/self/fd/", f"/proc/{os.getpid()}/fd/"):
+        number = text[len(prefix) :]
+        if text.startswith(prefix) and number.isascii() and number.isdigit():
+            return int(number)
+    return None
+
+
+def output_target(path, what: str) -> tuple[str, Path | int]:
+    """How an output reaches ``path``, decided before any work, as the shell's ``>`` would:
+    ``("descriptor", fd)`` for ``/dev/stdout`` and its kin, ``("stream", path)`` for a character device
+    or a FIFO (written straight into), ``("file", target)`` for a regular or new file (a symbolic link
+    followed to its file, which is replaced and the link kept). A block device or a socket is refused."""
+    path = user_path(path)
+    fd = _descriptor(path)
+    if fd is not None:
+        try:
+            os.fstat(fd)
+        except OSError:
+            raise ViewselError(f"cannot write {what}: descriptor {fd} is not open", path) from None
+        return "descriptor", fd
+    status = file_status(path)
+    if status is not None:
+        kind = next((name for test, name in _REFUSED if test(status.st_mode)), None)
+        if kind is not None:
+            raise ViewselError(f"cannot write {what}: the path is {kind}", path)
+        if any(test(status.st_mode) for test, _ in _WRITTEN_STRAIGHT):
+            return "stream", path
+    try:
+        target = Path(os.path.realpath(path)) if os.path.islink(path) else path
+    except (OSError, ValueError):
+        target = path
+    return "file", target
+
+
+def _name_limit(folder: Path) -> int:
+    try:
+        return os.pathconf(folder, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        return 255
+
+
+def temporary_name(path: Path, suffix: str = ".tmp") -> Path:
+    """A temporary file's path beside ``path``, its own to this call, no longer than the folder allows.
+
+    NOTE: the name is shortened, not the limit exceeded: a legal name near 255 bytes must not fail at the
+    end of a run because its temporary file's name is 18 bytes longer.
+    """
+    tag = f".{uuid.uuid4().hex[:12]}{suffix}"
+    room = max(1, _name_limit(path.parent if path.parent.exists() else Path(".")) - len(tag) - 1)
+    stem = os.fsencode(path.name)[:room].decode("utf-8", errors="ignore") or "out"
+    return path.with_name(f".{stem}{tag}")
+
+
 def check_output(text: str | None, option: str, inputs: Iterable = (), folder: bool = False) -> None:
     """Refuse an output path before any work: empty, a folder (or a file, for ``folder``), below a file,
-    or one of the ``inputs``. ``text`` None means the option was not given."""
+    one of the ``inputs``, a block device or a socket. ``text`` None means the option was not given."""
     if text is None:
         return
     if not str(text).strip():
         raise ViewselError(f"{option} is empty: give a {'folder' if folder else 'file'} name")
-    path = user_path(text)
+    if not folder and str(text).endswith(("/", os.sep)):
+        raise ViewselError(f"{option} names a folder (it ends in /): give a file name", text)
+    kind, target = output_target(text, option)
+    if kind != "file":
+        return
+    path = target
     status = file_status(path)
     if status is not None and stat.S_ISDIR(status.st_mode) != folder:
         wanted, found = ("folder", "file") if folder else ("file", "folder")
@@ -119,30 +195,67 @@ def check_output(text: str | None, option: str, inputs: Iterable = (), folder: b
     parent = _check_folders(path, f"cannot write {option}")
     if parent is not None and not os.access(parent, os.W_OK | os.X_OK):
         raise ViewselError(f"cannot write {option}: {parent} is not writable", path)
+    if len(os.fsencode(path.name)) > _name_limit(parent or Path(".")):
+        raise ViewselError(f"{option}: file name too long", path)
     for source in inputs:
         if source is not None and _same_file(path, user_path(source)):
             raise ViewselError(f"{option} would overwrite an input", path)
 
 
-def write_atomically(path, write: Callable[[BinaryIO], None], what: str) -> Path:
-    """Write a file through ``write(handle)``, making its folder; a failed write leaves ``path`` as it was.
+def check_distinct(outputs: Iterable[tuple[str, str | None]]) -> None:
+    """Refuse two outputs on one path (``--json x --map x``): the second would replace the first."""
+    seen: dict[str, str] = {}
+    for option, text in outputs:
+        if text is None:
+            continue
+        key = os.path.abspath(user_path(text))
+        if key in seen:
+            raise ViewselError(f"{seen[key]} and {option} name the same file: give each its own", text)
+        seen[key] = option
 
-    NOTE: written to a temporary file in the same folder, flushed to disk, then renamed over ``path``
-    (atomic on one file system). Opened by name, not with tempfile's 0600 files, so the output gets the
-    user's usual permissions.
+
+def _write_stream(kind: str, target, write: Callable[[BinaryIO], None]) -> None:
+    """Write into a descriptor, a character device or a FIFO, as the shell's ``>`` would (a FIFO waits for
+    its reader; Ctrl-C stops the wait)."""
+    if kind == "descriptor":
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(OSError, ValueError, AttributeError):
+                stream.flush()
+        handle = os.fdopen(os.dup(target), "wb")
+    else:
+        handle = open(target, "wb")  # noqa: SIM115 -- closed below
+    with handle:
+        write(handle)
+        handle.flush()
+
+
+def write_atomically(path, write: Callable[[BinaryIO], None], what: str) -> Path:
+    """Write an output through ``write(handle)``, making its folder; a failed write leaves ``path`` as it was.
+
+    NOTE: a file is written to a temporary file in the same folder, flushed to disk, then renamed over its
+    target (atomic on one file system; a symbolic link is followed, so the link stays). Opened by name, not
+    with tempfile's 0600 files, so the output gets the user's usual permissions. A character device, a FIFO
+    or ``/dev/stdout`` is written straight into (``output_target``).
     """
     path = user_path(path)
-    _check_folders(path, f"cannot write {what}")
-    temporary = path.with_name(f".{path.name}.{uuid.uuid4().hex[:12]}.tmp")
+    kind, target = output_target(path, what)
+    if kind != "file":
+        try:
+            _write_stream(kind, target, write)
+        except OSError as error:
+            raise os_error(error, path, f"cannot write {what}") from None
+        return path
+    _check_folders(target, f"cannot write {what}")
+    temporary = temporary_name(target)
     created = False
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
+        target.parent.mkdir(parents=True, exist_ok=True)
         with open(temporary, "xb") as handle:
             created = True
             write(handle)
             handle.flush()
             os.fsync(handle.fileno())
-        os.replace(temporary, path)
+        os.replace(temporary, target)
     except BaseException as error:
         if created:
             with contextlib.suppress(OSError):
@@ -151,3 +264,20 @@ def write_atomically(path, write: Callable[[BinaryIO], None], what: str) -> Path
             raise os_error(error, path, f"cannot write {what}") from None
         raise
     return path
+
+
+def claim_free_name(folder: Path, names: Iterable[str]) -> Path:
+    """The first of ``names`` free in ``folder``, made there as an empty file so that no other run takes it.
+
+    NOTE: made with O_EXCL, not tested with ``exists()``: two runs into one folder get two names.
+    The caller replaces the empty file with the real one (``os.replace``) or removes it on failure.
+    """
+    for name in names:
+        try:
+            with open(folder / name, "xb"):
+                return folder / name
+        except FileExistsError:
+            continue
+        except OSError as error:
+            raise os_error(error, folder / name, "cannot write") from None
+    raise ViewselError("no free file name", folder)

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.cancel import deferred
 from ..core.visibility import block_shape
 from . import shaders
 from .base import ViewSummary, VolumeFields
@@ -77,7 +78,8 @@ def ensure_gpu_context() -> str:
         scene.render.resolution_x = scene.render.resolution_y = 4
         scene.render.resolution_percentage = 100
         scene.render.filepath = os.path.join(tempfile.gettempdir(), _PREFIX)
-        bpy.ops.render.render(write_still=False, scene=scene.name)
+        with deferred():
+            bpy.ops.render.render(write_still=False, scene=scene.name)
     except Exception as error:
         raise GPUUnavailable(f"the set-up render for Blender's gpu module failed: {error}") from error
     finally:

@@ -14,6 +14,7 @@ from pathlib import Path
 import bpy
 
 from ..core import drawing, tour
+from ..core.cancel import deferred
 from ..core.errors import ViewselError
 from ..core.settings import StillsOptions
 from . import cameras, looks, stills
@@ -57,7 +58,8 @@ def render_animation(scene, target, camera, options: StillsOptions | None = None
             change(scene.render, "filepath", str(output))
         else:
             change(scene.render, "filepath", str(output / "frame_####"))
-        bpy.ops.render.render(animation=True)
+        with deferred():  # Ctrl-C: the animation is finished, then the run cancels
+            bpy.ops.render.render(animation=True)
     return _finished(output, video, first, last, options, log)
 
 

@@ -14,8 +14,10 @@ from pathlib import Path
 
 import bpy
 
+from ..core.cancel import deferred
 from ..core.errors import ViewselError
 from ..core.looks import DEFAULT_LOOK
+from ..core.paths import temporary_name
 from ..core.settings import ReadingOptions, StillsOptions, TourOptions
 
 
@@ -53,21 +55,47 @@ class Built:
 
 def build_scene(inputs: SceneInputs, result, log=print) -> Built:
     """Import the volume into a fresh scene with its look, the cameras, a tour, the map and stills; save it.
-    Returns what it made."""
-    from . import camera_path, cameras, evaluation, looks, sphere_map
+    Returns what it made.
 
+    NOTE: the ``--blend`` file is written once, at the end (Blender's own safe save, with its ``.blend1``
+    backup as the preferences say). Until then the scene is saved to a temporary .blend beside it, so that
+    the converted .vdb files go beside it with relative paths. A failed or cancelled run removes that file
+    and the .vdb files it wrote, and leaves the user's .blend as it was.
+    """
     _check(inputs)
     # NOTE: read_homefile, not read_factory_settings: factory settings would also reset the
     # preferences and so disable this add-on when it runs inside Blender.
     bpy.ops.wm.read_homefile(use_empty=True)
+    blend = Path(inputs.blend).expanduser().resolve() if inputs.blend else None
+    staged, written = None, []
+    try:
+        if blend is not None:
+            blend.parent.mkdir(parents=True, exist_ok=True)
+            staged = temporary_name(blend, ".blend")
+            _save(staged, backup=False)
+        built = _build(inputs, result, written, log)
+        if blend is not None:
+            _save(blend, backup=True)
+            built.blend = blend
+            log(f"wrote {blend}")
+    except BaseException:
+        for path in written:
+            Path(path).unlink(missing_ok=True)
+        raise
+    finally:
+        if staged is not None:
+            staged.unlink(missing_ok=True)
+    return built
+
+
+def _build(inputs: SceneInputs, result, written: list, log) -> Built:
+    """The scene's content and the outputs but the .blend; the .vdb files it converts are added to ``written``."""
+    from . import camera_path, cameras, evaluation, looks, sphere_map
+
     scene = bpy.context.scene
     # The stills' size first: the cameras are framed for its aspect.
     scene.render.resolution_x, scene.render.resolution_y = inputs.stills.size()
-    blend = Path(inputs.blend).expanduser().resolve() if inputs.blend else None
-    if blend is not None:
-        blend.parent.mkdir(parents=True, exist_ok=True)
-        _save(blend)  # first, so that the converted .vdb goes beside it, with a relative path
-    built = Built(_import(inputs, result.series is not None, log))
+    built = Built(_import(inputs, result.series is not None, written, log))
     obj = built.volume
     _fill_material(obj, inputs.transfer_function, result)
     evaluation.store_result(scene, obj, result)
@@ -94,10 +122,6 @@ def build_scene(inputs: SceneInputs, result, log=print) -> Built:
         from . import tour
 
         built.tour_render = tour.render_tour(scene, inputs.render_tour, inputs.stills, log=log)
-    if blend is not None:
-        _save(blend)
-        built.blend = blend
-        log(f"wrote {blend}")
     return built
 
 
@@ -121,7 +145,7 @@ def _tour(scene, obj, result, options: TourOptions, log):
     return camera
 
 
-def _import(inputs: SceneInputs, series: bool, log):
+def _import(inputs: SceneInputs, series: bool, written: list, log):
     """The scored volume as a volume object: a sequence for a series."""
     from . import volume
 
@@ -129,12 +153,13 @@ def _import(inputs: SceneInputs, series: bool, log):
     if series:
         source = inputs.sources if len(inputs.sources) > 1 else inputs.sources[0]
         obj, steps = volume.import_series(
-            context, source, reading.grid, shape=reading.shape, dtype=reading.dtype, nan_as_zero=reading.nan_as_zero
-        )
+            context, source, reading.grid, written,
+            shape=reading.shape, dtype=reading.dtype, nan_as_zero=reading.nan_as_zero,
+        )  # fmt: skip
         log(f"imported {obj.name}, a sequence of {len(steps)} steps ({obj.data.filepath})")
         return obj
     obj = volume.import_volume(
-        context, inputs.sources[0], grid=reading.grid, step=reading.step, shape=reading.shape,
+        context, inputs.sources[0], grid=reading.grid, written=written, step=reading.step, shape=reading.shape,
         dtype=reading.dtype, nan_as_zero=reading.nan_as_zero,
     )  # fmt: skip
     log(f"imported {obj.name} ({obj.data.filepath})")
@@ -163,12 +188,15 @@ def _render(scene, inputs: SceneInputs, built: Built, log) -> None:
     log(f"wrote {built.contact_sheet}")
 
 
-def _save(path: Path) -> None:
+def _save(path: Path, backup: bool) -> None:
+    """Save the scene to ``path``; ``backup``: keep the file there as ``.blend1`` as the preferences say."""
     paths = bpy.context.preferences.filepaths
     versions = paths.save_version
-    paths.save_version = 0  # the file is saved twice (first to place the .vdb): no .blend1 beside it
+    if not backup:
+        paths.save_version = 0
     try:
-        result = bpy.ops.wm.save_as_mainfile(filepath=str(path), check_existing=False)
+        with deferred():  # Ctrl-C: the save is finished, then the run cancels
+            result = bpy.ops.wm.save_as_mainfile(filepath=str(path), check_existing=False)
     except RuntimeError as error:
         raise ViewselError(f"cannot save the .blend ({str(error).strip().splitlines()[-1]})", path) from None
     finally:

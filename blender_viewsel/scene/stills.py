@@ -13,6 +13,7 @@ from pathlib import Path
 import bpy
 
 from ..core import drawing
+from ..core.cancel import deferred
 from ..core.errors import ViewselError
 from ..core.settings import StillsOptions
 from . import cameras, looks
@@ -86,7 +87,8 @@ def render_stills(scene, folder, options: StillsOptions | None = None, log=print
             scene.camera = cam
             looks.follow(scene, cam)
             scene.render.filepath = str(path)
-            bpy.ops.render.render(write_still=True)
+            with deferred():  # Ctrl-C: this still is finished, then the run cancels
+                bpy.ops.render.render(write_still=True)
             if not path.is_file():
                 raise ViewselError("the render wrote no image", path)
             if options.background_colour() is not None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import glob
+import itertools
 import math
 import os
 import re
@@ -14,7 +15,7 @@ from pathlib import Path
 import bpy
 
 from ..core.errors import ViewselError
-from ..core.paths import file_status, not_a_file, user_path
+from ..core.paths import claim_free_name, file_status, not_a_file, user_path
 
 # Custom properties on a volume object: the data range the material's Map Range was built from,
 # the grid scored, and the file it came from.
@@ -112,20 +113,19 @@ def _stored_path(folder: Path, stored: str, name: str) -> str:
     return stored.rstrip("/\\") + "/" + name if stored.startswith("//") else str(folder / name)
 
 
-def _free_name(folder: Path, stem: str) -> str:
-    name = f"{stem}.vdb"
-    n = 1
-    while (folder / name).exists():
-        name = f"{stem}.{n:03d}.vdb"
-        n += 1
-    return name
+def _claimed_name(folder: Path, stem: str) -> str:
+    """A free ``STEM.vdb`` (``STEM.001.vdb``, ...) in ``folder``, made there empty so that no other run takes it."""
+    names = itertools.chain([f"{stem}.vdb"], (f"{stem}.{n:03d}.vdb" for n in itertools.count(1)))
+    return claim_free_name(folder, names).name
 
 
-def import_volume(context, path: str, *, grid: str | None = None, **read_options) -> bpy.types.Object:
+def import_volume(
+    context, path: str, *, grid: str | None = None, written: list | None = None, **read_options
+) -> bpy.types.Object:
     """Read ``path``, write it as .vdb unless it is one, and link a volume object with the TF material.
 
     Everything that can fail (the volume folder, reading, writing) happens before any datablock is
-    made, so a failure leaves the file as it was.
+    made, so a failure leaves the file as it was. The .vdb written is appended to ``written`` when it is given.
     """
     from ..core.formats import read_volume, vdb
 
@@ -136,8 +136,14 @@ def import_volume(context, path: str, *, grid: str | None = None, **read_options
     volume = read_volume(path, grid=grid, **read_options)
     if converted:
         _made_volume_folder(folder)
-        name = _free_name(folder, volume.name)
-        _write_vdb(volume, folder / name)
+        name = _claimed_name(folder, volume.name)
+        try:
+            _write_vdb(volume, folder / name)
+        except BaseException:
+            (folder / name).unlink(missing_ok=True)
+            raise
+        if written is not None:
+            written.append(str(folder / name))
         vdb_path, grid_name = _stored_path(folder, stored, name), "density"
     else:
         # NOTE: the reader's own grid choice, so the material shows the grid that was read.
@@ -251,12 +257,22 @@ def _is_blender_sequence(files: list[Path], numbers: list[int]) -> bool:
     return all(f.suffix.lower() == ".vdb" and sequence_file(files[0], n) == f for f, n in pairs)
 
 
-def _free_stem(folder: Path, stem: str) -> str:
-    candidate, n = stem, 1
-    while any(folder.glob(f"{glob.escape(candidate)}_[0-9]*.vdb")):
-        n += 1
-        candidate = f"{stem}.{n:03d}"
-    return candidate
+def _claimed_stem(folder: Path, stem: str, numbers: list[int]) -> str:
+    """A stem no sequence in ``folder`` uses, its files ``STEM_NNNN.vdb`` made there empty so that no other run
+    takes them (two runs into one folder get two stems)."""
+    for n in itertools.count(1):
+        candidate = stem if n == 1 else f"{stem}.{n:03d}"
+        if any(folder.glob(f"{glob.escape(candidate)}_[0-9]*.vdb")):
+            continue
+        claimed = []
+        try:
+            for number in numbers:
+                claimed.append(claim_free_name(folder, [f"{candidate}_{number:04d}.vdb"]))
+            return candidate
+        except ViewselError:  # another run took one of them first
+            for path in claimed:
+                path.unlink(missing_ok=True)
+    raise AssertionError  # itertools.count never ends
 
 
 def _write_sequence(steps, numbers: list[int], folder: Path, stored: str) -> tuple[list[Path], str]:
@@ -265,16 +281,13 @@ def _write_sequence(steps, numbers: list[int], folder: Path, stored: str) -> tup
     A failure removes the files written so far.
     """
     _made_volume_folder(folder)
-    stem = _free_stem(folder, steps[0].name.rstrip("0123456789_-.") or "series")
-    files, target = [], None
+    stem = _claimed_stem(folder, steps[0].name.rstrip("0123456789_-.") or "series", numbers)
+    targets = [folder / f"{stem}_{number:04d}.vdb" for number in numbers]
     try:
-        for number, step in zip(numbers, steps, strict=True):
-            target = folder / f"{stem}_{number:04d}.vdb"
-            files.append(_write_vdb(step, target))
+        files = [_write_vdb(step, target) for step, target in zip(steps, targets, strict=True)]
     except BaseException:
-        for done in [*files, target]:
-            if done is not None:
-                Path(done).unlink(missing_ok=True)
+        for target in targets:
+            target.unlink(missing_ok=True)
         raise
     return files, _stored_path(folder, stored, files[0].name)
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ViewselError
-from ..paths import os_error
+from ..paths import os_error, temporary_name
 from ..volume import VolumeData
 from .common import (
     OPTION_MARK,
@@ -364,7 +364,7 @@ def write_vdb(volume: VolumeData, path, grid_name: str = "density") -> Path:
     ox, oy, oz = volume.origin
     # A 4x4 matrix (row vectors, translation in the last row) allows a different spacing per axis.
     matrix = [[sx, 0.0, 0.0, 0.0], [0.0, sy, 0.0, 0.0], [0.0, 0.0, sz, 0.0], [ox, oy, oz, 1.0]]
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = temporary_name(path)  # its own name: two runs writing one name do not share a temporary file
     try:
         grid = vdb.FloatGrid()
         grid.copyFromArray(data, ijk=(0, 0, 0), tolerance=0.0)
