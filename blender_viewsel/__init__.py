@@ -1,9 +1,27 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """blender_viewsel: suggest camera views for volume rendering (Bordoloi & Shen 2005).
 
-Only ``register()`` and ``unregister()`` live here. Nothing is imported at module level, so
+Only ``register()`` and ``unregister()`` live here. Nothing but ``sys`` is imported at module level, so
 ``python -m blender_viewsel`` and the core's tests need no bpy, and enabling the add-on is cheap.
 """
+
+import sys as _sys
+
+
+def _cancelled_at_start(signum, frame):
+    """Ctrl-C while ``python -m blender_viewsel`` starts: nothing is done yet, so end as a cancelled run would."""
+    import os
+
+    try:
+        os.write(2, b"cancelled\n")
+    finally:
+        os._exit(130)
+
+
+if _sys.argv[:1] == ["-m"]:  # NOTE: what runpy sets while it imports this package for ``python -m``
+    import signal as _signal
+
+    _signal.signal(_signal.SIGINT, _cancelled_at_start)  # ``__main__`` hands Ctrl-C back to the run
 
 __version__ = "0.1.0"
 

@@ -4,11 +4,20 @@
 import contextlib
 import logging
 import os
+import signal
 import sys
 
-from .cli import main
+from .cli import EXIT_CANCELLED, main
 
-status = main()
+try:
+    # The package ended the run quietly on a Ctrl-C while it was imported; from here on main() says
+    # "cancelled" and cleans up, and this catches one that comes before its own handler does.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    status = main()
+except KeyboardInterrupt:
+    with contextlib.suppress(OSError, ValueError):
+        print("cancelled", file=sys.stderr)
+    status = EXIT_CANCELLED
 # NOTE: by now every output is written and closed, clusters and threads shut down: what the interpreter would
 # do next is tear down the modules it imported (numba's LLVM among them), 0.1 s of a 1.3 s run on the bench.
 # An error raised by main() still takes the ordinary way out, with its traceback.

@@ -18,6 +18,7 @@ import warnings
 from .core.errors import USER_ERRORS, ViewselError, user_error
 
 EXIT_BAD_INPUT = 2
+EXIT_CANCELLED = 130
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -686,7 +687,7 @@ def main(argv: list[str] | None = None, log=print) -> int:
             log("error: out of memory; try --max-resolution with a smaller size", file=sys.stderr)
         except KeyboardInterrupt:
             log("cancelled", file=sys.stderr)
-            return 130
+            return EXIT_CANCELLED
     return EXIT_BAD_INPUT
 
 

@@ -266,8 +266,9 @@ def write_atomically(path, write: Callable[[BinaryIO], None], what: str) -> Path
     return path
 
 
-def claim_free_name(folder: Path, names: Iterable[str]) -> Path:
-    """The first of ``names`` free in ``folder``, made there as an empty file so that no other run takes it.
+def claim_free_name(folder: Path, names: Iterable[str]) -> Path | None:
+    """The first of ``names`` free in ``folder``, made there as an empty file so that no other run takes it
+    (None when every one is taken).
 
     NOTE: made with O_EXCL, not tested with ``exists()``: two runs into one folder get two names.
     The caller replaces the empty file with the real one (``os.replace``) or removes it on failure.
@@ -280,4 +281,4 @@ def claim_free_name(folder: Path, names: Iterable[str]) -> Path:
             continue
         except OSError as error:
             raise os_error(error, folder / name, "cannot write") from None
-    raise ViewselError("no free file name", folder)
+    return None

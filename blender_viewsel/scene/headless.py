@@ -8,6 +8,7 @@ Works in ``blender -b --command viewsel`` and with the bpy module from plain Pyt
 
 from __future__ import annotations
 
+import contextlib
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -79,13 +80,19 @@ def build_scene(inputs: SceneInputs, result, log=print) -> Built:
             built.blend = blend
             log(f"wrote {blend}")
     except BaseException:
-        for path in written:
-            Path(path).unlink(missing_ok=True)
+        _remove(written)
         raise
     finally:
         if staged is not None:
             staged.unlink(missing_ok=True)
     return built
+
+
+def _remove(written: list) -> None:
+    """Remove what a failed run wrote (files, then the folders it made), as far as it can."""
+    for path in map(Path, reversed(written)):
+        with contextlib.suppress(OSError):
+            path.rmdir() if path.is_dir() else path.unlink(missing_ok=True)
 
 
 def _build(inputs: SceneInputs, result, written: list, log) -> Built:

@@ -91,7 +91,10 @@ def _checked_volume_folder() -> tuple[Path, str]:
     return folder, stored
 
 
-def _made_volume_folder(folder: Path) -> None:
+def _made_volume_folder(folder: Path, written: list | None) -> None:
+    """Make ``folder``; when this makes it, it is added to ``written`` (so that a failed run removes it)."""
+    if written is not None and not folder.is_dir():
+        written.append(str(folder))
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as error:
@@ -135,7 +138,7 @@ def import_volume(
         folder, stored = _checked_volume_folder()
     volume = read_volume(path, grid=grid, **read_options)
     if converted:
-        _made_volume_folder(folder)
+        _made_volume_folder(folder, written)
         name = _claimed_name(folder, volume.name)
         try:
             _write_vdb(volume, folder / name)
@@ -264,23 +267,21 @@ def _claimed_stem(folder: Path, stem: str, numbers: list[int]) -> str:
         candidate = stem if n == 1 else f"{stem}.{n:03d}"
         if any(folder.glob(f"{glob.escape(candidate)}_[0-9]*.vdb")):
             continue
-        claimed = []
-        try:
-            for number in numbers:
-                claimed.append(claim_free_name(folder, [f"{candidate}_{number:04d}.vdb"]))
+        claimed = [claim_free_name(folder, [f"{candidate}_{number:04d}.vdb"]) for number in numbers]
+        if None not in claimed:
             return candidate
-        except ViewselError:  # another run took one of them first
-            for path in claimed:
+        for path in claimed:  # another run took one of them first
+            if path is not None:
                 path.unlink(missing_ok=True)
     raise AssertionError  # itertools.count never ends
 
 
-def _write_sequence(steps, numbers: list[int], folder: Path, stored: str) -> tuple[list[Path], str]:
+def _write_sequence(steps, numbers: list[int], folder: Path, stored: str, written) -> tuple[list[Path], str]:
     """Write ``steps`` as the .vdb files numbered ``numbers`` of a new sequence: (the files, the first as stored).
 
     A failure removes the files written so far.
     """
-    _made_volume_folder(folder)
+    _made_volume_folder(folder, written)
     stem = _claimed_stem(folder, steps[0].name.rstrip("0123456789_-.") or "series", numbers)
     targets = [folder / f"{stem}_{number:04d}.vdb" for number in numbers]
     try:
@@ -311,7 +312,7 @@ def import_series(context, source, grid: str | None, written: list | None = None
         first, grid_name = os.path.abspath(files[0]), vdb.chosen_grid(files[0], grid)
     else:
         folder, stored = _checked_volume_folder()
-        files, first = _write_sequence(steps, numbers, folder, stored)
+        files, first = _write_sequence(steps, numbers, folder, stored, written)
         if written is not None:
             written.extend(str(f) for f in files)
         grid_name = "density"
