@@ -7,17 +7,51 @@ import os
 import signal
 import sys
 
-from .cli import EXIT_CANCELLED, main
+from .cli import EXIT_BAD_INPUT, EXIT_CANCELLED, main
 
+
+class _Messages:
+    """stderr for a run: a message that cannot be written (``2>/dev/full``) is dropped, and the run goes on
+    to write its outputs and give its exit code."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        with contextlib.suppress(OSError, ValueError):
+            return self._stream.write(text)
+        return len(text)
+
+    def flush(self) -> None:
+        with contextlib.suppress(OSError, ValueError):
+            self._stream.flush()
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+def _closed(fd: int) -> bool:
+    try:
+        os.fstat(fd)
+    except OSError:
+        return True
+    return False
+
+
+stdout_closed = _closed(1)  # ``>&-``: the table is lost, so the run cannot end with 0
+if sys.stderr is not None:
+    sys.stderr = _Messages(sys.stderr)
 try:
     # The package ended the run quietly on a Ctrl-C while it was imported; from here on main() says
     # "cancelled" and cleans up, and this catches one that comes before its own handler does.
     signal.signal(signal.SIGINT, signal.default_int_handler)
     status = main()
 except KeyboardInterrupt:
-    with contextlib.suppress(OSError, ValueError):
-        print("cancelled", file=sys.stderr)
+    print("cancelled", file=sys.stderr)
     status = EXIT_CANCELLED
+if stdout_closed and not status:
+    print("error: cannot write to standard output (it is closed)", file=sys.stderr)
+    status = EXIT_BAD_INPUT
 # NOTE: by now every output is written and closed, clusters and threads shut down: what the interpreter would
 # do next is tear down the modules it imported (numba's LLVM among them), 0.1 s of a 1.3 s run on the bench.
 # An error raised by main() still takes the ordinary way out, with its traceback.
@@ -26,6 +60,5 @@ try:
     sys.stdout.flush()
 except (OSError, ValueError):
     status = status or 120  # what Python's own exit gives when its last flush of stdout fails
-with contextlib.suppress(OSError, ValueError):
-    sys.stderr.flush()
+sys.stderr.flush()
 os._exit(status or 0)

@@ -267,10 +267,12 @@ def _check_no_series(args) -> None:
 
 def check_outputs(args, inputs) -> None:
     """Refuse, before any work, an output that cannot be written or would overwrite one of ``inputs``."""
-    from .core.paths import check_output
+    from .core.paths import check_distinct, check_output
 
-    for option, value in (("--json", args.json), ("--plot", args.plot), ("--map", args.map), ("--blend", args.blend)):
+    files = (("--json", args.json), ("--plot", args.plot), ("--map", args.map), ("--blend", args.blend))
+    for option, value in files:
         check_output(value, option, inputs)
+    check_distinct((*files, ("--render-tour", args.render_tour)))
     check_output(args.render, "--render", inputs, folder=True)
     check_tour_output(args, inputs)
 

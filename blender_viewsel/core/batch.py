@@ -107,7 +107,8 @@ def evaluate_batch(
 
     def finished(k: int, outcome) -> None:
         if isinstance(outcome, Result):
-            outcome.write(entries[k].json, timings=timings)
+            outcome = _written(outcome, entries[k].json, timings)
+        if isinstance(outcome, Result):
             entries[k].result = outcome
         else:
             entries[k].error = str(user_error(outcome))
@@ -122,6 +123,15 @@ def evaluate_batch(
         yield from on_cluster.evaluate_each(cluster, readers, tf, sphere, settings, finished, backend)
     write_summary(entries, folder / SUMMARY, timings)
     return entries
+
+
+def _written(result: Result, path: str, timings: bool) -> Result | ViewselError:
+    """``result`` once written to ``path``, or why it could not be: one that cannot be written stops no other."""
+    try:
+        result.write(path, timings=timings)
+    except ViewselError as error:
+        return error
+    return result
 
 
 def _one_by_one(readers, tf, sphere, settings, backend_name, finished, log) -> Generator[Progress, None, None]:
