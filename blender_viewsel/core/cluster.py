@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import signal
+import threading
 import time
 import uuid
 from collections.abc import Callable, Generator, Iterator
@@ -54,6 +56,7 @@ DEFAULT_TIMEOUT = 10.0
 ATOMS_PER_TASK = 1 << 14
 GROUPS_PER_THREAD = 2  # view groups per worker thread, for a single volume: a slow worker is caught up
 FAN_IN = 8  # kept-voxel bit masks OR-ed per task
+MOST_LOCAL_WORKERS_PER_CORE = 4  # local:N beyond this only adds processes that fight for the cores
 RESCATTERS = 3  # times a chunk of atoms is scattered again after the worker holding it died
 
 
@@ -86,8 +89,14 @@ def _local_workers(scheduler: str) -> int | None:
     if scheduler != "local" and not scheduler.startswith("local:"):
         return None
     count = scheduler.partition(":")[2] or str(tasks.cores())
-    if not count.isdigit() or int(count) < 1:
+    if not (count.isascii() and count.isdigit()) or int(count) < 1:  # isdigit alone takes "²"
         raise ViewselError(f"--scheduler local:N needs a number of workers N >= 1, got {scheduler!r}")
+    most = MOST_LOCAL_WORKERS_PER_CORE * tasks.cores()
+    if int(count) > most:
+        raise ViewselError(
+            f"--scheduler {scheduler}: at most {most} worker processes here ({MOST_LOCAL_WORKERS_PER_CORE} per "
+            f"core; each holds its own copy of the data): use a cluster (tcp://HOST:8786) for more"
+        )
     return int(count)
 
 
@@ -102,6 +111,7 @@ class Cluster:
     # What the runs sent: bytes of data scattered and of results taken (``payload_bytes``), chunks of atoms
     # scattered again after a worker died (for ``make bench`` and the tests).
     counters: dict = field(default_factory=lambda: {"bytes to workers": 0, "bytes from workers": 0, "rescattered": 0})
+    timeout: float = DEFAULT_TIMEOUT  # seconds without a worker before a run gives up
 
     @property
     def workers(self) -> int:
@@ -128,6 +138,15 @@ def _quiet_logs():
         logger.setLevel(level)
 
 
+def _started_quietly(start, *args, **kwargs):
+    """``start(...)`` with Ctrl-C ignored, so the worker processes it spawns inherit that: a Ctrl-C at the
+    terminal reaches this process alone, which stops them (no traceback from each)."""
+    with contextlib.ExitStack() as stack:
+        if threading.current_thread() is threading.main_thread():
+            stack.callback(signal.signal, signal.SIGINT, signal.signal(signal.SIGINT, signal.SIG_IGN))
+        return start(*args, **kwargs)
+
+
 @contextlib.contextmanager
 def connect(scheduler: str, timeout: float = DEFAULT_TIMEOUT) -> Iterator[Cluster]:
     """A ``Cluster`` on ``scheduler`` (tcp://HOST:PORT, or local:N to start N worker processes here)."""
@@ -136,7 +155,7 @@ def connect(scheduler: str, timeout: float = DEFAULT_TIMEOUT) -> Iterator[Cluste
     with _quiet_logs(), contextlib.ExitStack() as stack:
         local = None
         if count is not None:
-            local = distributed.LocalCluster(
+            local = _started_quietly(distributed.LocalCluster,
                 n_workers=count, threads_per_worker=1, processes=True, host="127.0.0.1",
                 dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL,
             )  # fmt: skip
@@ -161,7 +180,7 @@ def connect(scheduler: str, timeout: float = DEFAULT_TIMEOUT) -> Iterator[Cluste
                 f"start `dask worker {scheduler}` on each machine"
             ) from None
         threads = None if count is None else max(1, tasks.cores() // count)
-        yield Cluster(client, scheduler, local, threads)
+        yield Cluster(client, scheduler, local, threads, timeout=timeout)
 
 
 # ----------------------------------------------------------------------------- the tasks of one run
@@ -178,6 +197,38 @@ def connected(options: ClusterOptions, backend: str, log=print) -> Iterator[Clus
 
 class Dropped(ViewselError):
     """A task the scheduler gave up: cancelled, or its input lost with a worker (scattered data is not rerun)."""
+
+
+class _Completed:
+    """The futures of an ``as_completed`` as they finish; a ViewselError once no worker is left for
+    ``cluster.timeout`` seconds (the scheduler would wait for one forever)."""
+
+    POLL = 0.02  # seconds between looks at the finished futures
+    LOOK = 0.5  # seconds between asking the scheduler for its workers
+
+    def __init__(self, waiting, cluster: Cluster):
+        self.waiting, self.cluster = waiting, cluster
+
+    def add(self, future) -> None:
+        self.waiting.add(future)
+
+    def __iter__(self):
+        alone_since, looked = None, 0.0
+        while not self.waiting.is_empty():
+            if self.waiting.has_ready():
+                alone_since = None
+                yield from self.waiting.next_batch(block=False)
+                continue
+            now = time.monotonic()
+            if now - looked >= self.LOOK:
+                looked = now
+                alone_since = None if self.cluster.client.nthreads() else alone_since or now
+                if alone_since is not None and now - alone_since >= self.cluster.timeout:
+                    raise ViewselError(
+                        f"no Dask worker is left on {self.cluster.scheduler}: gave up after "
+                        f"{self.cluster.timeout:g} s (--scheduler-timeout)"
+                    )
+            time.sleep(self.POLL)
 
 
 class _Run:
@@ -217,8 +268,9 @@ class _Run:
         return future
 
     def completed(self, futures: list):
-        """``distributed.as_completed`` on this run's client (which is not Dask's default one)."""
-        return self.distributed.as_completed(futures, loop=self.client.loop)
+        """``distributed.as_completed`` on this run's client (which is not Dask's default one), giving up when
+        the cluster has had no worker for the scheduler timeout."""
+        return _Completed(self.distributed.as_completed(futures, loop=self.client.loop), self.cluster)
 
     def result(self, future):
         """A finished future's result; its error as the run's (a ViewselError naming the file, as locally)."""
