@@ -24,9 +24,11 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import os
 from collections.abc import Callable
 from pathlib import Path
 
+from .arguments import check_arguments
 from .core.cluster import ClusterOptions
 from .core.errors import ViewselError
 from .core.result import Result
@@ -109,9 +111,10 @@ def run_script(main: Callable[[list[str]], int | None]) -> None:
 
 def read_volume(path, reading: ReadingOptions = ReadingOptions()) -> VolumeData:
     """One volume from a file: the file itself, or one step (``reading.step``) of a 4D file or NetCDF variable."""
+    check_arguments("read_volume", locals())
     from .core import series
     from .core.formats import is_series_file
-    from .core.formats import read_volume as read_file
+    from .core.formats import read_one_volume as read_file
 
     reading.check_values()
     keywords = _read_keywords(reading)
@@ -178,6 +181,11 @@ def _importance(importance, volume: VolumeData, reading: ReadingOptions):
 
     if importance is None or isinstance(importance, VolumeData):
         return importance
+    if not isinstance(importance, (str, os.PathLike)):  # an array on the volume's grid
+        weights = _volume(importance, reading)
+        if weights.shape != volume.shape or (weights.data < 0).any():
+            raise ViewselError(f"importance must be an array of shape {volume.shape} with values >= 0")
+        return weights
     return read_importance(importance, volume, **_read_keywords(reading))
 
 
@@ -219,12 +227,13 @@ def evaluate(
 
     ``volume``: a file (``reading`` says how to read it, ``reading.step`` picks a step of a 4D file), a
     numpy array ``a[x, y, z]`` or a ``VolumeData``. ``tf``/``tf_range``: see ``transfer_function``; ``views``:
-    see ``view_sphere``. ``importance``: None, a file or a ``VolumeData`` on the same grid. ``backend``:
+    see ``view_sphere``. ``importance``: None, a file, an array or a ``VolumeData`` on the same grid. ``backend``:
     auto, blender, moderngl or numpy. ``cluster``: a Dask scheduler (``"tcp://host:8786"``, ``"local:N"``)
     or ``ClusterOptions``, whose workers read the file and share the sweeps (a file only).
     ``progress(fraction, message)`` is told as the work goes; ``log(message)`` gets the backend chosen
     and other remarks.
     """
+    check_arguments("evaluate", locals())
     explore.check_values()
     tf, sphere = transfer_function(tf, tf_range), view_sphere(views)
     if cluster:
@@ -318,8 +327,9 @@ def evaluate_series(
     step's entropy and the camera path (``key_path`` keys it in a scene).
 
     ``sources``: the step files in order, one folder of them, a numbered file (its numbered siblings come
-    along), a 4D file or a NetCDF file, or a list of ``VolumeData`` steps on one grid.
+    along), a 4D file or a NetCDF file, or a list of ``VolumeData`` steps (or arrays) on one grid.
     """
+    check_arguments("evaluate_series", locals())
     from .core import cluster as on_cluster
     from .core import series as steps_of
     from .core.timevarying import evaluate_series as timevarying_evaluate
@@ -328,6 +338,7 @@ def evaluate_series(
     settings.check(sphere.count)
     series.check_values()
     listed = list(sources) if isinstance(sources, (list, tuple)) else [sources]
+    listed = [s if isinstance(s, (str, os.PathLike, VolumeData)) else _volume(s, reading) for s in listed]  # arrays
     if cluster:
         found = on_cluster.series_sources(listed, **_read_keywords(reading))
         with _connected(cluster, backend, log) as connection:
@@ -358,6 +369,7 @@ def evaluate_batch(
     """Score every volume file of ``folder``, each on its own (a failed one is told and skipped): a Result JSON
     per volume and ``summary.tsv`` in the folder ``out``. Returns a ``BatchEntry`` per file: ``source``,
     ``json``, and ``result`` (None when it failed) or ``error`` (its one-line message)."""
+    check_arguments("evaluate_batch", locals())
     from dataclasses import asdict
 
     from .core import batch
@@ -395,6 +407,7 @@ def score(
     volume's object space. ``against``: a Result of this
     volume, or its JSON file, evaluated with the same settings (else a ViewselError says which differ).
     """
+    check_arguments("score", locals())
     from .core import scoring
     from .core.progress import run
 
@@ -442,6 +455,7 @@ def build_scene(
     ``sphere_map``, the tour rendered to ``render_tour`` (a video file, or a folder of frames when it ends
     in ``/``), all saved to ``blend``. It replaces the current file, as File > New does: save first.
     """
+    check_arguments("build_scene", locals())
     from .scene import headless
 
     listed = (sources,) if isinstance(sources, (str, Path)) else tuple(sources)

@@ -99,7 +99,7 @@ def evaluate_batch(
 
     ``cluster``: a ``cluster.Cluster`` to run on (one task per volume), else here one after another.
     """
-    from .formats import read_volume
+    from .formats import read_one_volume
 
     settings.check(sphere.count)
     folder = user_path(out)
@@ -114,7 +114,7 @@ def evaluate_batch(
             entries[k].error = str(user_error(outcome))
             log(f"error: {entries[k].error}")
 
-    readers = [functools.partial(read_volume, f, **(reading or {})) for f in files]
+    readers = [functools.partial(read_one_volume, f, **(reading or {})) for f in files]
     if cluster is None:
         yield from _one_by_one(readers, tf, sphere, settings, backend, finished, log)
     else:

@@ -149,9 +149,19 @@ def count_steps(path) -> int:
     return 1 if steps is None else steps
 
 
+def read_one_volume(path, **kw) -> VolumeData:
+    """``read_volume``, refusing a file of several steps without ``step``: never its first step in silence."""
+    if kw.get("step") is None and (steps := count_steps(path)) > 1:
+        raise option_error("step", f"the file holds {steps} time steps; pick one with {OPTION_MARK}", path)
+    return read_volume(path, **kw)
+
+
 def read_importance(path, like: VolumeData, **kw) -> VolumeData:
-    """Read a per-voxel importance volume matching ``like``'s shape; values must be >= 0."""
-    volume = read_volume(path, **kw)
+    """Read a per-voxel importance volume matching ``like``'s shape; values must be >= 0. An empty voxel
+    (NaN or Inf, read with ``nan_as_zero``) weighs 0."""
+    volume = read_one_volume(path, **kw)
+    if volume.empty is not None:
+        volume.data[volume.empty] = 0.0  # not the lowest finite value that a volume's empty voxel takes
     if volume.shape != like.shape:
         raise ViewselError(f"importance volume has shape {volume.shape}, but the volume has shape {like.shape}", path)
     negative = int(np.count_nonzero(volume.data < 0))

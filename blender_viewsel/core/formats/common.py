@@ -244,7 +244,7 @@ def finish_volume(
         # The lowest finite value keeps the transfer function's range intact; 0 could lie outside the data's
         # range. The returned mask gives these voxels zero opacity and keeps them out of the histogram.
         low = float(data[finite].min())
-        if not data.flags.writeable or not data.flags.owndata:
+        if data is source or not data.flags.writeable or not data.flags.owndata:  # never the caller's array
             data = data.copy()
         data[~finite] = low
         notes.append(f"{bad} NaN/Inf voxels treated as 0 opacity")
