@@ -530,7 +530,7 @@ def score_command(args, log=print) -> int:
     return 0
 
 
-_VECTOR_FLAGS = ("--camera", "--target", "--direction")
+_VECTOR_FLAGS = ("--camera", "--target", "--direction", "--tf-range")  # --tf-range -1000,3000: Hounsfield
 
 
 def _joined_vectors(argv: list[str]) -> list[str]:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
 
 import numpy as np
 
@@ -259,9 +259,42 @@ class Result:
     def read(cls, path: str) -> Result:
         try:
             with open(path, encoding="utf-8") as handle:
-                return cls.from_dict(json.load(handle))
-        except (OSError, ValueError, KeyError, TypeError) as error:
+                data = json.load(handle)
+            if not isinstance(data, dict):
+                raise TypeError(f"a JSON {type(data).__name__}, not an object")
+            result = cls.from_dict(data)
+            _check_types(result)
+        except RecursionError:
+            raise ViewselError("not a readable result file (nested too deeply)", path) from None
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as error:
             raise ViewselError(f"not a readable result file ({error})", path) from None
+        return result
+
+
+# What a field of a result's records holds, by its annotation: a file whose numbers are strings is refused.
+_NUMBER = (int, float)
+_FIELD_CHECKS = {
+    "float": lambda v: isinstance(v, _NUMBER) and not isinstance(v, bool),
+    "int": lambda v: isinstance(v, int) and not isinstance(v, bool),
+    "str": lambda v: isinstance(v, str),
+    "list[float]": lambda v: isinstance(v, list) and all(_FIELD_CHECKS["float"](x) for x in v),
+}
+
+
+def _check_types(record) -> None:
+    """Each field of ``record`` (and of the records in it) of the type its annotation names, else a TypeError."""
+    for item in fields(record):
+        value = getattr(record, item.name)
+        if isinstance(value, list) and value and is_dataclass(value[0]):
+            for entry in value:
+                _check_types(entry)
+        elif is_dataclass(value):
+            _check_types(value)
+        else:
+            kind = str(item.type).removesuffix(" | None")
+            check = _FIELD_CHECKS.get(kind)
+            if check is not None and not (value is None and str(item.type).endswith("| None")) and not check(value):
+                raise TypeError(f"{item.name} is {value!r}, not a {kind}")
 
 
 def _starting_points(entries: list | None) -> list[StartingPoint] | None:

@@ -159,7 +159,10 @@ def read_one_volume(path, **kw) -> VolumeData:
 def read_importance(path, like: VolumeData, **kw) -> VolumeData:
     """Read a per-voxel importance volume matching ``like``'s shape; values must be >= 0. An empty voxel
     (NaN or Inf, read with ``nan_as_zero``) weighs 0."""
-    volume = read_one_volume(path, **kw)
+    if kw.get("step") is None and (steps := count_steps(path)) > 1:
+        raise ViewselError(f"the importance file holds {steps} time steps: it must be one volume on the volume's grid",
+                           path)  # fmt: skip
+    volume = read_volume(path, **kw)
     if volume.empty is not None:
         volume.data[volume.empty] = 0.0  # not the lowest finite value that a volume's empty voxel takes
     if volume.shape != like.shape:

@@ -1,0 +1,103 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Inputs the audit of issue 24 found mishandled: a 4D file scored as its first step, NaN importance, a
+malformed ``--against`` result, a negative ``--tf-range``; each an answer or one line, never a traceback."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from blender_viewsel import api, cli
+from blender_viewsel.core.errors import ViewselError
+
+FAST = ["--backend", "numpy", "--quiet", "--sphere", "octahedron:0", "--partitions", "2", "--no-timings"]
+
+
+def blob(n: int = 10, seed: int = 0) -> np.ndarray:
+    g = np.indices((n, n, n)).astype(np.float32) - (n - 1) / 2 - seed
+    return np.exp(-(g**2).sum(axis=0) / 10).astype(np.float32)
+
+
+def main(capsys, *argv) -> tuple[int, str, str]:
+    code = cli.main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.fixture
+def four_d(tmp_path):
+    path = tmp_path / "steps.npy"
+    np.save(path, np.stack([blob(seed=s) for s in range(3)], axis=-1))  # a[x, y, z, t]
+    return path
+
+
+def test_a_4d_file_is_not_scored_as_its_first_step(capsys, tmp_path, four_d):
+    code, _, err = main(capsys, "score", four_d, "--direction", "1,0,0", "--backend", "numpy")
+    assert code == 2 and err.strip() == f"error: {four_d}: the file holds 3 time steps; pick one with --step"
+    np.save(tmp_path / "v.npy", blob())
+    code, _, err = main(capsys, "evaluate", tmp_path / "v.npy", "--importance", four_d, *FAST)
+    assert code == 2 and "the importance file holds 3 time steps" in err
+    with pytest.raises(ViewselError, match="holds 3 time steps; pick one with"):
+        api.evaluate(four_d, views=8, backend="numpy")
+    assert len(api.evaluate(four_d, views=8, backend="numpy", reading=api.ReadingOptions(step=1)).views) == 8
+
+
+def test_a_4d_file_in_a_batch_is_an_error_row_not_its_first_step(capsys, tmp_path, four_d):
+    np.save(tmp_path / "v.npy", blob())
+    code, _, _ = main(capsys, "evaluate-batch", tmp_path, "--out", tmp_path / "out", *FAST)
+    assert code == 2
+    rows = (tmp_path / "out" / "summary.tsv").read_text().splitlines()[1:]
+    assert [row.split("\t")[:2] for row in rows] == [["steps.npy", "error"], ["v.npy", "ok"]]
+    assert "holds 3 time steps" in rows[0]
+
+
+def test_a_nan_importance_voxel_weighs_nothing(tmp_path):
+    from blender_viewsel.core.formats import read_importance, read_volume
+
+    np.save(tmp_path / "v.npy", blob())
+    weights = np.full((10, 10, 10), 5.0, dtype=np.float32)
+    weights[0, 0, 0] = np.nan
+    np.save(tmp_path / "w.npy", weights)
+    read = read_importance(tmp_path / "w.npy", read_volume(tmp_path / "v.npy"), nan_as_zero=True)
+    assert read.data[0, 0, 0] == 0.0 and read.data[1, 1, 1] == 5.0
+
+
+@pytest.mark.parametrize(
+    ("content", "why"),
+    [
+        ("[1, 2]", "a JSON list, not an object"),
+        ("[" * 100000 + "]" * 100000, "nested too deeply"),
+        ("entropy", "entropy is 'x', not a float"),
+    ],
+)
+def test_a_malformed_against_file_is_one_line(capsys, tmp_path, content, why):
+    np.save(tmp_path / "v.npy", blob())
+    good = tmp_path / "r.json"
+    assert main(capsys, "evaluate", tmp_path / "v.npy", *FAST, "--json", good)[0] == 0
+    if content == "entropy":
+        data = json.loads(good.read_text())
+        data["views"][0]["entropy"] = "x"
+        content = json.dumps(data)
+    bad = tmp_path / "bad.json"
+    bad.write_text(content)
+    code, _, err = main(capsys, "score", tmp_path / "v.npy", "--direction", "1,0,0", "--against", bad,
+                        "--backend", "numpy")  # fmt: skip
+    assert code == 2
+    assert err.strip().splitlines()[-1] == f"error: {bad}: not a readable result file ({why})"
+
+
+@pytest.mark.parametrize("direction", ["0,0,0", "nan,1,0"])
+def test_score_refuses_a_direction_that_is_none(capsys, tmp_path, direction):
+    np.save(tmp_path / "v.npy", blob())
+    code, _, err = main(capsys, "score", tmp_path / "v.npy", "--direction", direction, "--backend", "numpy")
+    assert code == 2 and err.count("\n") == 1 and err.startswith("error: ")
+
+
+def test_a_negative_tf_range_is_taken(capsys, tmp_path):
+    np.save(tmp_path / "ct.npy", blob() * 4000 - 1000)  # Hounsfield-like values
+    code, _, err = main(capsys, "evaluate", tmp_path / "ct.npy", *FAST, "--tf-range", "-1000,3000",
+                        "--json", tmp_path / "r.json")  # fmt: skip
+    assert code == 0, err
+    assert json.loads((tmp_path / "r.json").read_text())["settings"]["tf_range"] == [-1000.0, 3000.0]
