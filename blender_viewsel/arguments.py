@@ -18,6 +18,7 @@ from collections.abc import Callable
 import numpy as np
 
 from .core.errors import ViewselError
+from .core.options import plain
 
 
 def _kind(value) -> str:
@@ -144,7 +145,7 @@ def check_fields(options, where: str) -> None:
         else:
             continue
         if not ok:
-            raise ViewselError(f"{where}.{field.name} must be {wanted}, not {value!r}")
+            raise ViewselError(f"{where}.{field.name} must be {wanted}, not {plain(value)!r}")
 
 
 def _kind_of(module: str, name: str):

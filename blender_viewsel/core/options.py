@@ -100,6 +100,7 @@ class Option:
         """Why ``value`` is not allowed (a message naming the option with ``OPTION_MARK``), or None."""
         if value is None or (self.kind in (bool, str) and not self.choices):
             return None
+        value = plain(value)
         if self.choices:
             if self.open_choices or value in self.values:
                 return None
@@ -120,6 +121,11 @@ class Option:
         unit = f" {self.unit}" if self.unit else ""
         wanted = self.range_text() or "a finite number"
         return f"{OPTION_MARK} must be {wanted}{unit}, got {value}"
+
+
+def plain(value):
+    """A numpy scalar as the Python number it holds, so that a message shows 11.5, not np.float64(11.5)."""
+    return value.item() if getattr(value, "shape", None) == () and hasattr(value, "item") else value
 
 
 class OptionError(ViewselError):

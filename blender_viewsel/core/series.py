@@ -76,7 +76,12 @@ def _numbered_siblings(folder: Path, prefix: str, suffix: str) -> dict[int, Path
     for entry in _list_folder(folder):
         match = regex.match(entry)
         if match and _is_regular(folder / entry):
-            frames.setdefault(int(match.group(1)), folder / entry)
+            number = int(match.group(1))
+            if number in frames:  # s_1 and s_01: neither may be dropped in silence
+                raise ViewselError(
+                    f"{frames[number].name} and {entry} both number frame {number}: rename or move one", folder
+                )
+            frames[number] = folder / entry
     return frames
 
 
@@ -250,8 +255,9 @@ def read_series(
 def check_steps(steps: list[VolumeData], where=None) -> list[VolumeData]:
     """At least two steps on one grid shape; returns them numbered 0.. by position."""
     if len(steps) < 2:
+        hint = ": score its one volume with --step 0 (reading.step), or --no-series" if steps else ""
         raise ViewselError(
-            f"a time series needs at least 2 steps, got {len(steps)}", steps[0].source if steps else where
+            f"a time series needs at least 2 steps, got {len(steps)}{hint}", steps[0].source if steps else where
         )
     first = steps[0]
     for index, step in enumerate(steps):

@@ -101,3 +101,31 @@ def test_a_negative_tf_range_is_taken(capsys, tmp_path):
                         "--json", tmp_path / "r.json")  # fmt: skip
     assert code == 0, err
     assert json.loads((tmp_path / "r.json").read_text())["settings"]["tf_range"] == [-1000.0, 3000.0]
+
+
+def test_two_files_numbering_one_frame_are_named_not_dropped(capsys, tmp_path):
+    for name in ("s_1.npy", "s_01.npy", "s_2.npy"):
+        np.save(tmp_path / name, blob())
+    code, _, err = main(capsys, "evaluate", tmp_path / "s_2.npy", *FAST)
+    assert code == 2
+    assert "s_01.npy and s_1.npy both number frame 1: rename or move one" in err or (
+        "s_1.npy and s_01.npy both number frame 1: rename or move one" in err
+    )
+
+
+def test_a_one_step_4d_file_says_how_to_score_it(capsys, tmp_path):
+    path = tmp_path / "one.npy"
+    np.save(path, blob()[..., None])
+    code, _, err = main(capsys, "evaluate", path, *FAST)
+    assert code == 2
+    assert err.strip() == (
+        f"error: {path}: a time series needs at least 2 steps, got 1: score its one volume with --step 0 "
+        "(reading.step), or --no-series"
+    )
+    assert main(capsys, "evaluate", path, "--step", "0", *FAST)[0] == 0
+
+
+def test_a_numpy_number_in_a_message_reads_as_a_number():
+    with pytest.raises(ViewselError) as caught:
+        api.evaluate(blob(), settings=api.Settings(representative=np.float64(11.5)), views=8, backend="numpy")
+    assert str(caught.value).endswith("not 11.5")
