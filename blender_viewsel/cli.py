@@ -401,9 +401,10 @@ def addon_registered():
     Inside Blender with the add-on enabled it is registered already and stays so; from plain Python it is
     registered here and unregistered afterwards.
     """
-    from .core.cancel import import_bpy
+    from .core.cancel import deferred
 
-    bpy = import_bpy()  # Ctrl-C during it would crash the process
+    with deferred():  # Ctrl-C during it could crash the process
+        import bpy
 
     from . import register, unregister
 

@@ -33,10 +33,3 @@ def deferred():
         signal.signal(signal.SIGINT, previous)
     if noted and previous is not signal.SIG_IGN:
         raise KeyboardInterrupt
-
-
-def import_bpy():
-    """``import bpy`` with Ctrl-C held back until it is done."""
-    with deferred():
-        import bpy
-    return bpy

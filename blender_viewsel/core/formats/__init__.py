@@ -134,7 +134,7 @@ def time_steps(path) -> int | None:
     try:
         with library_messages([], fmt.library):  # a header read for counting has nothing to tell
             return fmt.time_steps(path)
-    except ViewselError:
+    except (ViewselError, ModuleNotFoundError):  # a missing reader library: told with what to install
         raise
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
         raise ViewselError(f"cannot read the header ({describe_error(e)})", path) from None
