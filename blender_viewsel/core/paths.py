@@ -271,7 +271,8 @@ def claim_free_name(folder: Path, names: Iterable[str]) -> Path | None:
     (None when every one is taken).
 
     NOTE: made with O_EXCL, not tested with ``exists()``: two runs into one folder get two names.
-    The caller replaces the empty file with the real one (``os.replace``) or removes it on failure.
+    The caller replaces the empty file with the real one (``os.replace``) or removes it on failure, and
+    tells any other OSError (a folder it cannot write) as its own.
     """
     for name in names:
         try:
@@ -279,6 +280,4 @@ def claim_free_name(folder: Path, names: Iterable[str]) -> Path | None:
                 return folder / name
         except FileExistsError:
             continue
-        except OSError as error:
-            raise os_error(error, folder / name, "cannot write") from None
     return None

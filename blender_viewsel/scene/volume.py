@@ -119,7 +119,15 @@ def _stored_path(folder: Path, stored: str, name: str) -> str:
 def _claimed_name(folder: Path, stem: str) -> str:
     """A free ``STEM.vdb`` (``STEM.001.vdb``, ...) in ``folder``, made there empty so that no other run takes it."""
     names = itertools.chain([f"{stem}.vdb"], (f"{stem}.{n:03d}.vdb" for n in itertools.count(1)))
-    return claim_free_name(folder, names).name
+    return _claim(folder, names, f"{stem}.vdb").name
+
+
+def _claim(folder: Path, names, shown: str) -> Path | None:
+    """``claim_free_name``, its error saying what the user can do."""
+    try:
+        return claim_free_name(folder, names)
+    except OSError as error:
+        raise ViewselError(f"cannot write VDB ({error.strerror}); {_folder_advice()}", folder / shown) from None
 
 
 def import_volume(
@@ -267,7 +275,7 @@ def _claimed_stem(folder: Path, stem: str, numbers: list[int]) -> str:
         candidate = stem if n == 1 else f"{stem}.{n:03d}"
         if any(folder.glob(f"{glob.escape(candidate)}_[0-9]*.vdb")):
             continue
-        claimed = [claim_free_name(folder, [f"{candidate}_{number:04d}.vdb"]) for number in numbers]
+        claimed = [_claim(folder, [f"{candidate}_{n:04d}.vdb"], f"{candidate}_{n:04d}.vdb") for n in numbers]
         if None not in claimed:
             return candidate
         for path in claimed:  # another run took one of them first
