@@ -41,12 +41,25 @@ def _closed(fd: int) -> bool:
 stdout_closed = _closed(1)  # ``>&-``: the table is lost, so the run cannot end with 0
 if sys.stderr is not None:
     sys.stderr = _Messages(sys.stderr)
+interrupted = []
+
+
+def _interrupt(number, frame):
+    interrupted.append(number)
+    raise KeyboardInterrupt
+
+
 try:
     # The package ended the run quietly on a Ctrl-C while it was imported; from here on main() says
-    # "cancelled" and cleans up, and this catches one that comes before its own handler does.
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    # "cancelled" and cleans up. NOTE: a KeyboardInterrupt inside a C extension's import comes out as
+    # another error (numpy 1.26: an ImportError): the run was cancelled all the same.
+    signal.signal(signal.SIGINT, _interrupt)
     status = main()
-except KeyboardInterrupt:
+except BaseException:
+    if not interrupted:
+        raise
+    status = None
+if interrupted and status != EXIT_CANCELLED:
     print("cancelled", file=sys.stderr)
     status = EXIT_CANCELLED
 if stdout_closed and not status:

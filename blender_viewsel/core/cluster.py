@@ -275,6 +275,8 @@ class _Run:
     def result(self, future):
         """A finished future's result; its error as the run's (a ViewselError naming the file, as locally)."""
         self.pending.discard(future)
+        for _ in self.completed([future]) if not future.done() else ():  # giving up if no worker is left
+            pass
         try:
             value = future.result()
         except (*USER_ERRORS, self.distributed.KilledWorker, self.distributed.CancelledError) as error:

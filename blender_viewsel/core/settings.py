@@ -256,13 +256,17 @@ DENOISE_CHOICES = (
 )
 
 
+MOST_PIXELS = 65536  # the largest render resolution Blender takes, a side
+
+
 @dataclass(frozen=True)
 class StillsOptions(Options):
     """How the stills of the viewpoint cameras (and the tour's frames) are rendered: presentation quality."""
 
     resolution: int = option(
-        1920, "Width", "still width in pixels (the aspect sets the height)", minimum=8, ui={"max": 16384}
-    )
+        1920, "Width", "still width in pixels (the aspect sets the height)", minimum=8, maximum=MOST_PIXELS,
+        ui={"max": 16384},
+    )  # fmt: skip
     aspect: str = option("16:9", "Aspect", "width:height of the stills", choices=ASPECT_CHOICES, open_choices=True)
     samples: int = option(64, "Samples", "render samples per still", minimum=1, ui={"max": 4096})
     engine: str = option("CYCLES", "Engine", "render engine of the stills", choices=ENGINE_CHOICES)
@@ -281,7 +285,14 @@ class StillsOptions(Options):
     def size(self) -> tuple[int, int]:
         """(width, height) in pixels: the width, and the height its aspect gives (at least 8)."""
         width, height = _ratio(self.described_option("aspect"), self.aspect)
-        return self.resolution, max(8, round(self.resolution * height / width))
+        tall = max(8, round(self.resolution * height / width))
+        if tall > MOST_PIXELS:  # Blender would clamp it without a word
+            raise OptionError(
+                self.described_option("aspect"),
+                f"{OPTION_MARK} {self.aspect} makes stills {self.resolution}x{tall}: Blender renders at most "
+                f"{MOST_PIXELS} pixels a side",
+            )
+        return self.resolution, tall
 
     def background_colour(self) -> tuple[int, int, int] | None:
         """The backdrop as 8-bit sRGB for ``#RRGGBB``; None for the look's backdrop or a transparent one."""

@@ -129,3 +129,15 @@ def test_a_numpy_number_in_a_message_reads_as_a_number():
     with pytest.raises(ViewselError) as caught:
         api.evaluate(blob(), settings=api.Settings(representative=np.float64(11.5)), views=8, backend="numpy")
     assert str(caught.value).endswith("not 11.5")
+
+
+@pytest.mark.parametrize(("option", "value", "message"), [
+    ("--resolution", "100000", "--resolution must be in [8, 65536], got 100000"),
+    ("--aspect", "1:100000",
+     "--aspect 1:100000 makes stills 1920x192000000: Blender renders at most 65536 pixels a side"),
+])  # fmt: skip
+def test_stills_blender_would_clamp_are_refused_before_the_work(capsys, tmp_path, option, value, message):
+    np.save(tmp_path / "v.npy", blob())
+    code, _, err = main(capsys, "evaluate", tmp_path / "v.npy", *FAST, "--render", tmp_path / "stills", option, value)
+    assert code == 2 and err.strip() == f"error: {message}"
+    assert not (tmp_path / "stills").exists()
