@@ -99,18 +99,16 @@ def loaded(pid: int, library: str) -> bool:
     return False
 
 
-def interrupted(args, after: str | float, cwd: Path) -> subprocess.CompletedProcess:
-    """Run, and send SIGINT ``after`` seconds in, once a shared library ``maps:PATH`` is loaded (the moment a module
-    imports), or once a stderr line contains ``after``.
+def interrupted(args, after: str, cwd: Path) -> subprocess.CompletedProcess:
+    """Run, and send SIGINT once a shared library ``maps:PATH`` is loaded (the moment a module imports), or once
+    a stderr line contains ``after``.
 
     NOTE: not while the interpreter itself starts (before site): a SIGINT then ends Python before any code of ours.
     """
     proc = subprocess.Popen(command(*args), env=environment(), cwd=cwd, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)  # fmt: skip
     lines = []
-    if isinstance(after, float):
-        time.sleep(after)
-    elif after.startswith("maps:"):
+    if after.startswith("maps:"):
         while not loaded(proc.pid, after[5:]) and proc.poll() is None:
             time.sleep(0.001)
     else:
@@ -127,15 +125,8 @@ def interrupted(args, after: str | float, cwd: Path) -> subprocess.CompletedProc
 
 
 # The moments: the CLI's imports (numpy), scoring, import bpy, the .vdb just written (scene building), during the
-# first still's render.
-MOMENTS = [
-    "maps:_multiarray_umath",
-    "backend:",
-    "maps:site-packages/bpy/",
-    3.0,
-    "imported",
-    "made 2 cameras",
-]
+# first still's render (512 samples: a few seconds).
+MOMENTS = ["maps:_multiarray_umath", "backend:", "maps:site-packages/bpy/", "imported", "made 2 cameras"]
 
 
 @pytest.mark.parametrize("after", MOMENTS)
@@ -144,7 +135,7 @@ def test_ctrl_c_at_any_moment_cancels_and_leaves_the_blend_as_it_was(tmp_path, a
     np.save(volume, sphere_volume(32))
     before = users_blend(tmp_path)
     args = [volume, *FAST, "--blend", tmp_path / "scene.blend", "--render", tmp_path / "stills",
-            "--resolution", "48", "--samples", "64", "--engine", "CYCLES"]  # fmt: skip
+            "--resolution", "48", "--samples", "512", "--engine", "CYCLES"]  # fmt: skip
     proc = interrupted(args, after, tmp_path)
     assert proc.returncode == 130, proc.stderr
     assert proc.stderr.rstrip().endswith("cancelled")  # a line cut short by Ctrl-C may come before it
