@@ -141,3 +141,26 @@ def test_stills_blender_would_clamp_are_refused_before_the_work(capsys, tmp_path
     code, _, err = main(capsys, "evaluate", tmp_path / "v.npy", *FAST, "--render", tmp_path / "stills", option, value)
     assert code == 2 and err.strip() == f"error: {message}"
     assert not (tmp_path / "stills").exists()
+
+
+def _nrrd_header(*lines: str) -> bytes:
+    fields = ["NRRD0004", "type: float", "dimension: 3", "sizes: 4 4 4", "encoding: raw", "endian: little", *lines]
+    return ("\n".join(fields) + "\n\n").encode("utf-8")
+
+
+def test_nrrd_space_directions_none_is_told_as_such(tmp_path):
+    from blender_viewsel.core.formats import read_volume
+
+    path = tmp_path / "v.nrrd"
+    path.write_bytes(_nrrd_header("space dimension: 3", "space directions: none (1,0,0) (0,1,0)") + bytes(256))
+    with pytest.raises(ViewselError, match=r"axis 0 has no space direction \('none' in 'space directions'\)"):
+        read_volume(path)
+
+
+def test_an_nhdr_data_file_named_in_utf8_is_found(tmp_path):
+    from blender_viewsel.core.formats import read_volume
+
+    (tmp_path / "données.raw").write_bytes(np.arange(64, dtype="<f4").tobytes())
+    (tmp_path / "v.nhdr").write_bytes(_nrrd_header("data file: données.raw"))
+    volume = read_volume(tmp_path / "v.nhdr")
+    assert volume.shape == (4, 4, 4) and volume.data[3, 0, 0] == 3.0

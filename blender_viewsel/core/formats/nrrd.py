@@ -49,10 +49,12 @@ def _axes(header, ndim: int, path: Path):
         # The one non-spatial axis holds the steps ('time', or 'list' first as some tools write); else the last.
         return kinds, directions, flagged[0] if len(flagged) == 1 else 3
     if ndim == 3 and flagged:
-        kind = kinds[flagged[0]] if flagged[0] < len(kinds) else "none"
-        raise ViewselError(
-            f"axis {flagged[0]} is a {kind!r} axis, not a spatial one: this is not a 3D scalar volume", path
-        )
+        axis = flagged[0]
+        kind = kinds[axis] if axis < len(kinds) else "none"
+        if kind in _SPATIAL_KINDS:  # flagged by its space direction, 'none'
+            raise ViewselError(f"axis {axis} has no space direction ('none' in 'space directions'): a 3D volume "
+                               "needs one for each of its three axes", path)  # fmt: skip
+        raise ViewselError(f"axis {axis} is a {kind!r} axis, not a spatial one: this is not a 3D scalar volume", path)
     return kinds, directions, None
 
 
@@ -94,6 +96,21 @@ def _check_header(header, offset: int, path: Path) -> None:
     check_dense_read(spatial, dtype.itemsize * (sizes[time_axis] if time_axis is not None else 1), path)
 
 
+def _utf8_data_file(header, path: Path) -> None:
+    """The ``data file:`` name as UTF-8: pynrrd reads the header as ASCII and drops other characters."""
+    key = next((k for k in ("data file", "datafile") if k in header), None)
+    if key is None:
+        return
+    with open(path, "rb") as handle:
+        for line in handle.read(1 << 16).split(b"\n"):
+            if line.strip() == b"":
+                break
+            field, _, value = line.partition(b":")
+            if field.strip().decode("ascii", "replace") == key:
+                header[key] = value.strip().decode("utf-8", "surrogateescape")
+                return
+
+
 def _read(path: Path):
     """(data, header), the header checked against the file before pynrrd reads the data."""
     import nrrd as pynrrd
@@ -101,6 +118,7 @@ def _read(path: Path):
     try:
         with open(path, "rb") as handle:
             header = pynrrd.read_header(handle)
+            _utf8_data_file(header, path)
             _check_header(header, handle.tell(), path)
             # index_order="F" (pynrrd's default) gives data[x, y, z] with x the fastest axis on disk.
             return pynrrd.read_data(header, handle, str(path), index_order="F"), header
