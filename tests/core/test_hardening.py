@@ -336,4 +336,6 @@ def test_an_output_folder_that_cannot_be_written_is_refused_first(capsys, volume
 @pytest.mark.parametrize("option,value", [("--resolution", "0"), ("--resolution", "7"), ("--samples", "0")])
 def test_render_sizes(capsys, volume, option, value):
     code, _, err = evaluate(capsys, volume, *FAST, option, value)
-    one_line_error(code, err, f"{option} must be at least")
+    one_line_error(
+        code, err, f"{option} must be in [8, 65536]" if option == "--resolution" else f"{option} must be at least"
+    )

@@ -164,3 +164,33 @@ def test_an_nhdr_data_file_named_in_utf8_is_found(tmp_path):
     (tmp_path / "v.nhdr").write_bytes(_nrrd_header("data file: données.raw"))
     volume = read_volume(tmp_path / "v.nhdr")
     assert volume.shape == (4, 4, 4) and volume.data[3, 0, 0] == 3.0
+
+
+@pytest.mark.parametrize(("suffix", "dtype"), [(".nrrd", "uint8"), (".nrrd", "float32"), (".nrrd", "int16"),
+                                               (".nii.gz", "uint8"), (".nii.gz", "float32")])  # fmt: skip
+@pytest.mark.parametrize("encoding", ["raw", "gzip"])
+def test_the_memory_check_counts_every_copy_a_read_makes(tmp_path, suffix, dtype, encoding):
+    import tracemalloc
+
+    import nibabel
+    import nrrd
+
+    from blender_viewsel.core.formats import read_volume
+    from blender_viewsel.core.formats.common import dense_read_bytes
+
+    n = 96
+    data = (blob(n) * 100).astype(dtype)  # smooth: its gzip stream is small, as a bomb's is
+    path = tmp_path / f"v{suffix}"
+    if suffix == ".nrrd":
+        nrrd.write(str(path), data, {"encoding": encoding})
+    elif encoding == "raw":
+        pytest.skip("a .nii.gz is gzip")
+    else:
+        nibabel.save(nibabel.Nifti1Image(data, np.eye(4)), str(path))
+    tracemalloc.start()
+    try:
+        read_volume(path)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak <= dense_read_bytes(n**3, np.dtype(dtype).itemsize)

@@ -142,7 +142,7 @@ def test_values_out_of_their_described_range_are_refused(options, message):
 
 
 def test_stills_and_panel_only_options_are_checked_too():
-    with pytest.raises(OptionError, match=r"^--resolution must be at least 8, got 4$"):
+    with pytest.raises(OptionError, match=r"^--resolution must be in \[8, 65536\], got 4$"):
         StillsOptions(resolution=4).check_values()
     with pytest.raises(OptionError, match="^--engine must be one of CYCLES, EEVEE"):
         StillsOptions(engine="WORKBENCH").check_values()

@@ -138,6 +138,17 @@ def available_memory() -> int | None:
         return None
 
 
+def dense_read_bytes(voxels: int, held_bytes: int) -> int:
+    """The peak bytes of reading ``voxels`` stored in ``held_bytes`` each (tests/core/test_misuse.py measures it).
+
+    NOTE: every copy at once: the array as the file stores it, a second one (the buffer a gzip stream or
+    nibabel unpacks into, or pynrrd's reordered copy), the float32 copy, and three masks of one byte a voxel
+    (the finite voxels, their inverse, the empty ones kept); and 16 MiB for the readers' own buffers (a
+    compressed stream's pieces).
+    """
+    return voxels * (2 * held_bytes + 4 + 3) + (16 << 20)
+
+
 def check_dense_read(shape, held_bytes: int, path: Path, what: str = "the volume") -> None:
     """Refuse, before reading, a volume whose dense float32 copy cannot fit; ``held_bytes`` per voxel are
     what the reader holds besides it (the array as the file stores it).
@@ -148,7 +159,7 @@ def check_dense_read(shape, held_bytes: int, path: Path, what: str = "the volume
     voxels = math.prod(int(n) for n in shape)
     if voxels > MAX_DENSE_VOXELS:
         raise ViewselError(f"{what} spans {shape_text(shape)} voxels, too many to read densely", path)
-    needed = voxels * (held_bytes + 4 + 1)  # and the float32 copy and its NaN mask
+    needed = dense_read_bytes(voxels, held_bytes)
     free = available_memory()
     if free is not None and needed > free:
         raise option_error(
