@@ -31,7 +31,6 @@ from pathlib import Path
 from .arguments import check_arguments
 from .core.cluster import ClusterOptions
 from .core.errors import ViewselError
-from .core.paths import for_workers
 from .core.result import Result
 from .core.scoring import Aim, Camera
 from .core.settings import (
@@ -263,7 +262,6 @@ def _evaluate_on_cluster(volume, tf, sphere, settings, explore, importance, read
         raise ViewselError(f"{what} scores one volume on this machine; it is not available on a cluster")
     if not isinstance(volume, (str, Path)) or not isinstance(importance, (str, Path, type(None))):
         raise ViewselError("on a cluster the workers read the volume (and its importance) themselves: give files")
-    volume, importance = for_workers(volume), for_workers(importance)  # the workers have their own working folder
     read = functools.partial(read_volume, volume, reading)
     weigh = functools.partial(read_importance, importance, **_read_keywords(reading)) if importance else None
     with _connected(cluster, backend, log) as connection:
@@ -342,7 +340,7 @@ def evaluate_series(
     listed = list(sources) if isinstance(sources, (list, tuple)) else [sources]
     listed = [s if isinstance(s, (str, os.PathLike, VolumeData)) else _volume(s, reading) for s in listed]  # arrays
     if cluster:
-        found = on_cluster.series_sources([for_workers(s) for s in listed], **_read_keywords(reading))
+        found = on_cluster.series_sources(listed, **_read_keywords(reading))
         with _connected(cluster, backend, log) as connection:
             run = on_cluster.evaluate_series(connection, found, tf, sphere, settings, series, backend)
             return drain(run, progress)
@@ -380,7 +378,7 @@ def evaluate_batch(
     tf, sphere = transfer_function(tf, tf_range), view_sphere(views)
     settings.check(sphere.count)
     reading.check_values()
-    files = batch.batch_files(for_workers(folder) if cluster else folder)
+    files = batch.batch_files(folder)
     check_output(str(out), "--out", files, folder=True)
     with _connected(cluster, backend, log) as connection:
         run = batch.evaluate_batch(files, str(out), tf, sphere, settings, asdict(reading), backend, connection,

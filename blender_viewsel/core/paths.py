@@ -266,14 +266,6 @@ def write_atomically(path, write: Callable[[BinaryIO], None], what: str) -> Path
     return path
 
 
-def for_workers(path):
-    """A path as other processes (Dask workers, with another working folder) can use it: absolute, ``~``
-    expanded. Anything but a path (an array, a VolumeData) is given back as it is."""
-    if isinstance(path, (str, os.PathLike)):
-        return os.path.abspath(user_path(path))
-    return path
-
-
 def claim_free_name(folder: Path, names: Iterable[str]) -> Path | None:
     """The first of ``names`` free in ``folder``, made there as an empty file so that no other run takes it
     (None when every one is taken).

@@ -113,21 +113,3 @@ def test_local_n_beyond_the_cores_is_refused_at_once():
     with pytest.raises(ViewselError, match="at most .* worker processes here"), cluster.connect("local:100000"):
         pass
     assert time.monotonic() - started < 5
-
-
-def test_relative_paths_reach_workers_that_run_elsewhere(tmp_path):
-    blob_series(tmp_path / "series", steps=2, n=12)
-    with distributed.LocalCluster(n_workers=0, host="127.0.0.1", dashboard_address="127.0.0.1:0",
-                                  silence_logs=50) as local:  # fmt: skip
-        worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", local.scheduler_address,
-                                   "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard"], cwd="/",
-                                  env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
-        try:
-            run = cli("series", "--sphere", "octahedron:0", "--scheduler", local.scheduler_address, "--quiet",
-                      "--json", "r.json", cwd=tmp_path)  # fmt: skip
-            _, err = run.communicate(timeout=120)
-        finally:
-            worker.kill()
-            worker.wait()
-    assert run.returncode == 0, err
-    assert (tmp_path / "r.json").is_file()
