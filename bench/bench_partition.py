@@ -31,7 +31,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 from bench_pipeline import volume  # noqa: E402
 
-from blender_viewsel.core import pipeline  # noqa: E402
+from blender_viewsel.core import pipeline, preparation  # noqa: E402
 from blender_viewsel.core.formats import read_volume  # noqa: E402
 from blender_viewsel.core.settings import Settings  # noqa: E402
 from blender_viewsel.core.transfer_function import parse_transfer_function  # noqa: E402
@@ -70,7 +70,7 @@ def figures(labels, cameras, entropy, directions, seen, rng) -> str:
 
 def compare(name: str, data: VolumeData, tf: str) -> None:
     sphere, backend = tessellate("octahedron", 2), NumpyBackend()
-    provider = pipeline.SingleVolume(data, parse_transfer_function(tf), Settings(partitions=REGIONS), backend)
+    provider = preparation.SingleVolume(data, parse_transfer_function(tf), Settings(partitions=REGIONS), backend)
     result, found, js = pipeline.measured_run(provider, sphere, backend)
     entropy = np.array([v.entropy for v in result.views])
     start = time.perf_counter()

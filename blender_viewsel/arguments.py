@@ -56,6 +56,8 @@ def _volume(where, name, value) -> None:
 
 
 def _sources(where, name, value) -> None:
+    if isinstance(value, _kind_of(".api", "Sources")()):  # found by api.find_sources
+        return
     if isinstance(value, (list, tuple)):
         if not value:
             raise ViewselError(f"{where}: {name} is empty: give the steps (files, arrays or VolumeData)")
@@ -75,6 +77,15 @@ def _tf(where, name, value) -> None:
 
     if not isinstance(value, (str, TransferFunction)):
         _refuse(where, name, "a transfer function spec (str, such as 'ramp') or a TransferFunction", value)
+
+
+def _max_resolution(where, name, value) -> None:
+    if value is None:
+        return
+    if not isinstance(value, numbers.Integral) or isinstance(value, (bool, np.bool_)):
+        _refuse(where, name, "None or a whole number of voxels (the longest axis)", value)
+    if value < 2:
+        raise ViewselError(f"{where}: {name} must be at least 2 voxels, not {value}")
 
 
 def _real(value) -> bool:
@@ -130,8 +141,8 @@ def _options(kind: Callable[[], type], optional: bool = False):
 def check_fields(options, where: str) -> None:
     """Each field of an options dataclass of the type its default has (a whole number for an int, ...)."""
     for field in dataclasses.fields(options):
-        default, value = field.default, getattr(options, field.name)
-        if default is dataclasses.MISSING or default is None:
+        default, value = _typical(field), getattr(options, field.name)
+        if default is dataclasses.MISSING or default is None or value is None and field.default is None:
             continue
         if isinstance(default, bool):
             ok, wanted = isinstance(value, (bool, np.bool_)), "True or False"
@@ -146,6 +157,14 @@ def check_fields(options, where: str) -> None:
             continue
         if not ok:
             raise ViewselError(f"{where}.{field.name} must be {wanted}, not {plain(value)!r}")
+
+
+def _typical(field: dataclasses.Field):
+    """A value of the field's type: its default, or for an optional field (``int | None = None``) its type's."""
+    if field.default is not None:
+        return field.default
+    kind = str(field.type).split("|")[0].strip()  # NOTE: a string under ``from __future__ import annotations``
+    return {"bool": False, "int": 0, "float": 0.0, "str": ""}.get(kind)
 
 
 def _kind_of(module: str, name: str):
@@ -219,7 +238,7 @@ _RULES = {
     "importance": _importance,
     "backend": _text,
     "cluster": _instance(
-        _kind_of(".core.cluster", "ClusterOptions"),
+        _kind_of(".runs.cluster", "ClusterOptions"),
         "None, 'tcp://HOST:PORT', 'local:N' or a ClusterOptions",
         optional=True,
     ),  # fmt: skip
@@ -233,6 +252,9 @@ _RULES = {
     "sphere_map": _optional_path,
     "render_tour": _optional_path,
     "look": _optional_text,
+    "unit": _text,
+    "interpolation": _text,
+    "max_resolution": _max_resolution,
 }
 
 

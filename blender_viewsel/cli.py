@@ -50,8 +50,16 @@ def _input_arguments(ev, one: bool = False) -> None:
     from .core.settings import ReadingOptions, Settings
     from .core.transfer_function import PRESET_HELP
 
-    ev.add_argument("volume", nargs=1 if one else "+", help=volume_help())
+    ev.add_argument("volume", nargs=1 if one else "*", help=volume_help())
     read = ev.add_argument_group("reading")
+    if not one:
+        read.add_argument(
+            "--object",
+            metavar="NAME",
+            help="(in Blender: blender -b FILE.blend --command viewsel evaluate --object NAME) score this volume "
+            "object of the open .blend as its material renders it, in the scene as it sits (--tf: with that "
+            "transfer function instead); --blend, --render, --map and --tour then add to that scene",
+        )
     add_options(read, *ReadingOptions.described(), Settings.described_option("max_resolution"))
     if not one:
         read.add_argument(
@@ -61,7 +69,7 @@ def _input_arguments(ev, one: bool = False) -> None:
         )
 
     tf = ev.add_argument_group("transfer function and noteworthiness")
-    tf.add_argument("--tf", default="ramp", help=f"V:A,V:A,... over [0,1], or a preset: {PRESET_HELP}")
+    tf.add_argument("--tf", help=f"V:A,V:A,... over [0,1], or a preset: {PRESET_HELP} (default: ramp)")
     tf.add_argument("--tf-range", help="LO,HI: data values mapped to 0 and 1 (default: min,max)")
     add_options(tf, Settings.described_option("bins"), Settings.described_option("opacity_threshold"))
     tf.add_argument("--importance", help="importance volume on the same grid")
@@ -184,14 +192,13 @@ def time_left(fraction: float, elapsed: float) -> str:
     return f"~{seconds // 60}m{seconds % 60:02d}s left" if seconds >= 60 else f"~{seconds}s left"
 
 
-def load_sphere(args):
-    """The views ``--directions``, ``--views`` or ``--sphere`` name."""
-    from .api import view_sphere
-    from .core.view_sphere import load_directions
+def views_of(args):
+    """The views ``--directions`` (a file), ``--views`` or ``--sphere`` name, as ``api.view_sphere`` takes them."""
+    from pathlib import Path
 
     if args.directions:
-        return load_directions(args.directions)
-    return view_sphere(args.views if args.views is not None else args.sphere)
+        return Path(args.directions)
+    return args.views if args.views is not None else args.sphere
 
 
 def _stderr(log):
@@ -209,60 +216,47 @@ def _progress(args, run):
 
 def evaluate_command(args, log=print) -> int:
     from . import api
-    from .core.settings import ReadingOptions, Settings
+    from .core import drawing
+    from .core.settings import ExploreOptions, ReadingOptions, SeriesOptions, Settings
 
-    check_outputs(args, (*args.volume, args.importance, args.directions))
+    if args.object is not None:
+        return evaluate_object_command(args, log)
+    if not args.volume:
+        raise ViewselError(
+            "give the volume file(s) to score, or --object NAME in Blender (a volume of the open .blend)"
+        )
+    reading = ReadingOptions.from_options(args)
+    sources = api.find_sources(args.volume, reading, series=False if args.no_series else None)
+    check_outputs(args, (*sources.files, args.importance, args.directions))
     check_scene_options(args)  # before the work, not after it, when the scene is built
-    explore = explore_options(args)
-    series = len(args.volume) > 1 or _is_series(args)
-    if (explore.perspective or explore.refine) and series:
-        what = "--projection perspective" if explore.perspective else "--refine"
-        raise ViewselError(f"{what} scores one volume on this machine; it is not available for a time series")
-    api.transfer_function(args.tf, args.tf_range)  # a bad --tf before the views
-    sphere = load_sphere(args)
-    settings = Settings.from_options(args)
-    _check_no_series(args)
-    if series:
-        return _evaluate_series(args, sphere, settings, log)
-    if args.plot:
+    if sources.series and args.importance:
+        raise ViewselError("--importance is for a single volume; a time series weighs voxels by their change")
+    if not sources.series and args.plot:
         raise ViewselError(
             f"--plot draws each step's entropy over time: it needs a time series, and {args.volume[0]} is one volume"
         )
-    result = _progress(args, lambda progress: api.evaluate(
-        args.volume[0], args.tf, tf_range=args.tf_range, views=sphere, settings=settings, explore=explore,
-        importance=args.importance, reading=ReadingOptions.from_options(args), backend=args.backend,
-        cluster=_cluster(args), progress=progress, log=_stderr(log),
-    ))  # fmt: skip
-    return _finish(args, result, log)
+    common = dict(tf_range=args.tf_range, views=views_of(args), settings=Settings.from_options(args),
+                  explore=ExploreOptions.from_options(args), reading=reading, backend=args.backend,
+                  cluster=_cluster(args), log=_stderr(log))  # fmt: skip
+    if sources.series:
+        result = _progress(args, lambda progress: api.evaluate_series(
+            sources, args.tf, series=SeriesOptions.from_options(args), progress=progress, **common
+        ))  # fmt: skip
+        if args.plot:
+            drawing.write_entropy_plot(result, args.plot)
+            log(f"wrote {args.plot}", file=sys.stderr)
+    else:
+        result = _progress(args, lambda progress: api.evaluate(
+            sources.paths[0], args.tf, importance=args.importance, progress=progress, **common
+        ))  # fmt: skip
+    return _finish(args, result, log, told=(sources.note,) if sources.note else ())
 
 
 def _cluster(args):
     """The ``ClusterOptions`` of ``--scheduler``, or None without it."""
-    from .core.cluster import ClusterOptions
+    from .runs.cluster import ClusterOptions
 
     return ClusterOptions.from_options(args) if args.scheduler else None
-
-
-def _is_series(args) -> bool:
-    from .core import series
-
-    return not args.no_series and args.step is None and series.is_series(args.volume[0], grid=args.grid)
-
-
-def _check_no_series(args) -> None:
-    """``--no-series`` scores one file as one volume: not several files, nor a whole series without ``--step``."""
-    from .core.formats import count_steps, is_series_file
-
-    if not args.no_series:
-        return
-    if len(args.volume) > 1:
-        raise ViewselError(f"--no-series scores one file, and {len(args.volume)} were given")
-    path = args.volume[0]
-    if args.step is None and is_series_file(path):
-        raise ViewselError("--no-series: the file holds a whole time series; pick one of its steps with --step", path)
-    steps = count_steps(path) if args.step is None and not is_series_file(path) else 1
-    if steps > 1:
-        raise ViewselError(f"--no-series: the file holds {steps} steps; pick one with --step", path)
 
 
 def check_outputs(args, inputs) -> None:
@@ -277,44 +271,19 @@ def check_outputs(args, inputs) -> None:
     check_tour_output(args, inputs)
 
 
-def _evaluate_series(args, sphere, settings, log) -> int:
-    from . import api
-    from .core import drawing, series
-    from .core.settings import ReadingOptions, SeriesOptions
+def _finish(args, result, log, told=(), scene=None) -> int:
+    """Tell the notes (but ``told``, said as the run began), print the table, write the files.
 
-    if args.importance:
-        raise ViewselError("--importance is for a single volume; a time series weighs voxels by their change")
-    # A numbered file that became a series because of its siblings is said at once, and kept in the result.
-    guessed = series.sequence_note(args.volume[0]) if len(args.volume) == 1 else None
-    told = (guessed,) if guessed else ()
-    for note in told:
-        log(f"note: {note}", file=sys.stderr)
-    check_outputs(args, [step.path for step in series.series_files(args.volume)])
-    result = _progress(args, lambda progress: api.evaluate_series(
-        args.volume, args.tf, tf_range=args.tf_range, views=sphere, settings=settings,
-        series=SeriesOptions.from_options(args), reading=ReadingOptions.from_options(args), backend=args.backend,
-        cluster=_cluster(args), progress=progress, log=_stderr(log),
-    ))  # fmt: skip
-    if args.plot:
-        drawing.write_entropy_plot(result, args.plot)
-    return _finish(args, result, log, told)
-
-
-def _finish(args, result, log, told=()) -> int:
-    """Tell the notes, print the table, write the files; ``told`` are notes said already, kept in the result."""
-    if args.starting_points and result.starting_points is None:  # runs that do not add them themselves
-        from .core.refine import starting_points
-
-        result.starting_points = starting_points(result, args.starting_points)
+    ``scene``: what builds the scene half (None: a fresh scene from the files, ``build_scene``)."""
     for note in result.notes:
-        log(f"note: {note}", file=sys.stderr)
-    result.notes[:0] = told
+        if note not in told:
+            log(f"note: {note}", file=sys.stderr)
     table_failed = _print_table(format_table(result) + format_exploration(result), log)
     if args.json:
         result.write(args.json, timings=not args.no_timings)
         log(f"wrote {args.json}", file=sys.stderr)
     if wants_scene(args):
-        build_scene(args, result, log)
+        (scene or (lambda: build_scene(args, result, log)))()
     if table_failed is not None:
         raise table_failed
     return 0
@@ -342,6 +311,93 @@ def _stdout_failed(error: OSError) -> ViewselError:
         os.dup2(devnull, sys.stdout.fileno())
         os.close(devnull)
     return ViewselError(f"cannot write to standard output ({error.strerror or error})")
+
+
+def evaluate_object_command(args, log=print) -> int:
+    """``evaluate --object NAME``: a volume object of the open .blend, scored as its material renders it."""
+    from . import api
+    from .core.settings import ExploreOptions, SeriesOptions, Settings
+    from .scene import volume
+
+    if args.volume:
+        raise ViewselError("--object scores a volume of the open .blend: give no volume files with it")
+    if args.tf_range and not args.tf_given:
+        raise ViewselError("--tf-range maps --tf's values: with --object and no --tf, the material says the mapping")
+    check_outputs(args, (args.importance, args.directions))
+    check_scene_options(args)
+    explore, sphere, settings = ExploreOptions.from_options(args), views_of(args), Settings.from_options(args)
+    obj, steps, tf = _object_inputs(args)
+    frame = volume.current_frame(obj)
+    if len(steps) > 1:
+        if explore.perspective or explore.refine or args.importance:
+            raise ViewselError(f"{args.object!r} is a volume sequence: --projection perspective, --refine and "
+                               "--importance are for one volume")  # fmt: skip
+        result = _progress(args, lambda progress: api.evaluate_series(
+            steps, tf, views=sphere, settings=settings, series=SeriesOptions.from_options(args), explore=explore,
+            backend=args.backend, progress=progress, log=_stderr(log),
+        ))  # fmt: skip
+    else:
+        if args.plot:
+            raise ViewselError(f"--plot draws a time series' entropy over time, and {args.object!r} is one volume")
+        result = _progress(args, lambda progress: api.evaluate(
+            steps[0], tf, views=sphere, settings=settings, explore=explore, importance=args.importance,
+            backend=args.backend, progress=progress, log=_stderr(log),
+        ))  # fmt: skip
+    volume.note_frame(result, frame)
+    if args.plot:
+        from .core import drawing
+
+        drawing.write_entropy_plot(result, args.plot)
+        log(f"wrote {args.plot}", file=sys.stderr)
+    return _finish(args, result, log, scene=lambda: _object_scene(args, obj, result, log))
+
+
+def _object_inputs(args):
+    """(the volume object ``--object`` names, its steps as scored, the transfer function), or a clear error."""
+    import bpy
+
+    from .scene import transfer, volume
+
+    obj = bpy.data.objects.get(args.object)
+    if obj is None or obj.type != "VOLUME":
+        opened = bpy.data.filepath or "no .blend (run it as blender -b FILE.blend --command viewsel ...)"
+        what = "no object" if obj is None else f"a {obj.type.lower()}, not a volume:"
+        raise ViewselError(f"--object {args.object!r}: {what} {args.object!r} in {opened}")
+    steps = volume.sequence_steps(obj) if volume.is_sequence(obj) else [volume.read_object_volume(obj)]
+    tf = transfer.object_transfer_function(obj, steps, args.tf if args.tf_given else "", args.tf_range or "")
+    return obj, steps, tf
+
+
+def _object_scene(args, obj, result, log) -> None:
+    """``--object``'s scene half, in the open file: the result stored, cameras, and what the options ask for."""
+    from .addon import registered
+    from .core.settings import StillsOptions, TourOptions
+    from .scene import cameras, sphere_map, stills, stored, tour
+
+    with registered():
+        import bpy
+
+        scene = bpy.context.scene
+        stored.store_result(scene, obj, result)
+        made = cameras.create_cameras(scene, obj, result)
+        log(f"made {len(made)} cameras in '{cameras.COLLECTION}'", file=sys.stderr)
+        if args.map:
+            sphere_map.create_map(scene, obj, result, "entropy")
+            sphere_map.write_png(result, args.map)
+            log(f"wrote {args.map}", file=sys.stderr)
+        if args.tour or args.render_tour:
+            _, camera, _ = tour.create_tour(result, obj, scene, TourOptions.from_options(args))
+            log(f"keyed {camera.name} through {tour.summary(camera)}", file=sys.stderr)
+        if args.render:
+            stills.render_stills_with_sheet(scene, os.path.abspath(args.render), StillsOptions.from_options(args),
+                                            log=_stderr(log))  # fmt: skip
+        if args.render_tour:
+            tour.render_tour(scene, args.render_tour, StillsOptions.from_options(args), log=_stderr(log))
+        if args.blend:
+            saved = bpy.ops.wm.save_as_mainfile(filepath=os.path.abspath(args.blend), check_existing=False)
+            if "FINISHED" not in saved:
+                raise ViewselError("cannot save the .blend", args.blend)
+            log(f"wrote {args.blend}", file=sys.stderr)
 
 
 def _scene_arguments(ev) -> None:
@@ -382,59 +438,37 @@ def check_tour_output(args, inputs) -> None:
 def build_scene(args, result, log) -> None:
     """The scene half of a run, with the add-on registered for it when it is not (the bpy module from Python)."""
     from . import api
+    from .addon import registered
     from .core.settings import LookOptions, ReadingOptions, StillsOptions, TourOptions
 
-    with addon_registered():
+    with registered():
         api.build_scene(
-            result, args.volume, tf=args.tf, reading=ReadingOptions.from_options(args), blend=args.blend,
+            result, args.volume, reading=ReadingOptions.from_options(args), blend=args.blend,
             render=args.render, sphere_map=args.map, stills=StillsOptions.from_options(args),
-            look=LookOptions.from_options(args).look,
+            look=LookOptions.from_options(args).look, unit=LookOptions.from_options(args).unit,
+            interpolation=LookOptions.from_options(args).interpolation,
             tour=TourOptions.from_options(args) if args.tour or args.render_tour else None,
             render_tour=args.render_tour, log=_stderr(log),
         )  # fmt: skip
 
 
-@contextlib.contextmanager
-def addon_registered():
-    """The add-on registered while the block runs (for ``Scene.viewsel``: the saved .blend keeps the results).
-
-    Inside Blender with the add-on enabled it is registered already and stays so; from plain Python it is
-    registered here and unregistered afterwards.
-    """
-    from .core.cancel import deferred
-
-    with deferred():  # Ctrl-C during it could crash the process
-        import bpy
-
-    from . import register, unregister
-
-    registered_here = not hasattr(bpy.types.Scene, "viewsel")
-    if registered_here:
-        register()
-    try:
-        yield
-    finally:
-        if registered_here:
-            unregister()
-
-
 def format_table(result) -> str:
-    """The representatives, best first: what a user reads after a run."""
+    """The representatives, best first: what a user reads after a run (a column per view measure)."""
+    from .core.view_measure import VIEW_MEASURES
+
     sizes = result.region_sizes()
+    columns = " ".join(f"{m.heading:>{m.width}}" for m in VIEW_MEASURES)
     lines = [
         f"{result.source}  {'x'.join(map(str, result.shape))}  {len(result.views)} views  backend {result.backend}",
-        f"{'rank':>4} {'view':>5}  {'direction (x, y, z)':<26} {'entropy':>8} {'likely':>7} "
-        f"{'unstable':>8} {'size':>5}" + (f" {'adds':>5}" if result.coverage else ""),
+        f"{'rank':>4} {'view':>5}  {'direction (x, y, z)':<26} {columns} {'size':>5}"
+        + (f" {'adds':>5}" if result.coverage else ""),
     ]
     for rank, index in enumerate(result.representatives, 1):
         view = result.views[index]
         direction = "(" + ", ".join(f"{c:+.3f}" for c in view.direction) + ")"
-        unstable = "-" if view.instability is None else f"{view.instability:.4f}"
+        values = " ".join(f"{m.shown(getattr(view, m.name)):>{m.width}}" for m in VIEW_MEASURES)
         adds = f" {result.coverage.adds(rank - 1):>5.0%}" if result.coverage else ""
-        lines.append(
-            f"{rank:>4} {index:>5}  {direction:<26} {view.entropy:>8.4f} {view.likelihood:>7.3f} "
-            f"{unstable:>8} {sizes[view.partition]:>5}{adds}"
-        )
+        lines.append(f"{rank:>4} {index:>5}  {direction:<26} {values} {sizes[view.partition]:>5}{adds}")
     if result.coverage:
         covered = result.coverage
         lines.append(f"{covered.sentence(len(result.views))} ({covered.cameras:.0%} of the noteworthiness)")
@@ -449,15 +483,6 @@ def _explore_arguments(ev) -> None:
     from .core.settings import ExploreOptions
 
     add_options(ev.add_argument_group("projection and exploring"), *ExploreOptions.described())
-
-
-def explore_options(args):
-    """The ``ExploreOptions`` of a run, checked."""
-    from .core.settings import ExploreOptions
-
-    options = ExploreOptions.from_options(args)
-    options.check_values()
-    return options
 
 
 def format_exploration(result) -> str:
@@ -479,6 +504,7 @@ def format_exploration(result) -> str:
 
 
 def _score_parser(commands) -> None:
+    from .core.framing import DEFAULT_LENS
     from .core.settings import ExploreOptions, ViewOptions
 
     score = commands.add_parser(
@@ -495,7 +521,8 @@ def _score_parser(commands) -> None:
                        "(seen as --projection says: orthographic unless told)")  # fmt: skip
     view.add_argument("--target", metavar="X,Y,Z", help="what the camera looks at (default: the volume's centre)")
     lens = view.add_mutually_exclusive_group()
-    lens.add_argument("--lens", type=float, metavar="MM", help="focal length, on a 36 mm sensor (default 50)")
+    default = f"on a {DEFAULT_LENS['sensor_width']:g} mm sensor (default {DEFAULT_LENS['lens']:g})"
+    lens.add_argument("--lens", type=float, metavar="MM", help=f"focal length, {default}")
     lens.add_argument("--fov", type=float, metavar="DEG", help="the narrower field of view, in degrees")
     view.add_argument("--aspect", default="16:9", help="width:height of the picture (default 16:9)")
     add_options(view, ExploreOptions.described_option("projection"), ExploreOptions.described_option("distance"))
@@ -510,11 +537,10 @@ def score_command(args, log=print) -> int:
     """``score``: one view's entropy; with ``--against``, where it stands among a result's sampled views."""
     from . import api
     from .core.paths import check_output
-    from .core.settings import ReadingOptions, Settings
+    from .core.settings import ExploreOptions, ReadingOptions, Settings
 
     check_output(args.json, "--json", (*args.volume, args.importance, args.against))
-    api.transfer_function(args.tf, args.tf_range)  # a bad --tf before the volume is read
-    settings, explore = Settings.from_options(args), explore_options(args)
+    settings, explore = Settings.from_options(args), ExploreOptions.from_options(args)
     camera = _camera_of(args)  # bad numbers before the volume is read
     view = camera if camera is not None else _vector(args.direction, "--direction")
     score, comparison = api.score(
@@ -581,10 +607,10 @@ def _camera_of(args):
             raise ViewselError(f"--fov must be in (0, 180) degrees, got {args.fov:g}")
         fov = math.radians(args.fov)
     else:
-        lens = 50.0 if args.lens is None else args.lens
-        if not (math.isfinite(lens) and lens > 0):
-            raise ViewselError(f"--lens must be a positive number of mm, got {lens:g}")
-        fov = framing.field_of_view(lens, 36.0, 24.0, "AUTO", aspect)
+        lens = framing.DEFAULT_LENS | ({} if args.lens is None else {"lens": args.lens})
+        if not (math.isfinite(lens["lens"]) and lens["lens"] > 0):
+            raise ViewselError(f"--lens must be a positive number of mm, got {lens['lens']:g}")
+        fov = framing.field_of_view(aspect=aspect, **lens)
     from .core.scoring import Aim
 
     target = None if args.target is None else _vector(args.target, "--target")
@@ -624,7 +650,7 @@ def _write_score(args, score, comparison) -> None:
 
 
 def _cluster_arguments(parser) -> None:
-    from .core.cluster import ClusterOptions
+    from .runs.cluster import ClusterOptions
 
     add_options(parser.add_argument_group("cluster (needs dask[distributed])"), *ClusterOptions.described())
 
@@ -652,14 +678,13 @@ def _batch_parser(commands) -> None:
 def batch_command(args, log=print) -> int:
     """``evaluate-batch``: a Result per volume, the summary table on stdout and in ``--out``; 2 if any failed."""
     from . import api
-    from .core import batch
     from .core.settings import ReadingOptions, Settings
+    from .runs import batch
 
-    api.transfer_function(args.tf, args.tf_range)  # a bad --tf before the views
-    sphere = load_sphere(args)
     entries = _progress(args, lambda progress: api.evaluate_batch(
-        args.folder, args.out, args.tf, tf_range=args.tf_range, views=sphere, settings=Settings.from_options(args),
-        reading=ReadingOptions.from_options(args), backend=args.backend, cluster=_cluster(args),
+        args.folder, args.out, args.tf, tf_range=args.tf_range, views=views_of(args),
+        settings=Settings.from_options(args), reading=ReadingOptions.from_options(args), backend=args.backend,
+        cluster=_cluster(args),
         timings=not args.no_timings, progress=progress, log=_stderr(log),
     ))  # fmt: skip
     failed = _print_table(batch.summary_text(entries, not args.no_timings, separator="  "), log)
@@ -696,9 +721,14 @@ def main(argv: list[str] | None = None, log=print) -> int:
 
 def _parse(parser, argv):
     try:
-        return parser.parse_args(_joined_vectors(sys.argv[1:] if argv is None else argv))
+        args = parser.parse_args(_joined_vectors(sys.argv[1:] if argv is None else argv))
     except OSError as error:  # --help into a closed or full stdout
         raise _stdout_failed(error) from None
+    # Whether --tf was given: with --object, it replaces the transfer function the material renders.
+    args.tf_given = getattr(args, "tf", None) is not None
+    if hasattr(args, "tf") and args.tf is None:
+        args.tf = "ramp"
+    return args
 
 
 def _keep_standard_streams() -> None:

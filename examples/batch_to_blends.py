@@ -10,11 +10,13 @@ then 2. Blender runs the script to its end before it exits: the work is synchron
 """
 
 import argparse
+import sys
 from pathlib import Path
 
 try:  # the extension installed in Blender (Install from Disk puts it in the user_default repository)
     from bl_ext.user_default.blender_viewsel import api
-except ImportError:  # a checkout on PYTHONPATH, with Blender or the bpy module
+except ImportError:  # a checkout, with Blender or the bpy module: the package beside this folder
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
     from blender_viewsel import api
 
 
@@ -49,7 +51,7 @@ def main(argv) -> int:
             print(f"skipped: {entry.error}")
             continue
         name = Path(entry.source).name.split(".")[0]
-        built = api.build_scene(entry.result, entry.source, tf=args.tf, blend=out / f"{name}.blend",
+        built = api.build_scene(entry.result, entry.source, blend=out / f"{name}.blend",
                                 render=out / name / "stills", stills=stills)  # fmt: skip
         print(f"{name}: {len(built.cameras)} cameras, {len(built.stills)} stills, {built.blend}")
     return 0 if all(entry.result is not None for entry in entries) else 2

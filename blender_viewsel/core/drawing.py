@@ -171,6 +171,14 @@ def _nearest_view_pixels(directions: np.ndarray, colours: np.ndarray, width: int
     return pixels
 
 
+def _borders(regions: np.ndarray) -> np.ndarray:
+    """Pixels (bool, the map's shape) where the region (a number per pixel) changes to the right or below."""
+    edge = np.zeros(regions.shape, dtype=bool)
+    edge[:, :-1] |= regions[:, :-1] != regions[:, 1:]
+    edge[:-1, :] |= regions[:-1, :] != regions[1:, :]
+    return edge
+
+
 def _graticule(image: Image.Image, frame: _MapFrame, scale: float) -> None:
     """Faint meridians every 90 degrees and parallels every 45, and the axes' marks, on the map."""
     overlay = Image.new("RGBA", image.size, (0, 0, 0, 0))
@@ -229,7 +237,7 @@ def _region_legend(draw: ImageDraw.ImageDraw, top: int, width: int, result: Resu
     text = font(_text_size(12, scale))
     box = max(8.0, 12 * scale)
     title = "regions (views):"
-    labels = [f"{k} ({count})" for k, count in enumerate(result.region_sizes())]
+    labels = [f"{k} ({count})" for k, count in enumerate(result.region_sizes(), 1)]  # from 1, as the ranks
     spans = [round(box + 4 + text.getlength(label) + 12 * scale) for label in labels]
     x = max(2, round((width - sum(spans) - text.getlength(title) - 8) / 2))
     draw.text((x, top + box / 2), title, fill=(230, 230, 230), font=text, anchor="lm")
@@ -251,14 +259,25 @@ def sphere_map_image(result: Result, width: int = 720, by: str = "entropy") -> I
     """
     scale = width / 720
     margin = round(14 * scale)
-    frame = _MapFrame(width - 2 * margin, (margin, margin))
-    height = margin + frame.height + round(62 * scale)
+    top = margin + round(26 * scale)  # the title
+    frame = _MapFrame(width - 2 * margin, (margin, top))
+    height = top + frame.height + round(92 * scale) + max(0, 2 * _text_size(12, scale) - round(24 * scale))
     image = Image.new("RGB", (width, height), _MAP_BACKGROUND)
     directions = np.array([v.direction for v in result.views], dtype=np.float64)
     pixels = _nearest_view_pixels(directions, view_colours(result, by), frame.width, frame.height)
+    regions = _nearest_view_pixels(directions, np.array([[v.partition] * 3 for v in result.views], float),
+                                   frame.width, frame.height)[..., 0]  # fmt: skip
+    pixels[_borders(regions)] = 0.08  # the regions' borders, dark
     image.paste(_to_image(pixels), frame.origin)
     _graticule(image, frame, scale)
     draw = ImageDraw.Draw(image)
+    what = "entropy of each view (bits)" if by == "entropy" else "regions of similar views"
+    draw.text((margin, margin), f"View sphere of {Path(result.source).name}: {what}", fill=(240, 240, 240),
+              font=font(_text_size(17, scale)))  # fmt: skip
+    caption = ("A point is a camera's direction from the volume centre (object axes).\n"
+               "Rings: the regions' cameras, by rank. Dark lines: the regions' borders.")  # fmt: skip
+    draw.multiline_text((width / 2, top + frame.height + round(50 * scale)), caption, fill=(200, 200, 200),
+                        font=font(_text_size(12, scale)), anchor="ma", align="center")  # fmt: skip
     for rank, index in enumerate(result.representatives, 1):
         column, row = frame.direction_pixel(directions[index])
         outer = max(4.0, 6.5 * scale)
@@ -267,7 +286,7 @@ def sphere_map_image(result: Result, width: int = 720, by: str = "entropy") -> I
         draw.ellipse((column - outer, row - outer, column + outer, row + outer), outline=(255, 255, 255),
                      width=max(1, round(1.6 * scale)))  # fmt: skip
         _outlined(draw, (column + outer + 2, row + outer), str(rank), _text_size(14, scale), anchor="ls")
-    below = margin + frame.height + round(22 * scale)
+    below = top + frame.height + round(22 * scale)
     if by == "region":
         _region_legend(draw, below, width, result, scale)
     else:
@@ -278,19 +297,22 @@ def sphere_map_image(result: Result, width: int = 720, by: str = "entropy") -> I
 # ----------------------------------------------------------------------------- the contact sheet
 
 TILE_WIDTH = 480  # stills wider than this are shrunk on the sheet (a 1920 px still is one file of its own)
+MIN_TILE_WIDTH = 320  # narrower stills are enlarged, so that their labels are readable beside them
 _SHEET_BACKGROUND = (30, 30, 32)
 
 
 def _tile(still, width: int) -> Image.Image:
-    """A still (float [0, 1] RGB or RGBA array, row 0 at the top) on the sheet's background, at most ``width`` wide."""
+    """A still (float [0, 1] RGB or RGBA array, row 0 at the top) on the sheet's background, at most ``width`` wide
+    and at least ``MIN_TILE_WIDTH``."""
     still = np.asarray(still, dtype=np.float64)
     rgb = still[..., :3]
     if still.shape[-1] == 4:
         alpha = still[..., 3:]
         rgb = rgb * alpha + np.asarray(_SHEET_BACKGROUND) / 255.0 * (1.0 - alpha)
     image = _to_image(rgb)
-    if image.width > width:
-        image = image.resize((width, max(1, round(image.height * width / image.width))), Image.Resampling.LANCZOS)
+    target = min(width, max(image.width, MIN_TILE_WIDTH))
+    if image.width != target:
+        image = image.resize((target, max(1, round(image.height * target / image.width))), Image.Resampling.LANCZOS)
     return image
 
 
@@ -298,7 +320,7 @@ def contact_sheet(stills, labels: list[str], columns: int | None = None, inset: 
                   tile_width: int = TILE_WIDTH, title: str | None = None) -> Image.Image:  # fmt: skip
     """Stills side by side in rows of ``columns``, each with its label (lines split at ``\\n``) below it.
 
-    ``inset`` (the view-sphere map, say) takes the next cell, shrunk to fit it; ``title`` a line above them all.
+    ``inset`` (the view-sphere map, say) takes the next cell, shrunk to fit it; ``title`` lines above them all.
     """
     if not len(stills):
         raise ViewselError("no stills to put on a contact sheet")
@@ -306,16 +328,16 @@ def contact_sheet(stills, labels: list[str], columns: int | None = None, inset: 
     cells = len(tiles) + (inset is not None)
     columns = columns or min(cells, 4)
     w, h = max(t.width for t in tiles), max(t.height for t in tiles)
-    size = 20 if w >= 320 else 10 if w < 192 else 14
+    size = 20 if w >= 420 else 16  # px: readable beside a tile at least MIN_TILE_WIDTH wide
     lines = max(label.count("\n") + 1 for label in labels)
     strip = lines * round(1.25 * size) + 6
     pad = max(4, w // 60)
     rows = -(-cells // columns)
-    top = 0 if title is None else round(1.6 * size) + pad
+    top = 0 if title is None else (title.count("\n") + 1) * round(1.25 * size) + round(0.35 * size) + pad
     sheet = Image.new("RGB", (columns * (w + pad) + pad, top + rows * (h + strip + pad) + pad), _SHEET_BACKGROUND)
     draw = ImageDraw.Draw(sheet)
     if title is not None:
-        draw.text((pad + 2, pad), title, fill=(255, 255, 255), font=font(size))
+        draw.multiline_text((pad + 2, pad), title, fill=(255, 255, 255), font=font(size), spacing=round(0.25 * size))
     for k, (tile, label) in enumerate(zip(tiles, labels, strict=True)):
         r0, c0 = top + pad + (k // columns) * (h + strip + pad), pad + (k % columns) * (w + pad)
         sheet.paste(tile, (c0, r0))
@@ -439,7 +461,8 @@ def _plot_axes(image: Image.Image, steps: int, lo: float, hi: float) -> None:
 
 def entropy_plot(result: Result, others: int = 3, size: tuple[int, int] = PLOT_SIZE) -> Image.Image:
     """RGBA image of conditional entropy over time: the best fixed view (blue), up to ``others`` region
-    representatives (grey, green, ...), and the camera path (red, on top), with labelled axes."""
+    representatives (grey, green, ...), and the camera path (red, on top, a dot per step), with labelled axes;
+    a dotted line marks each step where the path switches view, named at its top."""
     lines = _plot_lines(result, others)
     steps = len(lines[0][1])
     width, height = size
@@ -451,9 +474,17 @@ def entropy_plot(result: Result, others: int = 3, size: tuple[int, int] = PLOT_S
     draw = ImageDraw.Draw(image)
     text = font(_TEXT_SIZE)
     xs = (left + np.arange(steps) * (plot_w - 1) / max(steps - 1, 1)).tolist()
+    views = path_views(result)
+    for step in (i for i in range(1, steps) if views[i] != views[i - 1]):  # where the path switches view
+        for y in range(top, top + plot_h, 6):
+            draw.line((xs[step], y, xs[step], min(y + 3, top + plot_h)), fill=_PATH)
+        draw.text((xs[step] + 3, top + 2), f"view {views[step]}", fill=_PATH, font=text, anchor="lt")
     for _, series, colour, line_width in lines:
         y = top + (hi - series) / (hi - lo) * (plot_h - 1)
         draw.line(list(zip(xs, y.tolist(), strict=True)), fill=colour, width=line_width, joint="curve")
+    path_y = top + (hi - lines[-1][1]) / (hi - lo) * (plot_h - 1)
+    for x, y in zip(xs, path_y.tolist(), strict=True):  # a dot per step: the path shows where it runs on another
+        draw.ellipse((x - 3, y - 3, x + 3, y + 3), fill=_PATH)
     x = left
     for label, _, colour, _ in lines:  # the legend along the top
         draw.rectangle((x, 10, x + 14, 18), fill=colour)

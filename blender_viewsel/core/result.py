@@ -9,27 +9,34 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from dataclasses import asdict, dataclass, field, fields, is_dataclass, make_dataclass
 
 import numpy as np
 
 from .errors import ViewselError
 from .paths import write_atomically
+from .view_measure import VIEW_MEASURES
 
 SCHEMA = "blender_viewsel.result/2"
 READABLE_SCHEMAS = (SCHEMA, "blender_viewsel.result/1")
 _DIGITS = 6  # decimals kept in the JSON: stable across runs, far below any threshold used
 
 
-@dataclass
-class ViewRecord:
-    direction: list[float]
-    entropy: float  # for a time series: the total over the steps
-    likelihood: float
-    instability: float | None
-    partition: int
-    conditional_entropy: list[float] | None = None  # time series: H_V(t_i | t_(i-1)) per step
-    total_entropy: float | None = None  # time series: their sum
+# One view of a Result: its direction, a field per declared view measure (``view_measure.VIEW_MEASURES``:
+# entropy, likelihood, instability), its region; a series' views add their conditional entropies
+# H_V(t_i | t_(i-1)) per step and their sum.
+ViewRecord = make_dataclass(
+    "ViewRecord",
+    [
+        ("direction", list[float]),
+        *[(m.name, float | None if m.may_be_none else float) for m in VIEW_MEASURES],
+        ("partition", int),
+        ("conditional_entropy", list[float] | None, field(default=None)),
+        ("total_entropy", float | None, field(default=None)),
+    ],
+)
+ViewRecord.__module__ = __name__  # NOTE: Python 3.11's make_dataclass does not set it; pickles need it
+ViewRecord.__doc__ = "One view of a Result: direction, its view measures, its region (partition), a series' entropies."
 
 
 @dataclass
@@ -190,6 +197,7 @@ class Result:
     refined: list[RefinedView] | None = None  # set by --refine: one per representative
     starting_points: list[StartingPoint] | None = None  # set by --starting-points N
     coverage: CoverageSummary | None = None  # a single volume's (None: a series, or blocks without samples)
+    outline: list[list[float]] | None = None  # hull corners of the kept voxels, object space: what cameras frame
 
     def region_sizes(self) -> list[int]:
         sizes = [0] * len(self.representatives)
@@ -220,6 +228,8 @@ class Result:
         for key in ("refined", "starting_points"):
             if getattr(self, key) is not None:
                 data[key] = _clean([asdict(entry) for entry in getattr(self, key)])
+        if self.outline is not None:
+            data["outline"] = [[round(float(c), 6) for c in corner] for corner in self.outline]
         data["timings"] = _clean(self.timings) if timings else None
         return data
 
@@ -253,6 +263,7 @@ class Result:
             refined=[RefinedView.from_dict(r) for r in data["refined"]] if "refined" in data else None,
             starting_points=_starting_points(data.get("starting_points")),
             coverage=CoverageSummary(**data["coverage"]) if data.get("coverage") else None,
+            outline=data.get("outline"),
         )
 
     @classmethod
@@ -281,6 +292,11 @@ _FIELD_CHECKS = {
 }
 
 
+def _type_name(annotation) -> str:
+    """An annotation as written: a string (``from __future__ import annotations``) or a type (``make_dataclass``)."""
+    return annotation.__name__ if isinstance(annotation, type) else str(annotation)
+
+
 def _check_types(record) -> None:
     """Each field of ``record`` (and of the records in it) of the type its annotation names, else a TypeError."""
     for item in fields(record):
@@ -291,9 +307,10 @@ def _check_types(record) -> None:
         elif is_dataclass(value):
             _check_types(value)
         else:
-            kind = str(item.type).removesuffix(" | None")
+            named = _type_name(item.type)
+            kind = named.removesuffix(" | None")
             check = _FIELD_CHECKS.get(kind)
-            if check is not None and not (value is None and str(item.type).endswith("| None")) and not check(value):
+            if check is not None and not (value is None and named.endswith("| None")) and not check(value):
                 raise TypeError(f"{item.name} is {value!r}, not a {kind}")
 
 
@@ -318,9 +335,12 @@ def path_views(result: Result) -> list[int]:
 _VIEW_FIELDS = tuple(f.name for f in fields(ViewRecord))
 
 
+_MAY_BE_NONE = {m.name for m in VIEW_MEASURES if m.may_be_none}
+
+
 def _view_dict(view: ViewRecord) -> dict:
-    # The time-series fields only where they are set: a single volume's views keep the five.
-    return _clean({k: v for k, v in asdict(view).items() if v is not None or k == "instability"})
+    # The time-series fields only where they are set; a view measure's null is kept.
+    return _clean({k: v for k, v in asdict(view).items() if v is not None or k in _MAY_BE_NONE})
 
 
 def _view_record(data: dict) -> ViewRecord:

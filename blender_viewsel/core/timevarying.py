@@ -1,5 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""View scores over time: conditional entropy, the best fixed view, segments and a camera path.
+"""Scoring a time series' views over time: conditional entropy, the best fixed view, segments and a camera path.
+
+(Finding and reading the steps is ``series``'s job; this module scores them once read.)
 
 For steps t_1..t_n, the noteworthiness of voxel j at step i given step i-1 is
 W_j(t_i | t_{i-1}) = (k |a_j(t_i) - a_j(t_{i-1})| + (1 - k) a_j(t_i)) I_j(t_i)
@@ -25,12 +27,13 @@ from collections.abc import Generator, Iterator
 
 import numpy as np
 
-from ..gpu.base import VisibilityBackend
 from .atoms import AtomPlan, SummedMasses, TimeAveragedQ
+from .backend import VisibilityBackend
 from .errors import ViewselError
 from .noteworthiness import inverse_noteworthiness, noteworthiness, value_information
 from .path_search import angle_matrix, best_path, find_segments
-from .pipeline import FieldProvider, score_views, scored_copy, step_opacity
+from .pipeline import score_views
+from .preparation import FieldProvider, scored_copy, step_opacity
 from .progress import Progress
 from .result import BestFixed, PathStep, PathSummary, Result, Segment, SeriesSection, SeriesStep
 from .series import check_steps, frame_number
@@ -68,7 +71,8 @@ def series_value_range(steps: list[VolumeData], tf: TransferFunction) -> tuple[f
     """One value range for every step: the transfer function's, else the series' min and max."""
     if tf.value_range is not None:
         return tf.value_range
-    return min(float(s.data.min()) for s in steps), max(float(s.data.max()) for s in steps)
+    extremes = [s.extremes() for s in steps]  # a copy downsampled as it was read: its full volume's
+    return min(lo for lo, _ in extremes), max(hi for _, hi in extremes)
 
 
 def change_threshold(settings: Settings, options: SeriesOptions) -> float:
@@ -101,7 +105,7 @@ class VolumeSeries(FieldProvider):
         """``scored`` and ``value_range`` where they were found elsewhere already (by the workers of a cluster)."""
         scored = [scored_copy(s, settings, backend) for s in steps] if scored is None else scored
         value_range = series_value_range(steps, tf) if value_range is None else value_range
-        super().__init__(steps, scored, tf, settings, value_range)
+        super().__init__([s.original() for s in steps], scored, tf, settings, value_range)
         self.options = options
 
     def fields(self) -> Iterator[tuple[np.ndarray, np.ndarray]]:

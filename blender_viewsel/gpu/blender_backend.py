@@ -21,10 +21,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.backend import ViewSummary, VolumeFields
 from ..core.cancel import deferred
 from ..core.visibility import block_shape
 from . import shaders
-from .base import ViewSummary, VolumeFields
 from .common import (
     DEFAULT_MEMORY_BUDGET,
     GLBackend,

@@ -18,10 +18,11 @@ What makes it fast in numpy is few calls, each over long contiguous runs:
 The batches run one after the other; a view alone, or a batch whose views share a step length little, has
 its transmittance computed on a second thread, ahead of its sweep.
 
-Where numba is installed, orthographic views and the JS matrix run instead on the compiled kernels of
-``cpu_kernels`` (one pass a slice, on every core), over the same layouts; these numpy passes stay the
-reference they are tested against, and what runs without numba, for perspective views and for whole
-visibility volumes.
+Where numba is installed, summaries, perspective visibility volumes and the JS matrix run instead on the
+compiled kernels of ``cpu_kernels`` (one pass a slice, on every core), over the same layouts; these numpy
+passes stay the reference they are tested against, and what runs without numba and for orthographic
+visibility volumes. The kernels load once a process, on a thread of their own, when the first backend is
+made; opening a volume lays out its three axes on another.
 """
 
 from __future__ import annotations
@@ -30,15 +31,16 @@ import functools
 import itertools
 import math
 import os
+import threading
 from collections import OrderedDict, deque
 from collections.abc import Iterable, Iterator
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.backend import ViewSummary, VisibilityBackend, VolumeFields
 from ..core.visibility import Eye, PerspectiveGeometry, block_shape, perspective_geometry, sweep_geometry
-from .base import ViewSummary, VisibilityBackend, VolumeFields
 
 # The smallest float32 normal: log2 of a zero u stays finite and u log u stays 0.
 _TINY = np.float32(np.finfo(np.float32).tiny)
@@ -136,6 +138,18 @@ class _AxisLayout:
         """One atom for the whole volume (views scored without a JS matrix): no sums per block."""
         return self.layer_shape == (1, 1, 1)
 
+    @property
+    def no_samples(self) -> tuple:
+        """``sample_arrays`` of no samples."""
+        none = np.zeros(0, np.intp)
+        return none, none, np.zeros(0, np.float32), np.zeros(len(self.log_transmit) + 1, np.intp)
+
+    @property
+    def no_atoms(self) -> tuple:
+        """``atom_arrays`` of no atoms."""
+        none = np.zeros(0, np.intp)
+        return none, none, none, np.zeros(self.layer_shape[0] + 1, np.intp)
+
     def _padded(self, field: np.ndarray) -> np.ndarray:
         n1, n2 = self.slice_shape
         out = np.zeros((field.shape[self.axis], n1, self.width), dtype=np.float32)
@@ -167,8 +181,7 @@ class _AxisLayout:
         ``sample_order`` sorts the samples by slice, so that each slice's fill a contiguous range. The same, whole,
         in ``sample_arrays``: (row, column, 1/W, bounds of each slice's range).
         """
-        none = np.zeros(0, np.intp)
-        self.sample_arrays = (none, none, np.zeros(0, np.float32), np.zeros(shape[self.axis] + 1, np.intp))
+        self.sample_arrays = self.no_samples
         if samples is None or inverse_weight is None:
             return []
         coords = np.unravel_index(samples, shape)
@@ -437,9 +450,22 @@ def compiled_kernels():
     return _kernels_and_why()[0]
 
 
-@functools.cache
 def _kernels_and_why():
-    """(``cpu_kernels`` or None, why not). The environment variable ``VIEWSEL_COMPILED=0`` turns them off."""
+    """(``cpu_kernels`` or None, why not), found once a process, whichever thread asks first.
+
+    NOTE: the kernels also load on a thread of their own (``load_kernels_in_background``): a second import of
+    a module that failed in another thread at the same moment says "cannot import name", not why.
+    """
+    with _KERNELS_LOCK:
+        return _loaded_kernels()
+
+
+_KERNELS_LOCK = threading.Lock()
+
+
+@functools.cache
+def _loaded_kernels():
+    """``_kernels_and_why`` itself. The environment variable ``VIEWSEL_COMPILED=0`` turns them off."""
     if os.environ.get("VIEWSEL_COMPILED", "1") == "0":
         return None, "VIEWSEL_COMPILED=0"
     try:
@@ -462,23 +488,160 @@ def _load_failure() -> str | None:
     return why if why is not None and why.startswith(KERNELS_DID_NOT_LOAD) else None
 
 
+_DONE = Future()
+_DONE.set_result(None)
+_LOADING: list[Future] = []
+_LOADING_LOCK = threading.Lock()
+
+
+def load_kernels_in_background() -> Future:
+    """Start loading the compiled kernels (numba, and each kernel from its cache) on a thread of their own, once
+    a process; the future is done when they are loaded (or are not to be had). The first score after a
+    volume is opened then finds them loaded, and a run's reading and preparing overlap numba's start."""
+    with _LOADING_LOCK:
+        if not _LOADING:
+            _LOADING.append(Future())
+            threading.Thread(target=_load_kernels, args=(_LOADING[0],), name="viewsel kernels", daemon=True).start()
+        return _LOADING[0]
+
+
+def _load_kernels(done: Future) -> None:
+    """Import the kernels and run each once on a small volume, on the paths (and so the types) a run takes."""
+    try:
+        if compiled_kernels() is not None:
+            from ..core.progress import run
+
+            opacity = np.linspace(0.0, 0.5, 8 * 9 * 10, dtype=np.float32).reshape(8, 9, 10)
+            with NumpyBackend(threads=2, ahead=False) as backend:
+                backend.open(VolumeFields(opacity, inverse_weight=np.ones_like(opacity), block=2, samples=np.arange(4)))
+                summaries = [backend.summary((0.3, 0.2, 0.9)), backend.summary(Eye((0.3, 0.2, 0.9), 40.0))]
+                eye = Eye((0.9, 0.2, 0.3), 30.0)  # swept along x: slices of 9 rows
+                backend.summary_in_frame(eye, np.tile([0, 5], (8, 9, 1)))
+                backend.visibility(eye)
+                run(backend.js_matrix_steps(np.array([s.atom_mass for s in summaries], dtype=np.float32)))
+    except Exception:  # noqa: BLE001, S110 - a kernel that fails fails again where it is used, and says so there
+        pass
+    done.set_result(None)
+
+
+class _Layouts:
+    """A backend's ``_AxisLayout`` per axis: built on first use, or ahead on a thread of their own (``lay_out_ahead``)
+    while they fit in ``LAYOUT_CACHE_BYTES``; the least recently used dropped when another would not fit."""
+
+    def __init__(self, backend: NumpyBackend | None):
+        self.backend, self.closed = backend, False
+        self.built: OrderedDict[int, _AxisLayout] = OrderedDict()
+        self.building: dict[int, Future] = {}
+        self.lock = threading.Lock()
+
+    def __len__(self) -> int:
+        return len(self.built)
+
+    def get(self, axis: int) -> _AxisLayout:
+        with self.lock:
+            if axis in self.built:
+                self.built.move_to_end(axis)
+                return self.built[axis]
+            pending, mine = self.building.get(axis), axis not in self.building
+            if mine:
+                pending = self.building[axis] = Future()
+        if not mine:
+            return pending.result()
+        try:
+            layout = self._build(axis)
+        except BaseException as error:
+            with self.lock:
+                del self.building[axis]
+            pending.set_exception(error)
+            raise
+        pending.set_result(layout)
+        return layout
+
+    def _build(self, axis: int) -> _AxisLayout:
+        b = self.backend
+        layout = _AxisLayout(b._log_transmit, b._inverse, axis, b.block, b._samples, b._atoms, b.kernels is not None)
+        with self.lock:
+            while self.built and sum(k.nbytes for k in self.built.values()) + layout.nbytes > LAYOUT_CACHE_BYTES:
+                self.built.popitem(last=False)
+            self.built[axis] = layout
+            del self.building[axis]
+        return layout
+
+    def lay_out_ahead(self) -> Future:
+        """Build the three layouts on a thread, each while it fits beside those built (a volume opened to be scored
+        view by view: the first view finds its axis laid out, or being laid out); the future is done when the
+        thread is."""
+        done = Future()
+        threading.Thread(target=self._ahead, args=(done,), name="viewsel layouts", daemon=True).start()
+        return done
+
+    def _ahead(self, done: Future) -> None:
+        try:
+            self._build_ahead()
+        finally:
+            done.set_result(None)
+
+    def _build_ahead(self) -> None:
+        if self.backend.compiled:
+            load_kernels_in_background().result()  # NOTE: whether the layout keeps 1/W whole depends on them
+        for axis in range(3):
+            with self.lock:
+                held = sum(k.nbytes for k in self.built.values())
+                if (
+                    self.closed
+                    or axis in self.built
+                    or axis in self.building
+                    or held + self._bytes(axis) > LAYOUT_CACHE_BYTES
+                ):
+                    continue
+            try:
+                self.get(axis)
+            except Exception:  # noqa: BLE001, S110 - built again on first use, where the error is raised
+                return
+
+    def _bytes(self, axis: int) -> int:
+        """About the bytes of the layout of ``axis``: two padded fields."""
+        shape = self.backend.shape
+        n1, n2 = (shape[a] for a in range(3) if a != axis)
+        return 2 * 4 * shape[axis] * n1 * (n2 + 2 + self.backend.block)
+
+    def close(self) -> None:
+        with self.lock:
+            self.closed = True
+            self.built.clear()
+
+
+def _cores_free(threads: int) -> bool:
+    """Whether the machine's load (the last minute's average) leaves a core free beside one view's sweep: a view's
+    rows split between cores run in rounds, each waiting for the slower part, so where other work holds the
+    cores the split is slower than one core (on the bench's shared 2-core machine, 12 ms against 8 at 128^3)."""
+    try:
+        load = os.getloadavg()[0]
+    except OSError:  # no load average here (Windows): as on an idle machine
+        return True
+    return load < max(1, min(threads, os.cpu_count() or 1) - 1)
+
+
 class NumpyBackend(VisibilityBackend):
     """CPU reference; also the fallback when no GPU backend can start.
 
-    Orthographic batches and the JS matrix run on the compiled kernels of ``cpu_kernels`` where numba is
-    installed (``compiled``), on numpy's passes otherwise; perspective views and whole visibility volumes
-    always on numpy's.
+    Summaries, perspective visibility volumes and the JS matrix run on the compiled kernels of ``cpu_kernels``
+    where numba is installed (``compiled``), on numpy's passes otherwise; orthographic visibility volumes always
+    on numpy's.
     """
 
     name = "numpy"
     supports_samples = True  # reports u at single voxels (``samples``) beside the block sums
     supports_perspective = True
 
-    def __init__(self, threads: int | None = None, compiled: bool = True):
+    def __init__(self, threads: int | None = None, compiled: bool = True, ahead: bool = True):
+        """``ahead``: lay out a volume's three axes on a thread as it is opened (else each on first use)."""
         self.threads = max(1, threads or os.cpu_count() or 1)  # 1: no second thread for the transmittance
-        self.compiled = compiled
+        self.compiled, self.ahead = compiled, ahead
         self.failure = _load_failure() if compiled else None  # the Result notes it
-        self._layouts: OrderedDict[int, _AxisLayout] = OrderedDict()
+        self._layouts = _Layouts(None)
+        if compiled:
+            load_kernels_in_background()
 
     @property
     def kernels(self):
@@ -507,27 +670,28 @@ class NumpyBackend(VisibilityBackend):
             self._log_transmit = np.log1p(-np.clip(fields.opacity, 0.0, 1.0, dtype=np.float32))
         inverse = fields.inverse_weight
         self._inverse = None if inverse is None else np.asarray(inverse, dtype=np.float32)
-        self._layouts = OrderedDict()
+        self._layouts.close()
+        self._layouts = _Layouts(self)
+        # done when the kernels are loaded and the layouts built
+        self.laid_out = self._layouts.lay_out_ahead() if self.ahead else _DONE
 
     def close(self) -> None:
-        self._layouts = OrderedDict()
+        self._layouts.close()
+        self._layouts = _Layouts(None)
         self._log_transmit = None
         self._inverse = None
         self._samples = None
         self._atoms = None
 
+    @staticmethod
+    def host_bytes(shape: tuple[int, int, int]) -> int:
+        """The per-axis copies of log transmittance and 1/W (float32, rows padded: 8 bytes a voxel): of three
+        axes, or of the axis swept and the next where three would not fit ``LAYOUT_CACHE_BYTES``."""
+        per_axis = 8 * math.prod(shape)
+        return (3 if 3 * per_axis <= LAYOUT_CACHE_BYTES else 2) * per_axis
+
     def _layout(self, axis: int) -> _AxisLayout:
-        # NOTE: built on first use (a single view should not pay for three permuted copies), and the
-        # least recently used dropped when three would not fit: ``sweep_order`` sweeps one axis at a time.
-        if axis in self._layouts:
-            self._layouts.move_to_end(axis)
-            return self._layouts[axis]
-        whole = self.kernels is not None
-        layout = _AxisLayout(self._log_transmit, self._inverse, axis, self.block, self._samples, self._atoms, whole)
-        while self._layouts and sum(k.nbytes for k in self._layouts.values()) + layout.nbytes > LAYOUT_CACHE_BYTES:
-            self._layouts.popitem(last=False)
-        self._layouts[axis] = layout
-        return layout
+        return self._layouts.get(axis)
 
     def _slice_values(self, axis: int) -> int:
         """Values in one view's padded slice across ``axis`` (as ``_AxisLayout`` pads it)."""
@@ -555,6 +719,14 @@ class NumpyBackend(VisibilityBackend):
 
     def visibility(self, direction) -> np.ndarray:
         view = self._view(direction)
+        if self.kernels is not None and isinstance(view, PerspectiveGeometry) and self._inverse is not None:
+            layout = self._layout(view.axis)
+            seen = np.empty((layout.log_transmit.shape[0], *layout.slice_shape), dtype=np.float32)
+            try:
+                self._compiled_perspective(view, None, seen=seen)
+                return np.moveaxis(seen, 0, view.axis)
+            except Exception as error:  # noqa: BLE001 - as in ``_summaries``
+                self._kernels_failed(error)
         layout, sweep = self._sweep([view], ahead=self.threads > 1)
         n1, n2 = layout.slice_shape
         out = np.empty((layout.log_transmit.shape[0], n1, n2), dtype=np.float32)
@@ -571,9 +743,11 @@ class NumpyBackend(VisibilityBackend):
         if self._inverse is None:
             raise RuntimeError("open() the backend with inverse_weight to get summaries")
         samples = None if self._samples is None else len(self._samples)
-        if self.kernels is not None and isinstance(views[0], _View):
+        if self.kernels is not None:
             try:
-                return self._compiled_summaries(views, samples)
+                if isinstance(views[0], _View):
+                    return self._compiled_summaries(views, samples)
+                return [self._compiled_perspective(views[0], samples)[0]]
             except Exception as error:  # noqa: BLE001 - numba's own errors: numpy's passes still work
                 self._kernels_failed(error)
         layout, sweep = self._sweep(views, ahead)
@@ -595,6 +769,63 @@ class NumpyBackend(VisibilityBackend):
         )  # fmt: skip
         return view_summaries(layout, sums[1], sums[2], sums[0], sample_mass if samples is not None else None)
 
+    def _side_by_side(self, views: list[PerspectiveGeometry]) -> list[ViewSummary]:
+        """The summaries of a few perspective views on the compiled kernels, one view a core (a lone view splits its
+        rows between the cores, which is slower than a view each: ``cpu_kernels._row_parts``)."""
+        if len(views) < 2 or self._inverse is None:
+            return [s for view in views for s in self._summaries([view])]
+        samples = None if self._samples is None else len(self._samples)
+        found = [None] * len(views)
+
+        def one(k: int) -> None:
+            found[k] = self._compiled_perspective(views[k], samples, threads=1)[0]
+
+        try:
+            self.kernels._on_cores(one, list(range(len(views))))
+            return found
+        except Exception as error:  # noqa: BLE001 - as in ``_summaries``
+            self._kernels_failed(error)
+            return [s for view in views for s in self._summaries([view])]
+
+    def summary_in_frame(self, eye: Eye, columns: np.ndarray) -> tuple[ViewSummary, int] | None:
+        """(the sums over the voxels in a camera's frame, the kept voxels there) of a perspective view, on the
+        compiled kernels; None without them. ``columns`` (slices, rows, 2): the frame's columns [lo, hi) of each
+        row of the slices across the view's sweep axis (``core.scoring.frame_columns``). Its atom masses are
+        not summed."""
+        if self.kernels is None or self._inverse is None:
+            return None
+        view = self._view(eye)
+        layout = self._layout(view.axis)
+        if columns.shape != (layout.log_transmit.shape[0], layout.slice_shape[0], 2):
+            raise ValueError(f"a frame's columns for slices across axis {view.axis} are {columns.shape}")
+        try:
+            return self._compiled_perspective(view, None, frame=np.ascontiguousarray(columns, np.intp))
+        except Exception as error:  # noqa: BLE001 - as in ``_summaries``
+            self._kernels_failed(error)
+            return None
+
+    def _compiled_perspective(self, view: PerspectiveGeometry, samples: int | None, frame=None, seen=None,
+                              threads: int | None = None):  # fmt: skip
+        """(the summary, the kept voxels in ``frame``) of one perspective view on ``cpu_kernels.perspective_sweep``
+        (on ``threads`` cores; by default the backend's while a core is free, else one); ``frame``: see there;
+        ``seen``: the view's visibility goes there (count, n1, n2), in the layout's order."""
+        if threads is None:
+            threads = self.threads if _cores_free(self.threads) else 1
+        kernels, layout = self.kernels, self._layout(view.axis)
+        atom_mass = np.zeros((1, len(layout.atom_index)), dtype=np.float32)
+        sums, sample_mass = np.zeros(3), np.zeros((1, samples or 0))
+        eye = np.array([view.eye[view.axis], *(view.eye[a] for a in view.others)])
+        framed = frame is not None  # the masses of a part of the view are not asked for
+        picked = layout.no_samples if framed or samples is None else layout.sample_arrays
+        atoms = layout.no_atoms if framed or layout.one_atom else layout.atom_arrays
+        kernels.perspective_sweep(
+            layout.log_transmit, layout.inverse, layout.slice_shape[1], view.reverse, layout.block, eye,
+            view.exponent, np.array(view.ratio), frame, picked, atoms, atom_mass[0], sums, sample_mass[0], seen,
+            threads,
+        )  # fmt: skip
+        summaries = view_summaries(layout, sums[:1], sums[1:2], atom_mass, sample_mass if samples is not None else None)
+        return summaries[0], int(sums[2])
+
     def js_matrix_steps(self, probabilities: np.ndarray):
         kernels = self.kernels
         if kernels is not None:
@@ -611,6 +842,11 @@ class NumpyBackend(VisibilityBackend):
         views = [self._view(d) for d in directions]
         for perspective, run in itertools.groupby(views, key=lambda v: isinstance(v, PerspectiveGeometry)):
             if perspective:  # each alone: no two share their look-backs
+                run = list(run)
+                if self.kernels is not None and self.threads > 1:
+                    for start in range(0, len(run), self.threads):
+                        yield from self._side_by_side(run[start : start + self.threads])
+                    continue
                 for view in run:
                     yield from self._summaries([view])
                 continue

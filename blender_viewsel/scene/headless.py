@@ -20,6 +20,7 @@ from ..core.errors import ViewselError
 from ..core.looks import DEFAULT_LOOK
 from ..core.paths import temporary_name
 from ..core.settings import ReadingOptions, StillsOptions, TourOptions
+from . import render_log
 
 
 @dataclass(frozen=True)
@@ -28,12 +29,14 @@ class SceneInputs:
 
     sources: tuple[str, ...]  # the volume, or a series: its files, or one folder, sequence, 4D or NetCDF file
     reading: ReadingOptions = field(default_factory=ReadingOptions)
-    transfer_function: str = "ramp"  # a ``--tf`` spec: what the material's ramp shows
+    transfer_function: str | None = None  # a ``--tf`` spec for the material's ramp (None: the result's own)
     blend: str | None = None  # save the scene here
     render: str | None = None  # render stills of the cameras into this folder (a contact sheet beside it)
     map: str | None = None  # write the view-sphere map PNG here
     stills: StillsOptions = field(default_factory=StillsOptions)
     look: str = DEFAULT_LOOK  # colours, lights, world and render settings (``core.looks``)
+    unit: str = "auto"  # the length unit of the file's spacing (``core.units``): the scene is in metres
+    interpolation: str = "linear"  # how Cycles reads between voxel centres: "linear" or "cubic"
     tour: TourOptions | None = None  # key a tour of the representative views (None: no tour)
     render_tour: str | None = None  # render the tour to this video file, or PNG frames into this FOLDER/
 
@@ -97,7 +100,7 @@ def _remove(written: list) -> None:
 
 def _build(inputs: SceneInputs, result, written: list, log) -> Built:
     """The scene's content and the outputs but the .blend; the .vdb files it converts are added to ``written``."""
-    from . import camera_path, cameras, evaluation, looks, sphere_map
+    from . import camera_path, cameras, looks, sphere_map, stills, stored
 
     scene = bpy.context.scene
     # The stills' size first: the cameras are framed for its aspect.
@@ -105,7 +108,9 @@ def _build(inputs: SceneInputs, result, written: list, log) -> Built:
     built = Built(_import(inputs, result.series is not None, written, log))
     obj = built.volume
     _fill_material(obj, inputs.transfer_function, result)
-    evaluation.store_result(scene, obj, result)
+    obj.active_material.cycles.volume_interpolation = inputs.interpolation.upper()
+    _real_size(obj, inputs, log)
+    stored.store_result(scene, obj, result)
     scene.viewsel.look = inputs.look
     built.cameras = cameras.create_cameras(scene, obj, result)
     log(f"made {len(built.cameras)} cameras in '{cameras.COLLECTION}'")
@@ -119,7 +124,9 @@ def _build(inputs: SceneInputs, result, written: list, log) -> Built:
         log(f"keyed {built.path_camera.name} along the path, frames {scene.frame_start}-{scene.frame_end}")
     if inputs.tour is not None:
         built.tour_camera = _tour(scene, obj, result, inputs.tour, log)
-    sphere_map.create_map(scene, obj, result, "entropy")
+    # The saved file renders what the stills did (F12 gives the same picture), its guides out of the cameras' way.
+    stills.set_render_settings(setattr, scene, inputs.stills, log=lambda *_: None)
+    _hide_in_viewport(sphere_map.create_map(scene, obj, result, "entropy"))
     if inputs.map:
         built.map = sphere_map.write_png(result, inputs.map)
         log(f"wrote {inputs.map}")
@@ -130,6 +137,13 @@ def _build(inputs: SceneInputs, result, written: list, log) -> Built:
 
         built.tour_render = tour.render_tour(scene, inputs.render_tour, inputs.stills, log=log)
     return built
+
+
+def _hide_in_viewport(guide) -> None:
+    """Hide a guide (the view-sphere map and its markers) in the viewport too: it stands between the cameras and
+    the volume. Its eye in the outliner shows it again."""
+    for obj in (guide, *guide.children):
+        obj.hide_set(True)
 
 
 def _check(inputs: SceneInputs) -> None:
@@ -161,27 +175,48 @@ def _import(inputs: SceneInputs, series: bool, written: list, log):
         source = inputs.sources if len(inputs.sources) > 1 else inputs.sources[0]
         obj, steps = volume.import_series(
             context, source, reading.grid, written,
-            shape=reading.shape, dtype=reading.dtype, nan_as_zero=reading.nan_as_zero,
+            shape=reading.shape, dtype=reading.dtype, nan_as_zero=reading.nan_as_zero, crop=reading.crop,
         )  # fmt: skip
         log(f"imported {obj.name}, a sequence of {len(steps)} steps ({obj.data.filepath})")
         return obj
     obj = volume.import_volume(
         context, inputs.sources[0], grid=reading.grid, written=written, step=reading.step, shape=reading.shape,
-        dtype=reading.dtype, nan_as_zero=reading.nan_as_zero,
+        dtype=reading.dtype, nan_as_zero=reading.nan_as_zero, crop=reading.crop,
     )  # fmt: skip
     log(f"imported {obj.name} ({obj.data.filepath})")
     return obj
 
 
-def _fill_material(obj, spec: str, result) -> None:
-    """The material's ramp from the transfer function, over the value range that was scored."""
+def scored_points(result) -> list[tuple[float, float]]:
+    """The (position, opacity) points of the transfer function ``result`` was scored with."""
+    from ..core.transfer_function import parse_transfer_function
+
+    settings = result.settings
+    if settings.get("tf_points"):
+        return [(float(p), float(a)) for p, a in settings["tf_points"]]
+    return list(parse_transfer_function(settings.get("transfer_function") or "ramp").points)
+
+
+def _fill_material(obj, spec: str | None, result) -> None:
+    """The material's ramp from the transfer function (None: the result's own), over the value range scored."""
     from ..core.transfer_function import parse_transfer_function
     from . import material, volume
 
     ramp, map_range = material.find_nodes(obj)
-    material.fill_ramp(ramp, parse_transfer_function(spec).points)
+    material.fill_ramp(ramp, scored_points(result) if spec is None else parse_transfer_function(spec).points)
     lo, hi = result.settings.get("tf_range") or obj[volume.PROP_RANGE]
     map_range.inputs["From Min"].default_value, map_range.inputs["From Max"].default_value = lo, hi
+
+
+def _real_size(obj, inputs: SceneInputs, log) -> None:
+    """The volume at real size in metres, from its file's unit (said when it was assumed)."""
+    from ..core.units import file_unit
+    from .units import show_at_real_size
+
+    unit = file_unit(inputs.sources[0], inputs.unit)
+    if unit.note(Path(inputs.sources[0]).name):
+        log(f"note: {unit.note(Path(inputs.sources[0]).name)}")
+    show_at_real_size(obj, unit.metres)
 
 
 def _render(scene, inputs: SceneInputs, built: Built, log) -> None:
@@ -202,7 +237,8 @@ def _save(path: Path, backup: bool) -> None:
     if not backup:
         paths.save_version = 0
     try:
-        with deferred():  # Ctrl-C: the save is finished, then the run cancels
+        # Ctrl-C: the save is finished, then the run cancels; Blender's "Info: Saved as": the run says "wrote"
+        with deferred(), render_log.quietly(python_too=True):
             result = bpy.ops.wm.save_as_mainfile(filepath=str(path), check_existing=False)
     except RuntimeError as error:
         raise ViewselError(f"cannot save the .blend ({str(error).strip().splitlines()[-1]})", path) from None

@@ -16,7 +16,7 @@ from ..core import drawing
 from ..core.cancel import deferred
 from ..core.errors import ViewselError
 from ..core.settings import StillsOptions
-from . import cameras, looks
+from . import cameras, looks, render_log
 
 
 def engine_id(name: str) -> str:
@@ -74,20 +74,24 @@ def render_stills(scene, folder, options: StillsOptions | None = None, log=print
     """
     options = options or StillsOptions()
     options.check_values()
-    shots = cameras.viewpoint_cameras(scene)
+    shots = _ranked_cameras(scene, options.render_views) if options.render_views else cameras.viewpoint_cameras(scene)
     if not shots:
         raise ViewselError("no viewpoint cameras: run Create Cameras first")
     folder = make_folder(folder)
     framed_for = {cam.name: cameras.field_of_view(cam.data, scene) for cam in shots}
     written = []
+    progress = render_log.Progress(len(shots), options.faster(), log)
+    width, height = options.size()
     with render_setup(scene, options, log) as change, looks.following(scene):
-        for cam in shots:
+        for k, cam in enumerate(shots, 1):
             keep_field_of_view(change, cam, framed_for[cam.name], scene)
-            path = folder / f"view_{cam[cameras.PROP_RANK]:02d}.png"
+            path = folder / still_name(cam)
             scene.camera = cam
             looks.follow(scene, cam)
             scene.render.filepath = str(path)
-            with deferred():  # Ctrl-C: this still is finished, then the run cancels
+            log(f"rendering {path.name} ({k} of {len(shots)}: {width} x {height}, {options.sample_count()} samples)")
+            # Ctrl-C: this still is finished, then the run cancels
+            with deferred(), render_log.rendering(progress, path.name, options.blender_output):
                 bpy.ops.render.render(write_still=True)
             if not path.is_file():
                 raise ViewselError("the render wrote no image", path)
@@ -98,10 +102,25 @@ def render_stills(scene, folder, options: StillsOptions | None = None, log=print
     return written
 
 
+def _ranked_cameras(scene, spec: str) -> list:
+    """The cameras of ``--render-views``, at views of the scene's stored result (``cameras.create_ranked_cameras``)."""
+    from .stored import result_object, stored_result
+
+    result = stored_result(scene)
+    return cameras.create_ranked_cameras(scene, result_object(scene), result, spec)
+
+
+def still_name(cam) -> str:
+    """A still's file name: view_NN.png by the region's rank, rank_NNN.png for a view of ``--render-views``."""
+    if cameras.PROP_VIEW_RANK in cam.keys():
+        return f"rank_{cam[cameras.PROP_VIEW_RANK]:03d}.png"
+    return f"view_{cam[cameras.PROP_RANK]:02d}.png"
+
+
 def render_stills_with_sheet(scene, folder, options: StillsOptions | None = None, sheet=None, log=print):
     """``render_stills``, then their contact sheet at ``sheet`` (None: contact_sheet.png in ``folder``), labelled
     with the scene's stored result when it has one. Returns ([(path, camera)], the sheet's path)."""
-    from .evaluation import stored_result
+    from .stored import stored_result
 
     options = options or StillsOptions()
     written = render_stills(scene, folder, options, log)
@@ -134,21 +153,11 @@ def render_setup(scene, options: StillsOptions, log=print):
         changed.append((struct, name, getattr(struct, name)))
         setattr(struct, name, value)
 
-    engine = engine_id(options.engine)
     render = scene.render
-    width, height = options.size()
     try:
-        for struct, name, value in (
-            (scene, "camera", scene.camera), (render, "filepath", render.filepath), (render, "engine", engine),
-            (render, "resolution_x", width), (render, "resolution_y", height), (render, "resolution_percentage", 100),
-            (render.image_settings, "file_format", "PNG"),
-            (render, "film_transparent", options.background != "look"),
-            (render.image_settings, "color_mode", "RGB" if options.background == "look" else "RGBA"),
-            # NOTE: Cycles spends seconds setting up a volume scene; persistent data does that once, not per camera.
-            (render, "use_persistent_data", True),
-        ):  # fmt: skip
-            change(struct, name, value)
-        _engine_settings(change, scene, engine, options, log)
+        change(scene, "camera", scene.camera)
+        change(render, "filepath", render.filepath)
+        set_render_settings(change, scene, options, log)
         look = getattr(getattr(scene, "viewsel", None), "look", None)
         with looks.lit(scene, _scored_volume_object(scene), look):
             yield change
@@ -157,13 +166,36 @@ def render_setup(scene, options: StillsOptions, log=print):
             setattr(struct, name, value)
 
 
+def set_render_settings(change, scene, options: StillsOptions, log=print) -> None:
+    """Set the scene to render ``options`` through ``change(struct, name, value)`` (``setattr`` keeps them: the
+    saved .blend renders what the stills did)."""
+    engine = engine_id(options.engine)
+    render = scene.render
+    width, height = options.size()
+    for struct, name, value in (
+        (render, "engine", engine), (render, "resolution_x", width), (render, "resolution_y", height),
+        (render, "resolution_percentage", 100), (render.image_settings, "file_format", "PNG"),
+        (render, "film_transparent", options.background != "look"),
+        (render.image_settings, "color_mode", "RGB" if options.background == "look" else "RGBA"),
+        # NOTE: Cycles spends seconds setting up a volume scene; persistent data does that once, not per camera.
+        (render, "use_persistent_data", True),
+    ):  # fmt: skip
+        change(struct, name, value)
+    with render_log.quietly(log):  # NOTE: Cycles' settings look for devices: "CUEW initialization failed" without CUDA
+        _engine_settings(change, scene, engine, options, log)
+
+
 def _engine_settings(change, scene, engine: str, options: StillsOptions, log) -> None:
     """Samples, device and denoising of the engine."""
     if engine != "CYCLES":
-        change(scene.eevee, "taa_render_samples", options.samples)
+        change(scene.eevee, "taa_render_samples", options.sample_count())
+        drawn_by = render_log.software_gpu()
+        if drawn_by:
+            log(f"note: EEVEE renders on the GPU and this machine draws in software ({drawn_by}): slower than "
+                "Cycles on the CPU, and blocky; --engine CYCLES renders these stills better here")  # fmt: skip
         return
     cycles = scene.cycles
-    change(cycles, "samples", options.samples)
+    change(cycles, "samples", options.sample_count())
     preferences = bpy.context.preferences.addons.get("cycles")
     if cycles.device == "GPU" and not (preferences and preferences.preferences.has_active_device()):
         change(cycles, "device", "CPU")  # no GPU set up in the preferences: Cycles would say so per frame
@@ -181,12 +213,16 @@ def _engine_settings(change, scene, engine: str, options: StillsOptions, log) ->
 
 def still_label(cam, result=None) -> str:
     """Rank and entropy of a still's camera; with the result, its region and how many views that holds."""
-    label = f"#{cam[cameras.PROP_RANK]}  H {cam[cameras.PROP_ENTROPY]:.3f} bits"
     view = cam.get(cameras.PROP_VIEW)
+    if cameras.PROP_VIEW_RANK in cam.keys():
+        of = f" of {len(result.views)} views" if result is not None else " by entropy"
+        label = f"view #{cam[cameras.PROP_VIEW_RANK]}{of}  H {cam[cameras.PROP_ENTROPY]:.3f} bits"
+    else:
+        label = f"#{cam[cameras.PROP_RANK]}  H {cam[cameras.PROP_ENTROPY]:.3f} bits"
     if result is None or view is None or not 0 <= view < len(result.views):
         return label
     region = result.views[view].partition
-    label = f"{label}\nregion {region} ({result.region_sizes()[region]} views)"
+    label = f"{label}\nregion {region + 1} ({result.region_sizes()[region]} views)"  # 1-based, as ranks are
     if result.coverage is not None and view in result.representatives:
         label += f", adds {result.coverage.adds(result.representatives.index(view)):.0%}"
     return label
@@ -197,6 +233,18 @@ def write_contact_sheet(stills, path, result=None, sheet_map: bool = False) -> P
     the view-sphere map in the last cell when ``sheet_map`` (and a result) are given."""
     images = [drawing.read_png(p) for p, _ in stills]
     labels = [still_label(cam, result) for _, cam in stills]
-    inset = drawing.sphere_map_image(result, 720) if sheet_map and result is not None else None
-    title = None if result is None or result.coverage is None else result.coverage.sentence(len(result.views))
-    return drawing.write_png(path, drawing.contact_sheet(images, labels, inset=inset, title=title))
+    # Drawn at the tiles' width, not shrunk to it: its text stays readable.
+    tile = min(drawing.TILE_WIDTH, max(drawing.MIN_TILE_WIDTH, max(image.shape[1] for image in images)))
+    inset = drawing.sphere_map_image(result, tile) if sheet_map and result is not None else None
+    return drawing.write_png(path, drawing.contact_sheet(images, labels, inset=inset, title=sheet_title(result)))
+
+
+def sheet_title(result=None) -> str | None:
+    """The contact sheet's heading: the file and the transfer function scored, and what the cameras cover."""
+    if result is None:
+        return None
+    tf = result.settings.get("transfer_function") or "?"
+    lines = [f"{Path(result.source).name}   transfer function {tf}   {len(result.views)} views"]
+    if result.coverage is not None:
+        lines.append(result.coverage.sentence(len(result.views)))
+    return "\n".join(lines)

@@ -13,6 +13,7 @@ import stat
 from pathlib import Path
 
 import bpy
+import numpy as np
 
 from ..core.errors import ViewselError
 from ..core.paths import claim_free_name, file_status, not_a_file, user_path
@@ -26,7 +27,7 @@ VOLUME_FOLDER = "viewsel_volumes"
 
 
 def _preferences():
-    from .properties import ADDON_PACKAGE
+    from . import ADDON_PACKAGE
 
     addon = bpy.context.preferences.addons.get(ADDON_PACKAGE)
     return getattr(addon, "preferences", None)
@@ -56,7 +57,7 @@ def volume_folder() -> tuple[Path, str]:
                 "choose an absolute folder"
             )
     else:
-        from .properties import ADDON_PACKAGE
+        from . import ADDON_PACKAGE
 
         try:
             folder = Path(bpy.utils.extension_path_user(ADDON_PACKAGE, path="volumes", create=True))
@@ -135,17 +136,41 @@ def import_volume(
 ) -> bpy.types.Object:
     """Read ``path``, write it as .vdb unless it is one, and link a volume object with the TF material.
 
+    ``path`` may be a file inside a folder store (a Zarr store, a slice folder): the store is read.
+    ``read_options`` are ``formats.read_volume``'s (``max_resolution``: the copy written, made as it is read).
     Everything that can fail (the volume folder, reading, writing) happens before any datablock is
     made, so a failure leaves the file as it was. The .vdb written is appended to ``written`` when it is given.
     """
-    from ..core.formats import read_volume, vdb
+    from ..core.formats import read_volume
 
-    path = os.fspath(path)
-    converted = not path.lower().endswith(".vdb")
-    if converted:
-        folder, stored = _checked_volume_folder()
+    path = import_source(path)
+    checked = import_folder(path)
     volume = read_volume(path, grid=grid, **read_options)
-    if converted:
+    return link_imported(context, path, volume, grid, checked, written)
+
+
+def import_folder(path: str):
+    """``(folder, as stored)`` that importing ``path`` writes its .vdb to, checked before the read; None for a .vdb."""
+    return None if path.lower().endswith(".vdb") else _checked_volume_folder()
+
+
+def import_source(path) -> str:
+    """What Import Volume reads of the path picked: the store it lies in, else the path itself."""
+    from ..core.formats import store_root
+
+    return str(store_root(user_path(os.fspath(path))))
+
+
+def link_imported(
+    context, path: str, volume, grid: str | None, checked=None, written: list | None = None
+) -> bpy.types.Object:
+    """Write ``volume`` read from ``path`` as a .vdb in the volume folder (``checked``: ``_checked_volume_folder()``
+    found before the read; a .vdb is kept as it is) and link its object. The .vdb written (and the folder, when
+    this made it) is appended to ``written`` when it is given."""
+    from ..core.formats import vdb
+
+    if not path.lower().endswith(".vdb"):
+        folder, stored = checked or _checked_volume_folder()
         _made_volume_folder(folder, written)
         name = _claimed_name(folder, volume.name)
         try:
@@ -357,14 +382,201 @@ def _check_on_disk(path: Path, what: str) -> None:
 
 
 def read_object_volume(obj):
-    """The VolumeData of a volume object, read from its .vdb (the grid the material shows)."""
+    """The VolumeData scored for a volume object: the grid its material renders, read from its .vdb, in its
+    scoring frame (``in_scoring_frame``); refused when a modifier changes the grid (``check_modifiers``)."""
+    volume, grid = object_space_volume(obj)
+    return in_scoring_frame(volume, obj, grid)
+
+
+def object_space_volume(obj):
+    """(the grid ``obj``'s material renders, as its .vdb holds it in object space; that grid's name)."""
     from ..core.formats import read_volume
 
+    check_modifiers(obj)  # first: a volume made by geometry nodes may have no file at all
+    path = _object_file(obj)
+    grid = scored_grid(obj, path)
+    key = (str(path), _stamp(path), grid)
+    if _LAST_READ.get("key") != key:
+        _LAST_READ.clear()  # one volume held: the transfer function and the scoring read the same file in turn
+        _LAST_READ.update(key=key, volume=read_volume(path, grid=grid))
+    return _LAST_READ["volume"], grid
+
+
+_LAST_READ: dict = {}
+
+
+def _stamp(path: Path):
+    status = file_status(path)
+    return None if status is None else (status.st_mtime_ns, status.st_size)
+
+
+def _object_file(obj) -> Path:
     if not obj.data.filepath:
         raise ViewselError(f"volume {obj.name!r} has no .vdb file set")
     path = Path(vdb_path(obj))
     _check_on_disk(path, f"the .vdb file of volume {obj.name!r}")
-    return read_volume(path, grid=obj.get(PROP_GRID) or None)
+    return path
+
+
+def scored_grid(obj, path: Path) -> str:
+    """The grid scored: the one the add-on's import chose for its own material, else the one the material reads.
+
+    A material that cannot be read (scored with the Transfer Function override) leaves the file's own choice:
+    its "density" grid, or its only float grid; without the override, reading its transfer function says why.
+    """
+    from ..core.formats import vdb
+    from . import material, shader_tree
+
+    own = obj.get(PROP_GRID)
+    if own and material.is_own(obj):
+        return own
+    try:
+        return shader_tree.grid_read(obj, vdb.list_grids(path))
+    except ViewselError:
+        return vdb.chosen_grid(path, None)
+
+
+# ----------------------------------------------------------------------------- the object as it sits in the scene
+
+
+def world_scale(obj) -> np.ndarray:
+    """How long one object unit along each of the object's axes is in the world (the matrix' column lengths)."""
+    return np.linalg.norm(np.array(obj.matrix_world)[:3, :3], axis=0)
+
+
+def scaled_as_made(obj) -> bool:
+    """Whether ``obj`` is at the scale the add-on gave it: 1, or the real size it set with its material's density
+    made up for (``units.show_at_real_size``): its voxels are then as opaque as its ramp says."""
+    from .units import PROP_METRES
+
+    made = float(obj.get(PROP_METRES, 1.0))
+    return bool(np.allclose(world_scale(obj), made, rtol=1e-6, atol=1e-9))
+
+
+FRAME_SETTING = "object_frame"  # in a Result's settings: its frame's axes in object space (absent: object space)
+
+
+def _grid_matrix(obj, grid: str | None):
+    """The grid's index-to-object matrix as Blender renders it (``VolumeGrid.matrix_object``), None unknown."""
+    grids = obj.data.grids
+    if grid is None or not grids.load() or grids.get(grid) is None:
+        return None
+    return np.array(grids[grid].matrix_object)
+
+
+def _frame(obj, grid_matrix) -> tuple[np.ndarray, np.ndarray]:
+    """(the scoring frame's axes in object space (3x3, columns): the grid's index axes at world lengths; the world
+    length of one step along each: a voxel's edges, or without the grid's matrix one object unit's).
+
+    Scoring happens in this frame, so a non-uniformly scaled object, or a grid rotated by its own transform,
+    is swept along its voxels with the path lengths the renderer integrates.
+    """
+    axes = np.eye(3) if grid_matrix is None else grid_matrix[:3, :3]
+    lengths = np.linalg.norm(np.array(obj.matrix_world)[:3, :3] @ axes, axis=0)
+    if not np.all(lengths > 0):
+        raise ViewselError(f"volume {obj.name!r} is scaled to nothing along an axis: no view sees it")
+    return axes / lengths, lengths
+
+
+def _is_object_space(frame) -> bool:
+    return bool(np.allclose(frame, np.eye(3), rtol=0.0, atol=1e-6))
+
+
+def in_scoring_frame(volume, obj, grid: str | None = None):
+    """``volume`` (grid ``grid`` of ``obj``, read in object space) in its scoring frame (``_frame``)."""
+    from ..core.formats.common import ORIENTATION_NOTE
+
+    grid_matrix = _grid_matrix(obj, grid)
+    frame, lengths = _frame(obj, grid_matrix)
+    notes = tuple(n for n in volume.notes if grid_matrix is None or n != ORIENTATION_NOTE)  # applied here
+    if _is_object_space(frame):
+        return volume if notes == volume.notes else volume.with_data(volume.data, notes=notes)
+    world = np.array(obj.matrix_world)[:3, :3] @ frame
+    if not np.allclose(world.T @ world, np.eye(3), atol=1e-4):
+        notes += (f"the transform of {obj.name!r} shears its grid (a rotated child of a non-uniformly scaled parent): "
+                  "scored with the lengths of its axes only",)  # fmt: skip
+    spacing = lengths if grid_matrix is not None else lengths * np.asarray(volume.spacing)
+    origin = np.linalg.solve(frame, np.asarray(volume.origin))
+    return volume.with_data(volume.data, spacing=tuple(spacing.tolist()), origin=tuple(origin.tolist()), notes=notes)
+
+
+def current_frame(obj) -> np.ndarray:
+    """The scoring frame ``obj`` is scored in now (``_frame`` of the grid its material reads)."""
+    path = Path(vdb_path(obj))
+    grid = scored_grid(obj, path) if file_status(path) is not None else None
+    return _frame(obj, _grid_matrix(obj, grid))[0]
+
+
+def scoring_matrix(obj, result=None) -> np.ndarray:
+    """World from the scoring frame of ``result`` (None: the one ``obj`` is scored in now): the object's matrix
+    times the frame's axes, so a result is placed as it was scored, where the object sits now."""
+    matrix = np.array(obj.matrix_world)
+    if result is None:
+        frame = current_frame(obj)
+    else:
+        frame = np.asarray(result.settings.get(FRAME_SETTING, np.eye(3)), dtype=np.float64)
+    if not _is_object_space(frame):
+        matrix[:3, :3] = matrix[:3, :3] @ frame
+    return matrix
+
+
+def note_frame(result, frame) -> None:
+    """Note in ``result`` the scoring frame it was scored in, unless that is object space."""
+    if not _is_object_space(frame):
+        result.settings[FRAME_SETTING] = [[float(v) for v in row] for row in frame]
+
+
+def noting_frame(generator, obj):
+    """``generator`` (a pipeline run on ``obj``), its Result noting the frame it is scored in (``note_frame``).
+
+    The frame is read now, while the object is there: the run may outlive it (deleted, undone)."""
+    return _noted(generator, current_frame(obj))
+
+
+def _noted(generator, frame):
+    result = yield from generator
+    note_frame(result, frame)
+    return result
+
+
+def density_scale(obj) -> float:
+    """What Blender multiplies a volume's shader density by: in its Object render space (the default), one over
+    the length the object's matrix gives (1, 1, 1) / sqrt(3) (``BKE_volume_density_scale``); 1 in World space."""
+    if obj.data.render.space != "OBJECT":
+        return 1.0
+    return float(1.0 / np.linalg.norm(np.array(obj.matrix_world)[:3, :3] @ (np.ones(3) / math.sqrt(3.0))))
+
+
+# Geometry-node trees made only of these pass the grid through as the file has it.
+_PASSING_NODES = ("NodeGroupInput", "NodeGroupOutput", "NodeReroute", "NodeFrame")
+
+
+def check_modifiers(obj) -> None:
+    """Refuse a volume whose render modifiers change its grid: what renders is then not what the files hold."""
+    for modifier in obj.modifiers:
+        if not modifier.show_render:
+            continue
+        if modifier.type == "NODES" and _passes_grid(modifier.node_group):
+            continue
+        raise ViewselError(
+            f"volume {obj.name!r}: its modifier {modifier.name!r} ({modifier.type.replace('_', ' ').title()}) changes "
+            "the grid it renders, so its .vdb files are not what is seen. Turn the modifier off for renders (its "
+            "camera icon) to score the files, or bake the result to .vdb files and score a volume of those"
+        )
+
+
+def _passes_grid(tree) -> bool:
+    """Whether a geometry-nodes tree hands its input geometry to its output untouched."""
+    if tree is None or any(node.bl_idname not in _PASSING_NODES for node in tree.nodes):
+        return False
+    output = next((n for n in tree.nodes if n.bl_idname == "NodeGroupOutput" and n.is_active_output), None)
+    socket = None if output is None or not len(output.inputs) else output.inputs[0]
+    while socket is not None and socket.is_linked:
+        node = socket.links[0].from_node
+        if node.bl_idname == "NodeGroupInput":
+            return True
+        socket = node.inputs[0] if node.bl_idname == "NodeReroute" else None
+    return False
 
 
 def is_sequence(obj) -> bool:
@@ -382,6 +594,7 @@ def sequence_steps(obj):
 
     volume = obj.data
     first = Path(vdb_path(obj))
+    check_modifiers(obj)
     if volume.frame_duration < 1:
         raise ViewselError(f"the volume sequence {obj.name!r} shows no frame: set its Frames", first)
     files = []
@@ -391,4 +604,5 @@ def sequence_steps(obj):
             raise ViewselError(f"volume {obj.name!r} is a sequence, but its file name has no frame number", first)
         _check_on_disk(path, f"the file that volume {obj.name!r} shows at frame {volume.frame_start + i}")
         files.append(path)
-    return series.read_series(files, grid=obj.get(PROP_GRID) or None)
+    grid = scored_grid(obj, files[0])
+    return [in_scoring_frame(step, obj, grid) for step in series.read_series(files, grid=grid)]

@@ -49,6 +49,19 @@ class VIEWSEL_PT_transfer_function(_ViewselPanel, bpy.types.Panel):
         op = row.operator("viewsel.apply_preset", text="", icon="CHECKMARK")
         op.preset, op.parameter, op.look = props.preset, props.preset_parameter, props.look
         obj = _active_volume(context)
+        col = layout.column(align=True)
+        col.prop(props, "tf_override", text="Override")
+        if props.tf_override.strip():
+            col.prop(props, "tf_override_range", text="Range")
+        if not material.is_own(obj):
+            from ..scene.material import volume_material
+            from ..scene.shader_tree import DEFAULT_MATERIAL
+
+            shown = volume_material(obj)
+            name = DEFAULT_MATERIAL if shown is None else f"material {shown.name!r}"
+            how = "with the override" if props.tf_override.strip() else f"as {name} renders it"
+            layout.label(text=f"Scored {how}; {name} is left unchanged", icon="INFO")
+            return
         try:
             ramp, map_range = material.find_nodes(obj)
         except ViewselError as error:
@@ -138,7 +151,8 @@ class VIEWSEL_PT_output(_ViewselPanel, bpy.types.Panel):
         layout.operator("viewsel.save_view_sphere_png", icon="IMAGE_DATA")
         col = layout.column()
         col.use_property_split = True
-        for name in ("engine", "resolution", "aspect", "samples", "denoise", "background", "sheet_map", "stills_dir"):
+        for name in ("engine", "quality", "resolution", "aspect", "samples", "denoise", "background", "sheet_map",
+                     "render_views", "stills_dir"):  # fmt: skip
             col.prop(props, name)
         layout.operator("viewsel.render_stills", icon="RENDER_STILL")
 

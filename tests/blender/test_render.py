@@ -70,9 +70,13 @@ def test_render_stills_and_contact_sheet(scored, tmp_path):
     sheet = _pixels(folder / "contact_sheet.png")
     assert sheet.shape[1] > 3 * 32 and sheet.shape[0] > 18  # three stills and the map, labelled
     cams = cameras.viewpoint_cameras(scene)
-    assert stills.still_label(cams[0], result) == (
-        f"#1  H {cams[0][cameras.PROP_ENTROPY]:.3f} bits\nregion 0 ({result.region_sizes()[0]} views)"
+    assert stills.still_label(cams[0], result) == (  # regions 1-based on the sheet, as ranks are
+        f"#1  H {cams[0][cameras.PROP_ENTROPY]:.3f} bits\nregion 1 ({result.region_sizes()[0]} views), adds "
+        f"{result.coverage.adds(0):.0%}"
     )
+    title = stills.sheet_title(result).splitlines()
+    assert title[0].startswith(f"{Path(result.source).name}   transfer function {result.settings['transfer_function']}")
+    assert title[1] == result.coverage.sentence(len(result.views))
 
 
 @pytest.mark.parametrize("background", ["look", "transparent", "#3366CC"])
@@ -195,7 +199,7 @@ def test_a_scene_with_no_camera_is_a_clear_report_and_changes_nothing(scored, tm
 @pytest.fixture
 def tooth_scored(tmp_path):
     """The bundled tooth, imported with the demo's transfer function and scored small: (object, result)."""
-    from blender_viewsel.scene import evaluation, material
+    from blender_viewsel.scene import material, stored
 
     assert "FINISHED" in bpy.ops.viewsel.import_volume(filepath=str(TOOTH))
     obj = bpy.context.active_object
@@ -203,7 +207,7 @@ def tooth_scored(tmp_path):
     props = bpy.context.scene.viewsel
     props.sphere, props.partitions, props.backend, props.max_resolution = "octahedron:1", 2, "numpy", 48
     assert "FINISHED" in bpy.ops.viewsel.evaluate_views()
-    return obj, evaluation.stored_result(bpy.context.scene)
+    return obj, stored.stored_result(bpy.context.scene)
 
 
 def test_the_default_look_shows_the_tooths_shading_and_structure(tooth_scored, tmp_path):
@@ -226,14 +230,14 @@ def test_the_default_look_shows_the_tooths_shading_and_structure(tooth_scored, t
 def test_eevee_renders_the_stills_and_the_tour(scored, tmp_path):
     """One small EEVEE render per Blender line (its first render compiles shaders for a minute here)."""
     from blender_viewsel.core.settings import TourOptions
-    from blender_viewsel.scene import evaluation, tour
+    from blender_viewsel.scene import stored, tour
 
     scene = bpy.context.scene
     bpy.ops.viewsel.create_cameras()
     for cam in cameras.viewpoint_cameras(scene)[1:]:
         bpy.data.objects.remove(cam)
     looks.apply_look(scene, scored[0])
-    tour.create_tour(evaluation.stored_result(scene), scored[0], scene, TourOptions(tour_hold=1, tour_quarter_turn=1))
+    tour.create_tour(stored.stored_result(scene), scored[0], scene, TourOptions(tour_hold=1, tour_quarter_turn=1))
     before = settings_snapshot(scene)
     options = StillsOptions(resolution=24, aspect="1:1", samples=1, engine="EEVEE")
     written = stills.render_stills(scene, tmp_path / "stills", options, log=lambda m: None)
@@ -246,3 +250,21 @@ def test_eevee_renders_the_stills_and_the_tour(scored, tmp_path):
     frames = tour.render_tour(scene, str(tmp_path / "frames") + "/", options, log=lambda m: None)
     assert len(list(frames.glob("frame_*.png"))) >= 2
     assert _changed(before, settings_snapshot(scene)) == {}
+
+
+def test_render_views_renders_chosen_ranks_to_compare(scored, tmp_path):
+    from blender_viewsel.core.ranks import entropy_order
+
+    obj, result = scored
+    scene = bpy.context.scene
+    bpy.ops.viewsel.create_cameras()
+    options = StillsOptions(resolution=24, samples=1, aspect="1:1", denoise="off", render_views="1,last")
+    written = stills.render_stills(scene, tmp_path / "stills", options, log=lambda *_: None)
+    count = len(result.views)
+    assert [Path(p).name for p, _ in written] == ["rank_001.png", f"rank_{count:03d}.png"]
+    order = entropy_order(result)
+    assert [cam[cameras.PROP_VIEW] for _, cam in written] == [order[0], order[-1]]
+    assert [cam.name for _, cam in written] == [f"Rank 001 of {count}", f"Rank {count:03d} of {count}"]
+    assert all(cam.users_collection[0].name == cameras.RANKED for _, cam in written)
+    assert stills.still_label(written[1][1], result).startswith(f"view #{count} of {count} views  H ")
+    assert len(cameras.viewpoint_cameras(scene)) == len(result.representatives)  # the regions' cameras stay

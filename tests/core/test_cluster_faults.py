@@ -17,8 +17,8 @@ import pytest
 
 distributed = pytest.importorskip("distributed")
 
-from blender_viewsel.core import cluster  # noqa: E402
 from blender_viewsel.core.errors import ViewselError  # noqa: E402
+from blender_viewsel.runs import cluster  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 ENV = dict(os.environ, PYTHONPATH=str(REPO), PYTHONDONTWRITEBYTECODE="1")

@@ -265,13 +265,13 @@ def test_json_below_a_file(capsys, volume, tmp_path):
 
 
 def test_python_warnings_become_one_line_notes(capsys, volume, monkeypatch):
-    load_sphere = cli.load_sphere
+    views_of = cli.views_of
 
-    def warning_load_sphere(args):
+    def warning_views_of(args):
         warnings.warn("something odd\non two lines", UserWarning, stacklevel=1)
-        return load_sphere(args)
+        return views_of(args)
 
-    monkeypatch.setattr(cli, "load_sphere", warning_load_sphere)
+    monkeypatch.setattr(cli, "views_of", warning_views_of)
     code, out, err = evaluate(capsys, volume, *FAST)
     assert code == 0, err
     assert "note: UserWarning: something odd" in err.splitlines()
@@ -320,6 +320,7 @@ def test_plot_and_json_paths_are_checked_before_the_work(capsys, tmp_path, monke
     code, _, err = evaluate(capsys, tmp_path / "t0.npy", tmp_path / "t1.npy", *FAST, "--plot", plot, "--json", out)
     assert code == 0, err
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and json.loads(out.read_text())["steps"]
+    assert f"wrote {plot}" in err and f"wrote {out}" in err  # every file written is said
 
 
 def test_an_output_folder_that_cannot_be_written_is_refused_first(capsys, volume, tmp_path, monkeypatch):

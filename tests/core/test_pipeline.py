@@ -10,14 +10,14 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from blender_viewsel.core import atoms, pipeline, settings
+from blender_viewsel.core import atoms, pipeline, preparation, settings
+from blender_viewsel.core.backend import VolumeFields
 from blender_viewsel.core.errors import ViewselError
 from blender_viewsel.core.pipeline import Progress, evaluate, run
 from blender_viewsel.core.settings import Settings
 from blender_viewsel.core.transfer_function import parse_transfer_function
 from blender_viewsel.core.view_sphere import from_directions, parse_sphere
 from blender_viewsel.core.volume import VolumeData, downsample
-from blender_viewsel.gpu.base import VolumeFields
 from blender_viewsel.gpu.numpy_backend import NumpyBackend
 
 RAMP = parse_transfer_function("ramp")
@@ -76,7 +76,7 @@ def test_the_steps_called_one_by_one_give_the_result_of_evaluate(lopsided_result
     """The skeleton is pure steps: prepare, sweep, JS matrix, measures, Result; a prepared volume scores again."""
     volume = VolumeData(lopsided(), source="synthetic.npy")
     sphere, settings, backend = parse_sphere("octahedron:1"), Settings(partitions=3), NumpyBackend(threads=2)
-    prepared = run(pipeline.prepare(pipeline.SingleVolume(volume, RAMP, settings, backend), sphere, backend))
+    prepared = run(preparation.prepare(preparation.SingleVolume(volume, RAMP, settings, backend), sphere, backend))
     with backend:
         scores = run(pipeline.sweep_views(backend, prepared, sphere))
         js = run(pipeline.view_distances(backend, scores))
@@ -342,7 +342,7 @@ def test_memory_check_refuses_a_run_that_would_not_fit(monkeypatch):
     finally:
         tracemalloc.stop()
     available = int(peak * 0.6)
-    monkeypatch.setattr(pipeline, "_available_memory", lambda: available)
+    monkeypatch.setattr(preparation, "_available_memory", lambda: available)
     try:
         score(data, atom_budget=1 << 20)
     except ViewselError as error:
@@ -356,18 +356,20 @@ def test_memory_check_refuses_a_run_that_would_not_fit(monkeypatch):
 def test_memory_advice_is_enough(monkeypatch):
     """Following the suggested --max-resolution passes the same check."""
     volume = VolumeData(lopsided(64), source="big.npy")
-    monkeypatch.setattr(pipeline, "_available_memory", lambda: 20 << 20)
+    monkeypatch.setattr(preparation, "_available_memory", lambda: 20 << 20)
     with pytest.raises(ViewselError, match=r"--max-resolution \d+") as info:
-        pipeline.check_memory(volume.shape, 32, settings.MIN_DEFAULT_ATOMS, volume.source)
+        preparation.check_memory(volume.shape, 32, settings.MIN_DEFAULT_ATOMS, volume.source, NumpyBackend())
     assert "big.npy" in str(info.value)
     suggested = int(re.search(r"--max-resolution (\d+)", str(info.value)).group(1))
     assert 2 <= suggested < 64
-    pipeline.check_memory(downsample(volume, suggested).shape, 32, settings.MIN_DEFAULT_ATOMS, volume.source)
+    preparation.check_memory(
+        downsample(volume, suggested).shape, 32, settings.MIN_DEFAULT_ATOMS, volume.source, NumpyBackend()
+    )
 
 
 def test_memory_check_passes_when_memory_is_unknown(monkeypatch):
-    monkeypatch.setattr(pipeline, "_available_memory", lambda: None)
-    pipeline.check_memory((4096, 4096, 4096), 128, settings.MIN_DEFAULT_ATOMS, "huge.npy")
+    monkeypatch.setattr(preparation, "_available_memory", lambda: None)
+    preparation.check_memory((4096, 4096, 4096), 128, settings.MIN_DEFAULT_ATOMS, "huge.npy", NumpyBackend())
 
 
 def test_nan_voxels_read_with_nan_as_zero_get_zero_opacity(tmp_path):
@@ -384,13 +386,13 @@ def test_nan_voxels_read_with_nan_as_zero_get_zero_opacity(tmp_path):
     volume = read_volume(path, nan_as_zero=True)
     assert any("0 opacity" in note for note in volume.notes)
     tf = parse_transfer_function("0:0.5,1:1")
-    opacity, inverse = pipeline.prepare_fields(volume, tf, Settings())
+    opacity, inverse = preparation.prepare_fields(volume, tf, Settings())
     assert np.all(opacity[holes] == 0), f"NaN voxels got opacity {np.unique(opacity[holes])}"
     assert np.all(inverse[holes] == 0)
 
 
 def _js(data, plan, directions, tf):
-    opacity, inverse = pipeline.prepare_fields(VolumeData(data), tf, Settings())
+    opacity, inverse = preparation.prepare_fields(VolumeData(data), tf, Settings())
     with NumpyBackend(threads=2) as backend:
         backend.open(VolumeFields(opacity, (1.0, 1.0, 1.0), inverse, plan.block, plan.samples, plan.kept_blocks))
         summaries = list(backend.summaries(directions))
@@ -409,7 +411,7 @@ def test_sampled_merging_loss_brings_block_js_close_to_exact_and_says_how_close(
     data = lopsided(48)
     tf = parse_transfer_function("0.02:0,0.3:0.3,1:0.9")
     directions = parse_sphere("octahedron:1").directions
-    _, inverse = pipeline.prepare_fields(VolumeData(data), tf, Settings())
+    _, inverse = preparation.prepare_fields(VolumeData(data), tf, Settings())
     kept = int((inverse > 0).sum())
     exact_plan = atoms.plan_atoms(inverse, kept)
     corrected_plan = atoms.plan_atoms(inverse, kept // 3)
@@ -465,23 +467,24 @@ def test_default_atom_budget_grows_with_the_volume_within_bounds():
 
 
 def test_default_atom_budget_follows_what_the_js_matrix_costs_beside_the_sweep():
-    voxels, views = 256**3, 128
-    one_sweep = int(voxels * settings.SWEEP_PER_JS / (views - 1))  # atoms that cost one sweep, JS and all
-    assert one_sweep > settings.MAX_DEFAULT_ATOMS
-    # Exact where every kept voxel an atom costs at most one sweep, even past the least budget.
-    assert settings.default_atom_budget(voxels, views, one_sweep) == one_sweep
-    # Beyond: as many atoms as cost one sweep; no more than 1 GiB of masses.
-    assert settings.default_atom_budget(voxels, views, one_sweep + 1) == one_sweep
+    voxels, views = 128**3, 128
+    least = settings.MIN_DEFAULT_ATOMS
+    # Twice the least, and atoms that cost one sweep (JS and their share of the sweep) on top.
+    affordable = 2 * least + int(voxels * settings.SWEEP_PER_JS / (views - 1))
+    # Exact where every kept voxel an atom fits in that.
+    assert settings.default_atom_budget(voxels, views, affordable) == affordable
+    assert settings.default_atom_budget(voxels, views, least // 2) == least  # never below the least
+    # Beyond: blocks within what is affordable; no more than 1 GiB of masses.
+    assert settings.default_atom_budget(voxels, views, affordable + 1) == affordable
     assert settings.default_atom_budget(512**3, views, 512**3) == settings.MAX_DEFAULT_MASS_BYTES // (views * 8)
-    # Never below the least budget, and that alone while the kept voxels are not known.
-    assert settings.default_atom_budget(128**3, views, 10**7) == settings.MIN_DEFAULT_ATOMS
-    assert settings.default_atom_budget(voxels, views) == settings.MAX_DEFAULT_ATOMS
+    # The least alone while the kept voxels are not known.
+    assert settings.default_atom_budget(256**3, views) == settings.MAX_DEFAULT_ATOMS
     # A run resolves it from its kept voxels; the user's budget is kept as given.
     volume = VolumeData(lopsided(24), source="synthetic.npy")
-    provider = pipeline.SingleVolume(volume, RAMP, Settings(), NumpyBackend(threads=1))
+    provider = preparation.SingleVolume(volume, RAMP, Settings(), NumpyBackend(threads=1))
     kept = 24**3
     assert provider.budget(kept, views) == settings.default_atom_budget(kept, views, kept)
-    given = pipeline.SingleVolume(volume, RAMP, Settings(atom_budget=1000), NumpyBackend(threads=1))
+    given = preparation.SingleVolume(volume, RAMP, Settings(atom_budget=1000), NumpyBackend(threads=1))
     assert given.budget(kept, views) == 1000
 
 
@@ -559,3 +562,20 @@ def test_views_come_back_to_their_places_in_any_sweep_order():
         reordered = run(evaluate(volume, RAMP, sphere, backend, Settings(partitions=3)))
         np.testing.assert_allclose([v.entropy for v in reordered.views], [v.entropy for v in plain.views], atol=1e-6)
         assert reordered.representatives == plain.representatives
+
+
+def test_memory_check_adds_what_the_backend_holds(monkeypatch):
+    """The run's fields are the core's to count, the backend's copies the backend's (``host_bytes``)."""
+    from blender_viewsel.gpu import FallbackBackend
+
+    class Holding(NumpyBackend):
+        def host_bytes(self, shape):
+            return 1 << 40
+
+    monkeypatch.setattr(preparation, "_available_memory", lambda: 1 << 30)
+    preparation.check_memory((32, 32, 32), 32, 64, "small.npy", NumpyBackend())
+    with pytest.raises(ViewselError, match="volume 32x32x32 needs about 1024.0 GiB"):
+        preparation.check_memory((32, 32, 32), 32, 64, "small.npy", Holding())
+    # A GPU backend may hand the run to numpy: its share is at least numpy's.
+    assert FallbackBackend(Holding()).host_bytes((8, 8, 8)) == 1 << 40
+    assert NumpyBackend().host_bytes((8, 8, 8)) == 3 * 8 * 8**3

@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 
 from blender_viewsel.cli import main
-from blender_viewsel.core import framing, pipeline, scoring
+from blender_viewsel.core import framing, preparation, scoring
 from blender_viewsel.core.errors import ViewselError
-from blender_viewsel.core.pipeline import evaluate, run, volume_radius
+from blender_viewsel.core.pipeline import evaluate, run
+from blender_viewsel.core.preparation import volume_radius
 from blender_viewsel.core.result import Result
 from blender_viewsel.core.settings import DEFAULT_CAMERA_DISTANCE, ExploreOptions, Settings
 from blender_viewsel.core.transfer_function import parse_transfer_function
@@ -106,7 +107,7 @@ def test_voxels_outside_a_narrow_frame_count_as_unseen(volume):
         u = scorer.probabilities_of(Eye.at(position, volume.center), mask)
     assert 0 < cut.framed < 1 and whole.framed == 1.0
     assert cut.entropy < whole.entropy
-    assert cut.entropy == pytest.approx(_entropy(u), abs=1e-9)
+    assert cut.entropy == pytest.approx(_entropy(u), abs=1e-5)  # the compiled kernels sum the frame in float32
 
 
 def _entropy(u):
@@ -116,8 +117,8 @@ def _entropy(u):
 
 def test_repeated_scores_skip_the_preparation(volume, result, monkeypatch):
     calls = []
-    prepare_fields = pipeline.prepare_fields
-    monkeypatch.setattr(pipeline, "prepare_fields", lambda *a, **k: calls.append(1) or prepare_fields(*a, **k))
+    prepare_fields = preparation.prepare_fields
+    monkeypatch.setattr(preparation, "prepare_fields", lambda *a, **k: calls.append(1) or prepare_fields(*a, **k))
     with scorer_of(volume, PERSPECTIVE) as scorer:
         for view in result.views[:6]:
             scorer.score(view.direction)
@@ -171,7 +172,7 @@ def test_settings_that_change_the_scores_are_named(volume, result):
 @pytest.mark.parametrize("view", [np.array([0.3, -0.5, 0.81]), Eye((0.3, -0.5, 0.81), 40.0)])
 def test_one_atom_for_the_whole_volume_sums_as_the_reference(view):
     """The scorer opens the backend with one atom: its mass is sigma, its sums those of the reference reduction."""
-    from blender_viewsel.gpu.base import VolumeFields, summarize
+    from blender_viewsel.core.backend import VolumeFields, summarize
 
     rng = np.random.default_rng(2)
     opacity = (rng.random((9, 13, 11)) ** 3).astype(np.float32)

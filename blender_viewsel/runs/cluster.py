@@ -37,16 +37,17 @@ from dataclasses import dataclass, field, fields, is_dataclass
 
 import numpy as np
 
+from ..core.errors import USER_ERRORS, ViewselError
+from ..core.options import Options, option
+from ..core.pipeline import Outcome, SweptViews, assemble_result, measured_views
+from ..core.preparation import PreparedRun, SingleVolume, check_js_time
+from ..core.progress import Progress, relay
+from ..core.result import Result
+from ..core.settings import SeriesOptions, Settings
+from ..core.transfer_function import TransferFunction
+from ..core.view_sphere import ViewSphere
 from . import cluster_tasks as tasks
-from .cluster_tasks import Job, StepSource
-from .errors import USER_ERRORS, ViewselError
-from .options import Options, option
-from .pipeline import Outcome, PreparedRun, SingleVolume, ViewScores, assemble_result, check_js_time, measured_views
-from .progress import Progress, relay
-from .result import Result
-from .settings import SeriesOptions, Settings
-from .transfer_function import TransferFunction
-from .view_sphere import ViewSphere
+from .cluster_tasks import StepSource, TaskContext
 
 INSTALL = "pip install 'dask[distributed]'"
 DEFAULT_TIMEOUT = 10.0
@@ -122,8 +123,8 @@ class Cluster:
         """Tasks the cluster runs at once."""
         return max(1, sum(self.client.nthreads().values()))
 
-    def job(self, tf, sphere, settings, options=None, backend="numpy") -> Job:
-        return Job(uuid.uuid4().hex[:12], tf, sphere, settings, options, backend, self.threads)
+    def job(self, tf, sphere, settings, options=None, backend="numpy") -> TaskContext:
+        return TaskContext(uuid.uuid4().hex[:12], tf, sphere, settings, options, backend, self.threads)
 
 
 @contextlib.contextmanager
@@ -235,7 +236,7 @@ class _Run:
     """The tasks of one run: submitted, waited on (yielding progress), their errors told as a local run tells
     them, and cancelled if the run stops early. Used as a context manager around the run."""
 
-    def __init__(self, cluster: Cluster, job: Job):
+    def __init__(self, cluster: Cluster, job: TaskContext):
         self.cluster, self.client, self.job = cluster, cluster.client, job
         self.counters = cluster.counters
         self.distributed = _distributed()
@@ -317,10 +318,12 @@ class _Run:
                 self.result(future)
             yield progress(done)
 
-    def took(self, sums: tasks.ViewSums) -> None:
-        """Note which backend ran a task (and why a GPU one fell back)."""
+    def fold(self, sums: tasks.ViewSums, scores: SweptViews, step: int) -> None:
+        """Fold a task's sums into ``scores`` at ``step``; note which backend ran it (and why a GPU one fell back)."""
         self.backends.add(sums.backend)
         self.failure = self.failure or sums.failure
+        for view, summary in sums.summaries():
+            scores.add(step, view, summary)
 
     def label(self, backends: set[str] | None = None) -> str:
         """Where the run went: its workers' backends (``backends``, else every one its tasks told of)."""
@@ -389,7 +392,7 @@ class _Run:
         return result
 
 
-def _finish(work: _Run, prepared: PreparedRun, scores: ViewScores, timings: dict) -> Generator[Progress, None, Result]:
+def _finish(work: _Run, prepared: PreparedRun, scores: SweptViews, timings: dict) -> Generator[Progress, None, Result]:
     """View distances, measures and the Result, as ``pipeline.score_views`` ends a run."""
     sphere = work.job.sphere
     clock = time.perf_counter()
@@ -432,7 +435,7 @@ def evaluate_volume(
         provider = SingleVolume(
             original, tf, settings, None, importance, scored=scored, value_range=facts.value_range
         )  # fmt: skip
-        prepared = PreparedRun(provider, facts.budget, facts.plan, facts.kept_counts, facts.coverage)
+        prepared = PreparedRun(provider, facts.budget, facts.plan, facts.kept_counts, facts.coverage, facts.outline)
         timings = {"prepare": time.perf_counter() - started}
         clock = time.perf_counter()
         groups = view_groups(facts.order, sphere.directions, scored.spacing, GROUPS_PER_THREAD * cluster.task_threads)
@@ -448,7 +451,7 @@ def view_groups(order: np.ndarray, directions: np.ndarray, spacing, parts: int) 
     batches), and its float32 sums depend on which views share a batch: a cut elsewhere would change the
     last bits of some views' sums.
     """
-    from .visibility import sweep_geometry
+    from ..core.visibility import sweep_geometry
 
     sides = [(g.axis, g.reverse) for g in (sweep_geometry(directions[v], spacing) for v in order)]
     cuts = [k for k in range(1, len(order)) if sides[k] != sides[k - 1]] + [len(order)]
@@ -463,19 +466,15 @@ def view_groups(order: np.ndarray, directions: np.ndarray, spacing, parts: int) 
 
 def _sweep_volume(work: _Run, prepared: PreparedRun, groups, read, read_importance):
     views = work.job.sphere.count
-    entropy = np.zeros((1, views))
-    masses = prepared.provider.masses(prepared.plan, views)
+    scores = SweptViews.empty(prepared, 1, views)
     futures = [work.submit("views", tasks.sweep_views, work.job, read, read_importance, group) for group in groups]
     swept = 0
     for future in work.completed(futures):
         sums = work.result(future)
-        work.took(sums)
-        for view, summary in sums.summaries():
-            entropy[0, view] = summary.entropy
-            masses.add(view, summary)
+        work.fold(sums, scores, 0)
         swept += len(sums.views)
         yield Progress(between(0.1, 0.9, swept / views), f"view {swept}/{views}")
-    return ViewScores(entropy, masses)
+    return scores
 
 
 # ----------------------------------------------------------------------------- a time series
@@ -491,8 +490,8 @@ def evaluate_series(
     backend: str = "numpy",
 ) -> Generator[Progress, None, Result]:
     """``timevarying.evaluate_series`` on the cluster, over the steps ``series_sources`` found."""
-    from .series import check_steps
-    from .timevarying import VolumeSeries
+    from ..core.series import check_steps
+    from ..core.timevarying import VolumeSeries
 
     started = time.perf_counter()
     settings.check(sphere.count, series=True)
@@ -544,7 +543,8 @@ def _prepare_series(work: _Run, provider, sources: list[StepSource]):
         level = [work.submit("union", tasks.union, *level[i : i + FAN_IN]) for i in range(0, len(level), FAN_IN)]
         unions += level
     budget = provider.budget()
-    atoms = work.submit("plan", tasks.plan, job, level[0], budget, provider.samples)
+    grid = provider.scored[0]
+    atoms = work.submit("plan", tasks.plan, job, level[0], budget, provider.samples, grid.spacing, grid.origin)
     # NOTE: only the plan is cancelled if the run stops: cancelling it releases what it needs, whereas the
     # scheduler fails to cancel a task whose dependents no client holds.
     work.pending.difference_update(kept + unions)
@@ -556,7 +556,7 @@ def _prepare_series(work: _Run, provider, sources: list[StepSource]):
     if plan is None:
         raise provider.nothing_to_score()
     check_js_time(job.sphere.count, plan.atoms)
-    return PreparedRun(provider, budget, plan, counts), atoms
+    return PreparedRun(provider, budget, plan, counts, None, planned.outline), atoms
 
 
 def _sweep_series(work: _Run, prepared: PreparedRun, atoms, sources: list[StepSource]):
@@ -569,21 +569,16 @@ def _sweep_series(work: _Run, prepared: PreparedRun, atoms, sources: list[StepSo
         for before, source in zip(previous, sources, strict=True)
     ]
     step_of = {future.key: i for i, future in enumerate(futures)}
-    entropy = np.zeros((steps, views))
-    masses = prepared.provider.masses(prepared.plan, views)
+    scores = SweptViews.empty(prepared, steps, views)
     arrived, folded = {}, 0
     for done, future in enumerate(work.completed(futures), 1):
         arrived[step_of[future.key]] = future
         while folded in arrived:
-            sums = work.result(arrived.pop(folded))
-            work.took(sums)
-            for view, summary in sums.summaries():
-                entropy[folded, view] = summary.entropy
-                masses.add(view, summary)
+            work.fold(work.result(arrived.pop(folded)), scores, folded)
             futures[folded] = None  # its sums are in: let its worker free them
             folded += 1
         yield Progress(between(0.1, 0.9, done / steps), f"step {done}/{steps}")
-    return ViewScores(entropy, masses)
+    return scores
 
 
 # ----------------------------------------------------------------------------- a batch of volumes
@@ -621,14 +616,19 @@ def evaluate_each(
 
 
 def series_sources(paths, **reading) -> list[StepSource]:
-    """The steps ``series.read_series(paths, **reading)`` reads, found from names and headers alone.
+    """The steps ``series.read_series(paths, **reading)`` reads, found from names and headers alone."""
+    from ..core import series
+
+    return step_sources(series.series_files(paths), **reading)
+
+
+def step_sources(files, **reading) -> list[StepSource]:
+    """Where the workers read the steps ``files`` (``series.series_files``) name, with ``read_volume``'s keywords.
 
     A file that holds a whole series (NetCDF) stands for all its steps until a worker has read it.
     """
-    from . import series
-
     kw = tuple(sorted(reading.items()))
-    return [StepSource(str(f.path), f.step, f.whole, kw) for f in series.series_files(paths)]
+    return [StepSource(str(f.path), f.step, f.whole, kw) for f in files]
 
 
 def atom_tasks(atoms: int) -> int:
