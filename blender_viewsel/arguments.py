@@ -79,6 +79,11 @@ def _tf(where, name, value) -> None:
         _refuse(where, name, "a transfer function spec (str, such as 'ramp') or a TransferFunction", value)
 
 
+def _optional_tf(where, name, value) -> None:
+    if value is not None:
+        _tf(where, name, value)
+
+
 def _max_resolution(where, name, value) -> None:
     if value is None:
         return
@@ -258,9 +263,14 @@ _RULES = {
 }
 
 
+# Where a function takes a parameter of another kind than the others' of its name.
+_OWN_RULES = {"build_scene": {"tf": _optional_tf}}  # None: the transfer function the result was scored with
+
+
 def check_arguments(where: str, arguments: dict) -> None:
     """Refuse an argument of the wrong type (``arguments``: the API function's ``locals()``) in one line."""
+    own = _OWN_RULES.get(where, {})
     for name, value in arguments.items():
-        rule = _RULES.get(name)
+        rule = own.get(name, _RULES.get(name))
         if rule is not None:
             rule(f"{where}()", name, value)

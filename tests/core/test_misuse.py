@@ -200,3 +200,16 @@ def test_the_memory_check_counts_every_copy_a_read_makes(tmp_path, suffix, dtype
     finally:
         tracemalloc.stop()
     assert peak <= dense_read_bytes(n**3, np.dtype(dtype).itemsize)
+
+
+def test_the_new_api_parameters_are_checked_by_type():
+    from blender_viewsel.arguments import check_arguments
+
+    check_arguments("build_scene", {"tf": None})  # None: the transfer function the result was scored with
+    check_arguments("evaluate_series", {"sources": api.Sources(("a.npy", "b.npy"))})
+    with pytest.raises(ViewselError, match=r"evaluate\(\): tf must be a transfer function spec"):
+        check_arguments("evaluate", {"tf": None})
+    with pytest.raises(ViewselError, match=r"read_volume\(\): max_resolution must be None or a whole number"):
+        api.read_volume("v.npy", max_resolution="256")
+    with pytest.raises(ViewselError, match=r"reading.channel must be a whole number, not 1.5"):
+        api.read_volume("v.npy", api.ReadingOptions(channel=1.5))
