@@ -6,7 +6,25 @@ command line. Nothing heavy is imported at module level, so ``python -m blender_
 tests need no bpy, and enabling the add-on is cheap.
 """
 
-from . import addon
+import sys as _sys
+
+
+def _cancelled_at_start(signum, frame):
+    """Ctrl-C while ``python -m blender_viewsel`` starts: nothing is done yet, so end as a cancelled run would."""
+    import os
+
+    try:
+        os.write(2, b"cancelled\n")
+    finally:
+        os._exit(130)
+
+
+if _sys.argv[:1] == ["-m"]:  # NOTE: what runpy sets while it imports this package for ``python -m``
+    import signal as _signal
+
+    _signal.signal(_signal.SIGINT, _cancelled_at_start)  # ``__main__`` hands Ctrl-C back to the run
+
+from . import addon  # noqa: E402  (after the handler: Ctrl-C while it imports ends as a cancelled run)
 
 __version__ = "0.1.0"
 

@@ -79,7 +79,10 @@ def registered():
     Inside Blender with the add-on enabled it is registered already and stays so; from plain Python it is
     registered here and unregistered afterwards.
     """
-    import bpy
+    from .core.cancel import deferred
+
+    with deferred():  # Ctrl-C during it could crash the process
+        import bpy
 
     registered_here = not hasattr(bpy.types.Scene, "viewsel")
     if registered_here:

@@ -24,10 +24,12 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from .arguments import check_arguments
 from .core.errors import ViewselError
 from .core.result import Result
 from .core.scoring import Aim, Camera
@@ -168,9 +170,10 @@ def read_volume(path, reading: ReadingOptions = ReadingOptions(), max_resolution
     """One volume from a file or a folder store (OME-Zarr, TIFF slices): the volume itself, or one step
     (``reading.step``) of a 4D file or NetCDF variable. ``max_resolution``: where the format is read in chunks
     (all but .vdb and NetCDF), the copy downsampled to that longest axis as it is read, never the full volume."""
+    check_arguments("read_volume", locals())
     from .core import series
     from .core.formats import is_series_file
-    from .core.formats import read_volume as read_file
+    from .core.formats import read_one_volume as read_file
 
     reading.check_values()
     keywords = _read_keywords(reading)
@@ -239,6 +242,11 @@ def _importance(importance, volume: VolumeData, reading: ReadingOptions):
 
     if importance is None or isinstance(importance, VolumeData):
         return importance
+    if not isinstance(importance, (str, os.PathLike)):  # an array on the volume's grid
+        weights = _volume(importance, reading)
+        if weights.shape != volume.shape or (weights.data < 0).any():
+            raise ViewselError(f"importance must be an array of shape {volume.shape} with values >= 0")
+        return weights
     return read_importance(importance, volume, **_read_keywords(reading))
 
 
@@ -281,12 +289,13 @@ def evaluate(
 
     ``volume``: a file (``reading`` says how to read it, ``reading.step`` picks a step of a 4D file), a
     numpy array ``a[x, y, z]`` or a ``VolumeData``. ``tf``/``tf_range``: see ``transfer_function``; ``views``:
-    see ``view_sphere``. ``importance``: None, a file or a ``VolumeData`` on the same grid. ``backend``:
+    see ``view_sphere``. ``importance``: None, a file, an array or a ``VolumeData`` on the same grid. ``backend``:
     auto, blender, moderngl or numpy. ``cluster``: a Dask scheduler (``"tcp://host:8786"``, ``"local:N"``)
     or ``ClusterOptions``, whose workers read the file and share the sweeps (a file only).
     ``progress(fraction, message)`` is told as the work goes; ``log(message)`` gets the backend chosen
     and other remarks.
     """
+    check_arguments("evaluate", locals())
     explore.check_values()
     tf, sphere = transfer_function(tf, tf_range), view_sphere(views)
     if cluster:
@@ -403,10 +412,11 @@ def evaluate_series(
     step's entropy and the camera path (``key_path`` keys it in a scene).
 
     ``sources``: the step files in order, one folder of them, a numbered file (its numbered siblings come
-    along), a 4D file or a NetCDF file, a list of ``VolumeData`` steps on one grid, or the ``Sources`` of
+    along), a 4D file or a NetCDF file, a list of ``VolumeData`` steps (or arrays) on one grid, or the ``Sources`` of
     ``find_sources`` (a numbered file's note is logged first and kept first in the Result's notes).
     ``explore``: its starting points (a series is seen orthographic, from the samples only).
     """
+    check_arguments("evaluate_series", locals())
     from .core import series as steps_of
     from .core.formats import ReadOptions
     from .core.timevarying import evaluate_series as timevarying_evaluate
@@ -421,6 +431,8 @@ def evaluate_series(
     if found is not None and found.note:
         log(f"note: {found.note}")
     listed = list(sources) if isinstance(sources, (list, tuple)) else [sources]
+    if found is None:
+        listed = [s if isinstance(s, (str, os.PathLike, VolumeData)) else _volume(s, reading) for s in listed]  # arrays
     given = found is None and listed and all(isinstance(s, VolumeData) for s in listed)
     files = None if given else list(found.steps) if found is not None else steps_of.series_files(listed)
     if cluster:
@@ -459,6 +471,7 @@ def evaluate_batch(
     """Score every volume file of ``folder``, each on its own (a failed one is told and skipped): a Result JSON
     per volume and ``summary.tsv`` in the folder ``out``. Returns a ``BatchEntry`` per file: ``source``,
     ``json``, and ``result`` (None when it failed) or ``error`` (its one-line message)."""
+    check_arguments("evaluate_batch", locals())
     from dataclasses import asdict
 
     from .core.paths import check_output
@@ -497,6 +510,7 @@ def score(
     volume's object space. ``against``: a Result of this
     volume, or its JSON file, evaluated with the same settings (else a ViewselError says which differ).
     """
+    check_arguments("score", locals())
     from .core import scoring
     from .core.progress import run
 
@@ -550,6 +564,7 @@ def build_scene(
     the file's own, millimetres where it gives none); ``interpolation`` "cubic" smooths thick slices. It
     replaces the current file, as File > New does: save first.
     """
+    check_arguments("build_scene", locals())
     from .scene import headless
 
     listed = (sources,) if isinstance(sources, (str, Path)) else tuple(sources)

@@ -18,6 +18,7 @@ import warnings
 from .core.errors import USER_ERRORS, ViewselError, user_error
 
 EXIT_BAD_INPUT = 2
+EXIT_CANCELLED = 130
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -260,10 +261,12 @@ def _cluster(args):
 
 def check_outputs(args, inputs) -> None:
     """Refuse, before any work, an output that cannot be written or would overwrite one of ``inputs``."""
-    from .core.paths import check_output
+    from .core.paths import check_distinct, check_output
 
-    for option, value in (("--json", args.json), ("--plot", args.plot), ("--map", args.map), ("--blend", args.blend)):
+    files = (("--json", args.json), ("--plot", args.plot), ("--map", args.map), ("--blend", args.blend))
+    for option, value in files:
         check_output(value, option, inputs)
+    check_distinct((*files, ("--render-tour", args.render_tour)))
     check_output(args.render, "--render", inputs, folder=True)
     check_tour_output(args, inputs)
 
@@ -554,7 +557,7 @@ def score_command(args, log=print) -> int:
     return 0
 
 
-_VECTOR_FLAGS = ("--camera", "--target", "--direction")
+_VECTOR_FLAGS = ("--camera", "--target", "--direction", "--tf-range")  # --tf-range -1000,3000: Hounsfield
 
 
 def _joined_vectors(argv: list[str]) -> list[str]:
@@ -712,7 +715,7 @@ def main(argv: list[str] | None = None, log=print) -> int:
             log("error: out of memory; try --max-resolution with a smaller size", file=sys.stderr)
         except KeyboardInterrupt:
             log("cancelled", file=sys.stderr)
-            return 130
+            return EXIT_CANCELLED
     return EXIT_BAD_INPUT
 
 

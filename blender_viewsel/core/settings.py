@@ -269,6 +269,8 @@ DENOISE_CHOICES = (
 )
 
 
+MOST_PIXELS = 65536  # the largest render resolution Blender takes, a side
+
 QUALITIES = {"standard": (1280, 32), "full": (1920, 64)}  # (width, samples) of the stills where those are auto
 QUALITY_CHOICES = (
     Choice("standard", "Standard", "1280 px wide, 32 samples denoised: minutes on a CPU"),
@@ -284,8 +286,8 @@ class StillsOptions(Options):
         "standard", "Quality", "the stills' width and samples where those are auto", choices=QUALITY_CHOICES
     )
     resolution: int | None = option(
-        None, "Width", "still width in pixels (the aspect sets the height)", minimum=8, automatic=0,
-        automatic_means="the quality's: 1280, full 1920", ui={"max": 16384},
+        None, "Width", "still width in pixels (the aspect sets the height)", minimum=8, maximum=MOST_PIXELS,
+        automatic=0, automatic_means="the quality's: 1280, full 1920", ui={"max": 16384},
     )  # fmt: skip
     aspect: str = option("16:9", "Aspect", "width:height of the stills", choices=ASPECT_CHOICES, open_choices=True)
     samples: int | None = option(
@@ -324,7 +326,14 @@ class StillsOptions(Options):
         """(width, height) in pixels: the width (the quality's when auto), and the height its aspect gives (>= 8)."""
         width, height = _ratio(self.described_option("aspect"), self.aspect)
         pixels = self.resolution or QUALITIES[self.quality][0]
-        return pixels, max(8, round(pixels * height / width))
+        tall = max(8, round(pixels * height / width))
+        if tall > MOST_PIXELS:  # Blender would clamp it without a word
+            raise OptionError(
+                self.described_option("aspect"),
+                f"{OPTION_MARK} {self.aspect} makes stills {pixels}x{tall}: Blender renders at most "
+                f"{MOST_PIXELS} pixels a side",
+            )
+        return pixels, tall
 
     def faster(self) -> str:
         """Settings that would render these stills faster, as the command line spells them."""

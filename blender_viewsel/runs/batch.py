@@ -99,7 +99,7 @@ def evaluate_batch(
 
     ``cluster``: a ``cluster.Cluster`` to run on (one task per volume), else here one after another.
     """
-    from ..core.formats import read_volume
+    from ..core.formats import read_one_volume
 
     settings.check(sphere.count)
     folder = user_path(out)
@@ -107,13 +107,14 @@ def evaluate_batch(
 
     def finished(k: int, outcome) -> None:
         if isinstance(outcome, Result):
-            outcome.write(entries[k].json, timings=timings)
+            outcome = _written(outcome, entries[k].json, timings)
+        if isinstance(outcome, Result):
             entries[k].result = outcome
         else:
             entries[k].error = str(user_error(outcome))
             log(f"error: {entries[k].error}")
 
-    readers = [functools.partial(read_volume, f, **(reading or {})) for f in files]
+    readers = [functools.partial(read_one_volume, f, **(reading or {})) for f in files]
     if cluster is None:
         yield from _one_by_one(readers, tf, sphere, settings, backend, finished, log)
     else:
@@ -122,6 +123,15 @@ def evaluate_batch(
         yield from on_cluster.evaluate_each(cluster, readers, tf, sphere, settings, finished, backend)
     write_summary(entries, folder / SUMMARY, timings)
     return entries
+
+
+def _written(result: Result, path: str, timings: bool) -> Result | ViewselError:
+    """``result`` once written to ``path``, or why it could not be: one that cannot be written stops no other."""
+    try:
+        result.write(path, timings=timings)
+    except ViewselError as error:
+        return error
+    return result
 
 
 def _one_by_one(readers, tf, sphere, settings, backend_name, finished, log) -> Generator[Progress, None, None]:

@@ -13,6 +13,7 @@ from pathlib import Path
 import bpy
 
 from ..core import drawing
+from ..core.cancel import deferred
 from ..core.errors import ViewselError
 from ..core.settings import StillsOptions
 from . import cameras, looks, render_log
@@ -89,7 +90,8 @@ def render_stills(scene, folder, options: StillsOptions | None = None, log=print
             looks.follow(scene, cam)
             scene.render.filepath = str(path)
             log(f"rendering {path.name} ({k} of {len(shots)}: {width} x {height}, {options.sample_count()} samples)")
-            with render_log.rendering(progress, path.name, options.blender_output):
+            # Ctrl-C: this still is finished, then the run cancels
+            with deferred(), render_log.rendering(progress, path.name, options.blender_output):
                 bpy.ops.render.render(write_still=True)
             if not path.is_file():
                 raise ViewselError("the render wrote no image", path)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import glob
+import itertools
 import math
 import os
 import re
@@ -15,7 +16,7 @@ import bpy
 import numpy as np
 
 from ..core.errors import ViewselError
-from ..core.paths import file_status, not_a_file, user_path
+from ..core.paths import claim_free_name, file_status, not_a_file, user_path
 
 # Custom properties on a volume object: the data range the material's Map Range was built from,
 # the grid scored, and the file it came from.
@@ -91,7 +92,10 @@ def _checked_volume_folder() -> tuple[Path, str]:
     return folder, stored
 
 
-def _made_volume_folder(folder: Path) -> None:
+def _made_volume_folder(folder: Path, written: list | None) -> None:
+    """Make ``folder``; when this makes it, it is added to ``written`` (so that a failed run removes it)."""
+    if written is not None and not folder.is_dir():
+        written.append(str(folder))
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as error:
@@ -113,29 +117,36 @@ def _stored_path(folder: Path, stored: str, name: str) -> str:
     return stored.rstrip("/\\") + "/" + name if stored.startswith("//") else str(folder / name)
 
 
-def _free_name(folder: Path, stem: str) -> str:
-    name = f"{stem}.vdb"
-    n = 1
-    while (folder / name).exists():
-        name = f"{stem}.{n:03d}.vdb"
-        n += 1
-    return name
+def _claimed_name(folder: Path, stem: str) -> str:
+    """A free ``STEM.vdb`` (``STEM.001.vdb``, ...) in ``folder``, made there empty so that no other run takes it."""
+    names = itertools.chain([f"{stem}.vdb"], (f"{stem}.{n:03d}.vdb" for n in itertools.count(1)))
+    return _claim(folder, names, f"{stem}.vdb").name
 
 
-def import_volume(context, path: str, *, grid: str | None = None, **read_options) -> bpy.types.Object:
+def _claim(folder: Path, names, shown: str) -> Path | None:
+    """``claim_free_name``, its error saying what the user can do."""
+    try:
+        return claim_free_name(folder, names)
+    except OSError as error:
+        raise ViewselError(f"cannot write VDB ({error.strerror}); {_folder_advice()}", folder / shown) from None
+
+
+def import_volume(
+    context, path: str, *, grid: str | None = None, written: list | None = None, **read_options
+) -> bpy.types.Object:
     """Read ``path``, write it as .vdb unless it is one, and link a volume object with the TF material.
 
     ``path`` may be a file inside a folder store (a Zarr store, a slice folder): the store is read.
     ``read_options`` are ``formats.read_volume``'s (``max_resolution``: the copy written, made as it is read).
     Everything that can fail (the volume folder, reading, writing) happens before any datablock is
-    made, so a failure leaves the file as it was.
+    made, so a failure leaves the file as it was. The .vdb written is appended to ``written`` when it is given.
     """
     from ..core.formats import read_volume
 
     path = import_source(path)
     checked = import_folder(path)
     volume = read_volume(path, grid=grid, **read_options)
-    return link_imported(context, path, volume, grid, checked)
+    return link_imported(context, path, volume, grid, checked, written)
 
 
 def import_folder(path: str):
@@ -150,16 +161,25 @@ def import_source(path) -> str:
     return str(store_root(user_path(os.fspath(path))))
 
 
-def link_imported(context, path: str, volume, grid: str | None, checked=None) -> bpy.types.Object:
+def link_imported(
+    context, path: str, volume, grid: str | None, checked=None, written: list | None = None
+) -> bpy.types.Object:
     """Write ``volume`` read from ``path`` as a .vdb in the volume folder (``checked``: ``_checked_volume_folder()``
-    found before the read; a .vdb is kept as it is) and link its object."""
+    found before the read; a .vdb is kept as it is) and link its object. The .vdb written (and the folder, when
+    this made it) is appended to ``written`` when it is given."""
     from ..core.formats import vdb
 
     if not path.lower().endswith(".vdb"):
         folder, stored = checked or _checked_volume_folder()
-        _made_volume_folder(folder)
-        name = _free_name(folder, volume.name)
-        _write_vdb(volume, folder / name)
+        _made_volume_folder(folder, written)
+        name = _claimed_name(folder, volume.name)
+        try:
+            _write_vdb(volume, folder / name)
+        except BaseException:
+            (folder / name).unlink(missing_ok=True)
+            raise
+        if written is not None:
+            written.append(str(folder / name))
         vdb_path, grid_name = _stored_path(folder, stored, name), "density"
     else:
         # NOTE: the reader's own grid choice, so the material shows the grid that was read.
@@ -273,30 +293,35 @@ def _is_blender_sequence(files: list[Path], numbers: list[int]) -> bool:
     return all(f.suffix.lower() == ".vdb" and sequence_file(files[0], n) == f for f, n in pairs)
 
 
-def _free_stem(folder: Path, stem: str) -> str:
-    candidate, n = stem, 1
-    while any(folder.glob(f"{glob.escape(candidate)}_[0-9]*.vdb")):
-        n += 1
-        candidate = f"{stem}.{n:03d}"
-    return candidate
+def _claimed_stem(folder: Path, stem: str, numbers: list[int]) -> str:
+    """A stem no sequence in ``folder`` uses, its files ``STEM_NNNN.vdb`` made there empty so that no other run
+    takes them (two runs into one folder get two stems)."""
+    for n in itertools.count(1):
+        candidate = stem if n == 1 else f"{stem}.{n:03d}"
+        if any(folder.glob(f"{glob.escape(candidate)}_[0-9]*.vdb")):
+            continue
+        claimed = [_claim(folder, [f"{candidate}_{n:04d}.vdb"], f"{candidate}_{n:04d}.vdb") for n in numbers]
+        if None not in claimed:
+            return candidate
+        for path in claimed:  # another run took one of them first
+            if path is not None:
+                path.unlink(missing_ok=True)
+    raise AssertionError  # itertools.count never ends
 
 
-def _write_sequence(steps, numbers: list[int], folder: Path, stored: str) -> tuple[list[Path], str]:
+def _write_sequence(steps, numbers: list[int], folder: Path, stored: str, written) -> tuple[list[Path], str]:
     """Write ``steps`` as the .vdb files numbered ``numbers`` of a new sequence: (the files, the first as stored).
 
     A failure removes the files written so far.
     """
-    _made_volume_folder(folder)
-    stem = _free_stem(folder, steps[0].name.rstrip("0123456789_-.") or "series")
-    files, target = [], None
+    _made_volume_folder(folder, written)
+    stem = _claimed_stem(folder, steps[0].name.rstrip("0123456789_-.") or "series", numbers)
+    targets = [folder / f"{stem}_{number:04d}.vdb" for number in numbers]
     try:
-        for number, step in zip(numbers, steps, strict=True):
-            target = folder / f"{stem}_{number:04d}.vdb"
-            files.append(_write_vdb(step, target))
+        files = [_write_vdb(step, target) for step, target in zip(steps, targets, strict=True)]
     except BaseException:
-        for done in [*files, target]:
-            if done is not None:
-                Path(done).unlink(missing_ok=True)
+        for target in targets:
+            target.unlink(missing_ok=True)
         raise
     return files, _stored_path(folder, stored, files[0].name)
 
@@ -320,7 +345,7 @@ def import_series(context, source, grid: str | None, written: list | None = None
         first, grid_name = os.path.abspath(files[0]), vdb.chosen_grid(files[0], grid)
     else:
         folder, stored = _checked_volume_folder()
-        files, first = _write_sequence(steps, numbers, folder, stored)
+        files, first = _write_sequence(steps, numbers, folder, stored, written)
         if written is not None:
             written.extend(str(f) for f in files)
         grid_name = "density"

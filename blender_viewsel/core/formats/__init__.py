@@ -249,7 +249,7 @@ def time_steps(path) -> int | None:
     try:
         with library_messages([], fmt.library):  # a header read for counting has nothing to tell
             return fmt.time_steps(path)
-    except ViewselError:
+    except (ViewselError, ModuleNotFoundError):  # a missing reader library: told with what to install
         raise
     except Exception as e:  # noqa: BLE001 -- the libraries raise many types; each becomes a ViewselError
         raise ViewselError(f"cannot read the header ({describe_error(e)})", path) from None
@@ -264,14 +264,27 @@ def count_steps(path) -> int:
     return 1 if steps is None else steps
 
 
+def read_one_volume(path, **kw) -> VolumeData:
+    """``read_volume``, refusing a file of several steps without ``step``: never its first step in silence."""
+    if kw.get("step") is None and (steps := count_steps(path)) > 1:
+        raise option_error("step", f"the file holds {steps} time steps; pick one with {OPTION_MARK}", path)
+    return read_volume(path, **kw)
+
+
 def read_importance(path, like: VolumeData, **kw) -> VolumeData:
-    """Read a per-voxel importance volume matching ``like``'s shape; values must be >= 0.
+    """Read a per-voxel importance volume matching ``like``'s shape; values must be >= 0. An empty voxel
+    (NaN or Inf, read with ``nan_as_zero``) weighs 0.
 
     For a copy ``like`` downsampled as it was read, the importance is read to the same copy of the same full grid.
     """
+    if kw.get("step") is None and (steps := count_steps(path)) > 1:
+        raise ViewselError(f"the importance file holds {steps} time steps: it must be one volume on the volume's grid",
+                           path)  # fmt: skip
     if like.full is not None:
         kw = kw | {"max_resolution": max(like.shape)}
     volume = read_volume(path, **kw)
+    if volume.empty is not None:
+        volume.data[volume.empty] = 0.0  # not the lowest finite value that a volume's empty voxel takes
     full = like.original().shape
     if volume.original().shape != full or volume.shape != like.shape:
         raise ViewselError(

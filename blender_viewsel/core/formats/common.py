@@ -144,6 +144,17 @@ def available_memory() -> int | None:
         return None
 
 
+def dense_read_bytes(voxels: int, held_bytes: int) -> int:
+    """The peak bytes of reading ``voxels`` stored in ``held_bytes`` each (tests/core/test_misuse.py measures it).
+
+    NOTE: every copy at once: the array as the file stores it, a second one (the buffer a gzip stream or
+    nibabel unpacks into, or pynrrd's reordered copy), the float32 copy, and three masks of one byte a voxel
+    (the finite voxels, their inverse, the empty ones kept); and 16 MiB for the readers' own buffers (a
+    compressed stream's pieces).
+    """
+    return voxels * (2 * held_bytes + 4 + 3) + (16 << 20)
+
+
 def check_dense_read(shape, held_bytes: int, path: Path, what: str = "the volume", chunked: bool = False) -> None:
     """Refuse, before reading, a volume whose dense float32 copy cannot fit; ``held_bytes`` per voxel are
     what the reader holds besides it (the array as the file stores it).
@@ -154,7 +165,7 @@ def check_dense_read(shape, held_bytes: int, path: Path, what: str = "the volume
     voxels = math.prod(int(n) for n in shape)
     if voxels > MAX_DENSE_VOXELS and not chunked:
         raise ViewselError(f"{what} spans {shape_text(shape)} voxels, too many to read densely", path)
-    needed = voxels * (held_bytes + 4 + 1)  # and the float32 copy and its NaN mask
+    needed = dense_read_bytes(voxels, held_bytes)
     free = available_memory()
     if voxels <= MAX_DENSE_VOXELS and (free is None or needed <= free):
         return
@@ -287,7 +298,7 @@ def finish_volume(
         # The lowest finite value keeps the transfer function's range intact; 0 could lie outside the data's
         # range. The returned mask gives these voxels zero opacity and keeps them out of the histogram.
         low = float(data[finite].min())
-        if not data.flags.writeable or not data.flags.owndata:
+        if data is source or not data.flags.writeable or not data.flags.owndata:  # never the caller's array
             data = data.copy()
         data[~finite] = low
         notes.append(f"{bad} NaN/Inf voxels treated as 0 opacity")

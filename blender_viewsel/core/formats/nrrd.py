@@ -51,10 +51,12 @@ def _axes(header, ndim: int, path: Path):
         # The one non-spatial axis holds the steps ('time', or 'list' first as some tools write); else the last.
         return kinds, directions, flagged[0] if len(flagged) == 1 else 3
     if ndim == 3 and flagged:
-        kind = kinds[flagged[0]] if flagged[0] < len(kinds) else "none"
-        raise ViewselError(
-            f"axis {flagged[0]} is a {kind!r} axis, not a spatial one: this is not a 3D scalar volume", path
-        )
+        axis = flagged[0]
+        kind = kinds[axis] if axis < len(kinds) else "none"
+        if kind in _SPATIAL_KINDS:  # flagged by its space direction, 'none'
+            raise ViewselError(f"axis {axis} has no space direction ('none' in 'space directions'): a 3D volume "
+                               "needs one for each of its three axes", path)  # fmt: skip
+        raise ViewselError(f"axis {axis} is a {kind!r} axis, not a spatial one: this is not a 3D scalar volume", path)
     return kinds, directions, None
 
 
@@ -99,6 +101,21 @@ def _check_header(header, offset: int, path: Path, dense: bool = True) -> None:
         )
 
 
+def _utf8_data_file(header, path: Path) -> None:
+    """The ``data file:`` name as UTF-8: pynrrd reads the header as ASCII and drops other characters."""
+    key = next((k for k in ("data file", "datafile") if k in header), None)
+    if key is None:
+        return
+    with open(path, "rb") as handle:
+        for line in handle.read(1 << 16).split(b"\n"):
+            if line.strip() == b"":
+                break
+            field, _, value = line.partition(b":")
+            if field.strip().decode("ascii", "replace") == key:
+                header[key] = value.strip().decode("utf-8", "surrogateescape")
+                return
+
+
 def _chunked(header, offset: int, path: Path, step: int | None):
     """The step's volume read in z-slabs (``chunked.file_volume``), or None where the layout does not allow it:
     an encoding other than raw or gzip, skipped lines or bytes, or a time axis other than the slowest."""
@@ -132,6 +149,7 @@ def _read(path: Path, options: ReadOptions, step: int | None):
     try:
         with open(path, "rb") as handle:
             header = pynrrd.read_header(handle)
+            _utf8_data_file(header, path)
             offset = handle.tell()
             chunked = options.max_resolution is not None and _header_ok(header)
             _check_header(header, offset, path, dense=not chunked)
