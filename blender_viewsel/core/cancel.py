@@ -1,9 +1,9 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Ctrl-C through code that must not be interrupted half-way: ``import bpy``, a render, a save.
+"""Ctrl-C through code that must not be interrupted half-way: importing bpy, a render, a save.
 
 Blender's C code runs Python (the render engine, its start-up scripts) and prints and drops an exception
 raised there: a KeyboardInterrupt raised inside a Cycles render is swallowed, and one raised inside
-``import bpy`` can crash the process. Inside ``deferred()`` a SIGINT is only noted; the KeyboardInterrupt
+importing bpy can crash the process. Inside ``deferred()`` a SIGINT is only noted; the KeyboardInterrupt
 comes when the block ends, so the run cancels the ordinary way (``cancelled``, exit 130, nothing half
 written). No bpy here: the core and the scene code share it.
 """

@@ -71,7 +71,7 @@ def _bundled_openvdb():
     """The openvdb bindings in the pip bpy module's folder (``bpy/<version>/python/lib/[pythonX.Y/]site-packages``),
     loaded from their file; None where there are none.
 
-    NOTE: not through ``bpy.utils.expose_bundled_modules()``: the core does not import bpy (a .vdb read in a plain
+    NOTE: not through ``bpy.utils.expose_bundled_modules()``: the core never loads bpy (a .vdb read in a plain
     process or on a cluster worker then costs no Blender start), and that call puts the folder on sys.path, which
     the extension rules forbid us to do. The bindings find their libraries beside them by themselves.
     """
