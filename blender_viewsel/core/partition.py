@@ -112,10 +112,14 @@ def _swapped(distance: np.ndarray, pool: np.ndarray, medoids: list[int]) -> list
     return medoids
 
 
-def candidate_order(members: np.ndarray, entropy: np.ndarray, likelihood: np.ndarray, mode: str) -> np.ndarray:
-    """A region's views, best candidate first, for the chosen kind of representative."""
+def check_representative(mode: str) -> None:
     if mode not in REPRESENTATIVES:
         raise ViewselError(f"--representative must be one of {', '.join(REPRESENTATIVES)}, got {mode!r}")
+
+
+def candidate_order(members: np.ndarray, entropy: np.ndarray, likelihood: np.ndarray, mode: str) -> np.ndarray:
+    """A region's views, best candidate first, for the chosen kind of representative."""
+    check_representative(mode)
     e, lik = entropy[members], likelihood[members]
     if mode == "likely":
         keys = (members, -e, -lik)
@@ -162,7 +166,7 @@ def partition_views(
     picks as ``entropy`` does). Regions are ranked by their representative's score (its entropy; its
     likelihood for ``likely``, the lack of it for ``unlikely``).
     """
-    candidate_order(np.arange(0), entropy, likelihood, mode)  # refuse an unknown kind before the work
+    check_representative(mode)  # before the work
     good = good_views(entropy, regions)
     raw = cluster_views(view_distance(js, directions, angular_weight), regions, good)
     is_good = np.isin(np.arange(len(entropy)), good)
